@@ -1,0 +1,1 @@
+//! Synthetic cities (placeholder: being written).

@@ -1,0 +1,64 @@
+//! The `geowind` command line: one subcommand per pipeline stage.
+
+pub mod city;
+pub mod features;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "geowind",
+    version,
+    about = "Energy-efficient UAV flight planning through cities with building-resolved wind",
+    long_about = "geowind predicts the building-resolved 3D wind in a city from its building geometry \
+and a background wind, and plans energy-efficient multirotor trajectories through it.\n\n\
+Conventions: x east, y north, z up, metres; --wind SPEED,DIR gives the speed (m/s) at 10 m and the \
+direction the wind comes FROM in degrees clockwise from north (270 = westerly, blowing toward +x)."
+)]
+pub struct Cli {
+    /// Worker threads for parallel work (default: all cores).
+    #[arg(long, global = true, value_name = "N")]
+    pub threads: Option<usize>,
+
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Make, inspect and convert city geometry.
+    #[command(subcommand)]
+    City(city::CityCmd),
+    /// Compute geometry features (occupancy, SDF, MDDF) in the reference-wind frame.
+    Features(features::FeaturesArgs),
+}
+
+/// Run the CLI; returns the process exit code.
+pub fn main() -> i32 {
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) => {
+            let _ = e.print();
+            return if e.use_stderr() { 2 } else { 0 };
+        }
+    };
+    if let Some(n) = cli.threads {
+        if n == 0 {
+            eprintln!("error: --threads: 0 is not a thread count\n  fix: give --threads 1 or more, or leave it out to use all cores");
+            return 2;
+        }
+        // Only fails if a pool already exists, which cannot happen this early.
+        let _ = rayon::ThreadPoolBuilder::new().num_threads(n).build_global();
+    }
+    let result = match cli.command {
+        Command::City(c) => city::run(c),
+        Command::Features(a) => features::run(a),
+    };
+    match result {
+        Ok(()) => 0,
+        Err(e) => {
+            eprintln!("error: {e}");
+            1
+        }
+    }
+}

@@ -1,0 +1,67 @@
+//! One error type for the whole crate. Every variant says what is wrong, where (file or flag),
+//! and how to fix it, because users see these messages directly.
+
+use std::path::{Path, PathBuf};
+
+pub type Result<T> = std::result::Result<T, Error>;
+
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// A file the user gave us is unreadable or has the wrong content.
+    #[error("{}: {problem}\n  fix: {fix}", path.display())]
+    BadFile {
+        path: PathBuf,
+        problem: String,
+        fix: String,
+    },
+    /// A command-line value is malformed or out of range.
+    #[error("{flag}: {problem}\n  fix: {fix}")]
+    BadArg {
+        flag: String,
+        problem: String,
+        fix: String,
+    },
+    /// The operating system refused a read or write.
+    #[error("{}: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    /// A numerical method failed (no convergence, no feasible path). Never dressed up as a result.
+    #[error("numerical failure: {0}")]
+    Numerical(String),
+    /// The request is valid but would not fit in this machine's memory.
+    #[error("{what} needs about {need_gib:.2} GiB but only {avail_gib:.2} GiB is available\n  fix: {fix}")]
+    TooLarge {
+        what: String,
+        need_gib: f64,
+        avail_gib: f64,
+        fix: String,
+    },
+}
+
+impl Error {
+    pub fn bad_file(path: &Path, problem: impl Into<String>, fix: impl Into<String>) -> Self {
+        Error::BadFile {
+            path: path.to_path_buf(),
+            problem: problem.into(),
+            fix: fix.into(),
+        }
+    }
+
+    pub fn bad_arg(flag: &str, problem: impl Into<String>, fix: impl Into<String>) -> Self {
+        Error::BadArg {
+            flag: flag.to_string(),
+            problem: problem.into(),
+            fix: fix.into(),
+        }
+    }
+
+    pub fn io(path: &Path, source: std::io::Error) -> Self {
+        Error::Io {
+            path: path.to_path_buf(),
+            source,
+        }
+    }
+}
