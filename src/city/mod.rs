@@ -45,7 +45,11 @@ impl HeightMap {
     }
 
     /// Write `F.npy` (float32) and its sidecar `F.json`.
-    pub fn save(&self, path: &Path, extra: serde_json::Map<String, serde_json::Value>) -> Result<()> {
+    pub fn save(
+        &self,
+        path: &Path,
+        extra: serde_json::Map<String, serde_json::Value>,
+    ) -> Result<()> {
         npy::write(path, &[self.ny, self.nx], &self.heights)?;
         Sidecar {
             dx: Some(self.dx),
@@ -98,6 +102,16 @@ pub fn load(path: &Path, cell: Option<f64>, dz: f64) -> Result<(City, LoadNotes)
         cells.saturating_mul(8),
         "crop the city or coarsen it (e.g. resample to 4 m cells) before loading",
     )?;
+    if header.kind == npy::Kind::Other {
+        return Err(Error::bad_file(
+            path,
+            format!(
+                "has dtype {}; a city is float32/float64 heights (ny, nx) or bool/uint8 occupancy (nz, ny, nx)",
+                header.descr
+            ),
+            "convert heights with array.astype(numpy.float32), occupancy with .astype(numpy.uint8)",
+        ));
+    }
     let (dx, dy) = match (cell, &sc) {
         (Some(c), _) => (c, c),
         (None, Some(s)) => s.require_horizontal(path)?,
@@ -143,7 +157,13 @@ pub fn load(path: &Path, cell: Option<f64>, dz: f64) -> Result<(City, LoadNotes)
                 dz,
                 origin: [origin[0], origin[1], origin.get(2).copied().unwrap_or(0.0)],
             };
-            Ok((City::Voxels(Voxels { grid, solid: arr.data }), notes))
+            Ok((
+                City::Voxels(Voxels {
+                    grid,
+                    solid: arr.data,
+                }),
+                notes,
+            ))
         }
         _ => Err(Error::bad_file(
             path,

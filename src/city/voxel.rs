@@ -56,6 +56,24 @@ pub fn voxelize(h: &HeightMap, dz: f64, top: f64) -> Result<Voxels> {
     Ok(Voxels { grid, solid })
 }
 
+/// Roof height of each column of a voxel city (top of its highest solid cell), for statistics.
+pub fn heights_of(v: &Voxels) -> HeightMap {
+    let g = &v.grid;
+    let mut h = HeightMap::new(g.nx, g.ny, g.dx, g.dy);
+    h.origin = [g.origin[0], g.origin[1]];
+    for k in 0..g.nz {
+        let top = ((k + 1) as f64 * g.dz) as f32;
+        for j in 0..g.ny {
+            for i in 0..g.nx {
+                if v.solid[g.idx(k, j, i)] != 0 {
+                    h.heights[j * g.nx + i] = top;
+                }
+            }
+        }
+    }
+    h
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -76,22 +94,4 @@ mod tests {
         assert_eq!(layers_for(150.0, 1.5), 100);
         assert_eq!(layers_for(150.1, 1.5), 101);
     }
-}
-
-/// Roof height of each column of a voxel city (top of its highest solid cell), for statistics.
-pub fn heights_of(v: &Voxels) -> HeightMap {
-    let g = &v.grid;
-    let mut h = HeightMap::new(g.nx, g.ny, g.dx, g.dy);
-    h.origin = [g.origin[0], g.origin[1]];
-    for k in 0..g.nz {
-        let top = ((k + 1) as f64 * g.dz) as f32;
-        for j in 0..g.ny {
-            for i in 0..g.nx {
-                if v.solid[g.idx(k, j, i)] != 0 {
-                    h.heights[j * g.nx + i] = top;
-                }
-            }
-        }
-    }
-    h
 }

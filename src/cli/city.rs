@@ -17,7 +17,7 @@ pub struct InfoArgs {
     /// occupancy (.npy, bool/uint8, shape (nz, ny, nx)); spacing from the sidecar F.json.
     pub city: PathBuf,
     /// Horizontal cell size in metres, overriding the sidecar (default 4 m without one).
-    #[arg(long, value_name = "METRES")]
+    #[arg(long, value_name = "METRES", allow_hyphen_values = true)]
     pub cell: Option<f64>,
     /// Print JSON instead of text.
     #[arg(long)]
@@ -41,7 +41,10 @@ fn info(a: InfoArgs) -> Result<()> {
     };
     let s = city::stats::compute(&h);
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&s).expect("stats serialize"));
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&s).expect("stats serialize")
+        );
     } else {
         println!("city              {}", a.city.display());
         println!("{s}");

@@ -1,6 +1,20 @@
-//! Geometry features, the neural operator's input (DESIGN.md §3; channel list in
-//! docs/features.md). Computed on the voxelized city in the reference-wind frame.
-//! (being written)
+//! Geometry features, the neural operator's input (DESIGN.md §3; the channel list, units and
+//! normalization are specified in docs/features.md). They are computed on the voxelized city in
+//! the reference-wind frame: the height map is rotated by Q_θ first, then voxelized.
+
+pub mod mddf;
+pub mod sdf;
+
+use crate::city::rotate::{self, WindFrame};
+use crate::city::{City, HeightMap, Voxels, voxel};
+use crate::error::{Error, Result};
+use crate::grid::Grid3;
+use crate::wind::Wind;
+use mddf::{Plane, Side, SweepScratch};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+use std::time::Instant;
 
 /// Version of the channel list, order, units and normalization. Trained weights record it and
 /// the model loader refuses a mismatch.
@@ -28,3 +42,402 @@ pub const CHANNELS: [&str; 17] = [
 ];
 
 pub const N_CHANNELS: usize = CHANNELS.len();
+/// Channels per compressed MDDF group: mode 0 plus (cos, sin) of modes 1..=3.
+const MDDF_GROUP: usize = 7;
+const DEFAULT_PARAMS: &str = include_str!("../../configs/features.toml");
+
+/// Settings of the feature computation (configs/features.toml).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FeatureParams {
+    pub top_m: f64,
+    pub dz_m: f64,
+    pub horizontal_rays: usize,
+    pub vertical_rays: usize,
+    pub angular_modes: usize,
+    pub distance_cap_m: f64,
+    pub sdf_scale_m: f64,
+    pub height_scale_m: f64,
+}
+
+impl Default for FeatureParams {
+    fn default() -> Self {
+        toml::from_str(DEFAULT_PARAMS).expect("configs/features.toml is valid")
+    }
+}
+
+impl FeatureParams {
+    /// Read a user's features config file.
+    pub fn from_file(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let p: FeatureParams = toml::from_str(&text).map_err(|e| {
+            Error::bad_file(
+                path,
+                format!("is not a valid features config ({e})"),
+                "start from configs/features.toml and change values only",
+            )
+        })?;
+        p.validate(path)?;
+        Ok(p)
+    }
+
+    fn validate(&self, path: &Path) -> Result<()> {
+        let positive = [
+            ("top_m", self.top_m),
+            ("dz_m", self.dz_m),
+            ("distance_cap_m", self.distance_cap_m),
+            ("sdf_scale_m", self.sdf_scale_m),
+            ("height_scale_m", self.height_scale_m),
+        ];
+        for (name, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(Error::bad_file(
+                    path,
+                    format!("{name} = {v}; it must be a positive number of metres"),
+                    format!("set {name} as in configs/features.toml"),
+                ));
+            }
+        }
+        if self.angular_modes != 3 {
+            return Err(Error::bad_file(
+                path,
+                format!(
+                    "angular_modes = {}; the channel layout {FEATURES_VERSION} keeps exactly 3",
+                    self.angular_modes
+                ),
+                "set angular_modes = 3",
+            ));
+        }
+        for (name, v) in [
+            ("horizontal_rays", self.horizontal_rays),
+            ("vertical_rays", self.vertical_rays),
+        ] {
+            if v < 2 * self.angular_modes + 1 {
+                return Err(Error::bad_file(
+                    path,
+                    format!(
+                        "{name} = {v} rays cannot resolve {} angular modes",
+                        self.angular_modes
+                    ),
+                    format!(
+                        "use at least {} rays (32 is the default)",
+                        2 * self.angular_modes + 1
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Feature volume, channel-last `[nz][ny][nx][N_CHANNELS]`, on `grid` in the reference frame.
+#[derive(Debug, Clone)]
+pub struct Features {
+    pub grid: Grid3,
+    pub frame: WindFrame,
+    /// 1 where the reference-frame column lies inside the original city, `[ny][nx]`.
+    pub inside: Vec<u8>,
+    pub data: Vec<f32>,
+    pub params: FeatureParams,
+}
+
+impl Features {
+    #[inline]
+    pub fn at(&self, k: usize, j: usize, i: usize, c: usize) -> f32 {
+        self.data[self.grid.idx(k, j, i) * N_CHANNELS + c]
+    }
+
+    /// Write `F.npy` `(nz, ny, nx, 17)` float32 and the sidecar describing channels and frame.
+    pub fn save(&self, path: &Path, wind: &Wind) -> Result<()> {
+        let g = &self.grid;
+        crate::io::npy::write(path, &[g.nz, g.ny, g.nx, N_CHANNELS], &self.data)?;
+        let mut extra = serde_json::Map::new();
+        extra.insert("features_version".into(), FEATURES_VERSION.into());
+        extra.insert("channels".into(), serde_json::json!(CHANNELS));
+        extra.insert(
+            "params".into(),
+            serde_json::to_value(&self.params).expect("params"),
+        );
+        extra.insert(
+            "frame".into(),
+            serde_json::json!({
+                "description": "reference-wind frame: p_ref = Q(theta) (p_city - centre_city) + centre_ref",
+                "theta_rad": self.frame.theta,
+                "centre_city": self.frame.centre_city,
+                "centre_ref": self.frame.centre_ref,
+            }),
+        );
+        crate::io::sidecar::Sidecar {
+            dx: Some(g.dx),
+            dy: Some(g.dy),
+            dz: Some(g.dz),
+            origin: Some(g.origin.to_vec()),
+            wind: Some(*wind),
+            source: Some("features".into()),
+            extra,
+        }
+        .write_for(path)
+    }
+}
+
+/// Wall-clock seconds of each stage, for `--timings`.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Timings {
+    pub rotate: f64,
+    pub voxelize: f64,
+    pub sdf: f64,
+    pub mddf_horizontal: f64,
+    pub mddf_vertical: f64,
+    pub assemble: f64,
+}
+
+impl Timings {
+    pub fn total(&self) -> f64 {
+        self.rotate
+            + self.voxelize
+            + self.sdf
+            + self.mddf_horizontal
+            + self.mddf_vertical
+            + self.assemble
+    }
+}
+
+impl std::fmt::Display for Timings {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let rows = [
+            ("rotate", self.rotate),
+            ("voxelize", self.voxelize),
+            ("SDF", self.sdf),
+            ("horizontal MDDF", self.mddf_horizontal),
+            ("vertical MDDF", self.mddf_vertical),
+            ("assemble", self.assemble),
+            ("total", self.total()),
+        ];
+        for (name, s) in rows {
+            writeln!(f, "  {name:<16} {:>8.3} s", s)?;
+        }
+        Ok(())
+    }
+}
+
+/// Bytes the feature computation holds at its peak, per cell: output, the vertical MDDF lanes
+/// before assembly, the SDF and its two squared-distance passes, and the voxels.
+const BYTES_PER_CELL: u64 = (N_CHANNELS as u64 + LANES as u64 + 3) * 4 + 1;
+
+/// Features for a city under a background wind: rotate into the reference frame, voxelize,
+/// compute. DIR 270 takes the unrotated path exactly.
+pub fn for_city(city: &City, wind: &Wind, params: &FeatureParams) -> Result<(Features, Timings)> {
+    let mut tm = Timings::default();
+    let t0 = Instant::now();
+    let turns = wind.quarter_turns();
+    let theta = wind.yaw_to_reference();
+    let (vox, frame, inside) = match city {
+        City::Heights(h) => {
+            let (rot, frame, inside) = if turns == Some(0) {
+                let c = [
+                    h.origin[0] + 0.5 * h.nx as f64 * h.dx,
+                    h.origin[1] + 0.5 * h.ny as f64 * h.dy,
+                ];
+                (None, WindFrame::identity(c), vec![1u8; h.nx * h.ny])
+            } else {
+                let r = rotate::to_reference(h, theta, turns);
+                (Some(r.heights), r.frame, r.inside)
+            };
+            let hm: &HeightMap = rot.as_ref().unwrap_or(h);
+            check_memory(hm.nx, hm.ny, voxel::layers_for(params.top_m, params.dz_m))?;
+            tm.rotate = t0.elapsed().as_secs_f64();
+            let t1 = Instant::now();
+            let vox = voxel::voxelize(hm, params.dz_m, params.top_m)?;
+            tm.voxelize = t1.elapsed().as_secs_f64();
+            (vox, frame, inside)
+        }
+        City::Voxels(v) => {
+            if turns != Some(0) {
+                return Err(Error::bad_arg(
+                    "--wind",
+                    "3D-occupancy cities are supported at DIR 270 only for now",
+                    "give the city as a 2D height map, or use --wind SPEED,270",
+                ));
+            }
+            check_memory(v.grid.nx, v.grid.ny, v.grid.nz)?;
+            let c = [
+                v.grid.origin[0] + 0.5 * v.grid.nx as f64 * v.grid.dx,
+                v.grid.origin[1] + 0.5 * v.grid.ny as f64 * v.grid.dy,
+            ];
+            (
+                v.clone(),
+                WindFrame::identity(c),
+                vec![1u8; v.grid.nx * v.grid.ny],
+            )
+        }
+    };
+    let (data, t) = compute(&vox, params);
+    tm.sdf = t.sdf;
+    tm.mddf_horizontal = t.mddf_horizontal;
+    tm.mddf_vertical = t.mddf_vertical;
+    tm.assemble = t.assemble;
+    Ok((
+        Features {
+            grid: vox.grid,
+            frame,
+            inside,
+            data,
+            params: params.clone(),
+        },
+        tm,
+    ))
+}
+
+fn check_memory(nx: usize, ny: usize, nz: usize) -> Result<()> {
+    let cells = (nx as u64) * (ny as u64) * (nz as u64);
+    crate::memory::ensure_fits(
+        &format!("features on a {nx}×{ny}×{nz} grid"),
+        cells.saturating_mul(BYTES_PER_CELL),
+        "lower top_m in a features config (--config), crop the city, or use coarser cells (--cell)",
+    )
+}
+
+/// Accumulator lanes per cell: the 7 compressed MDDF channels padded to 8, so each ray's
+/// contribution to a cell is one 8-wide multiply-add.
+const LANES: usize = 8;
+
+/// All channels on a voxel grid (no rotation), channel-last. Returns the data and the timings
+/// of the SDF, MDDF and assembly stages.
+pub fn compute(vox: &Voxels, params: &FeatureParams) -> (Vec<f32>, Timings) {
+    let mut tm = Timings::default();
+    let g = vox.grid;
+    let t = Instant::now();
+    let sdf = sdf::signed_distance(vox);
+    tm.sdf = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let ver = vertical_mddf(vox, params);
+    tm.mddf_vertical = t.elapsed().as_secs_f64();
+
+    // Horizontal MDDF layer by layer, written straight into the output with the other channels.
+    let layer = g.nx * g.ny;
+    let cap = params.distance_cap_m as f32;
+    let sdf_scale = params.sdf_scale_m as f32;
+    let hdirs = mddf::fan_dirs(params.horizontal_rays);
+    let hweights = lane_weights(params.horizontal_rays, params.angular_modes, cap);
+    let mut data = vec![0f32; g.len() * N_CHANNELS];
+    let t = Instant::now();
+    let assemble_ns = std::sync::atomic::AtomicU64::new(0);
+    data.par_chunks_mut(layer * N_CHANNELS)
+        .enumerate()
+        .for_each_init(
+            || (vec![0f32; layer * LANES], SweepScratch::default()),
+            |(acc, scratch), (k, out)| {
+                let plane = Plane {
+                    solid: &vox.solid[k * layer..(k + 1) * layer],
+                    na: g.nx,
+                    nb: g.ny,
+                    sa: g.dx,
+                    sb: g.dy,
+                    sides: [Side::Stop; 4],
+                };
+                fan_into(&plane, &hdirs, &hweights, cap, acc, scratch);
+                let ta = Instant::now();
+                let height = ((k as f64 + 0.5) * g.dz / params.height_scale_m) as f32;
+                for j in 0..g.ny {
+                    let vrow =
+                        &ver[((j * g.nz + k) * g.nx) * LANES..((j * g.nz + k + 1) * g.nx) * LANES];
+                    for i in 0..g.nx {
+                        let cell = j * g.nx + i;
+                        let n = k * layer + cell;
+                        let o = &mut out[cell * N_CHANNELS..(cell + 1) * N_CHANNELS];
+                        o[0] = f32::from(vox.solid[n]);
+                        o[1] = sdf[n].clamp(-cap, cap) / sdf_scale;
+                        o[2] = height;
+                        o[3..3 + MDDF_GROUP]
+                            .copy_from_slice(&acc[cell * LANES..cell * LANES + MDDF_GROUP]);
+                        o[3 + MDDF_GROUP..]
+                            .copy_from_slice(&vrow[i * LANES..i * LANES + MDDF_GROUP]);
+                    }
+                }
+                assemble_ns.fetch_add(
+                    ta.elapsed().as_nanos() as u64,
+                    std::sync::atomic::Ordering::Relaxed,
+                );
+            },
+        );
+    // Assembly runs inside the parallel loop; report its share of the wall time.
+    let wall = t.elapsed().as_secs_f64();
+    let threads = rayon::current_num_threads().min(g.nz).max(1) as f64;
+    tm.assemble = (assemble_ns.into_inner() as f64 * 1e-9 / threads).min(wall);
+    tm.mddf_horizontal = wall - tm.assemble;
+    (data, tm)
+}
+
+/// DFT weights per ray as 8-lane rows (lane 7 unused), divided by the cap so the sum of
+/// weight × capped distance is the normalized channel.
+fn lane_weights(count: usize, modes: usize, cap: f32) -> Vec<[f32; LANES]> {
+    let w = mddf::dft_weights(count, modes);
+    (0..count)
+        .map(|r| {
+            let mut row = [0f32; LANES];
+            for (c, wc) in w.iter().enumerate() {
+                row[c] = wc[r] / cap;
+            }
+            row
+        })
+        .collect()
+}
+
+/// Sweep every direction of a fan over one plane, accumulating the compressed channels into
+/// `acc` (`[cell][LANES]`).
+fn fan_into(
+    plane: &Plane,
+    dirs: &[[f64; 2]],
+    weights: &[[f32; LANES]],
+    cap: f32,
+    acc: &mut [f32],
+    scratch: &mut SweepScratch,
+) {
+    acc.fill(0.0);
+    let n = plane.na * plane.nb;
+    // The sweep scatters into a small distance plane (cache-resident); the accumulation then
+    // streams through the lanes in order, which vectorizes.
+    scratch.dist.resize(n, 0.0);
+    let mut dist = std::mem::take(&mut scratch.dist);
+    for (dir, w) in dirs.iter().zip(weights) {
+        mddf::sweep(plane, *dir, &mut dist, scratch);
+        for (a, &d) in acc.chunks_exact_mut(LANES).zip(&dist) {
+            let d = d.min(cap);
+            for l in 0..LANES {
+                a[l] += w[l] * d;
+            }
+        }
+    }
+    scratch.dist = dist;
+}
+
+/// Vertical MDDF in the x–z plane of the wind, `[ny][nz][nx][LANES]`: the ground and the
+/// lateral edges stop rays, the sky above the top does not.
+fn vertical_mddf(vox: &Voxels, params: &FeatureParams) -> Vec<f32> {
+    let g = vox.grid;
+    let layer = g.nx * g.ny;
+    let dirs = mddf::fan_dirs(params.vertical_rays);
+    let cap = params.distance_cap_m as f32;
+    let weights = lane_weights(params.vertical_rays, params.angular_modes, cap);
+    let slice = g.nz * g.nx;
+    let mut out = vec![0f32; g.ny * slice * LANES];
+    out.par_chunks_mut(slice * LANES).enumerate().for_each_init(
+        || (vec![0u8; slice], SweepScratch::default()),
+        |(solid, scratch), (j, acc)| {
+            for k in 0..g.nz {
+                solid[k * g.nx..(k + 1) * g.nx]
+                    .copy_from_slice(&vox.solid[k * layer + j * g.nx..k * layer + (j + 1) * g.nx]);
+            }
+            let plane = Plane {
+                solid,
+                na: g.nx,
+                nb: g.nz,
+                sa: g.dx,
+                sb: g.dz,
+                sides: [Side::Stop, Side::Stop, Side::Stop, Side::Open],
+            };
+            fan_into(&plane, &dirs, &weights, cap, acc, scratch);
+        },
+    );
+    out
+}

@@ -1,0 +1,486 @@
+//! Multi-directional distance features: free distance from each cell along a fan of rays to
+//! the first building or the domain edge, computed by one O(N) sweep per direction.
+//!
+//! Sweep: in a 2D plane, a direction is stepped one cell at a time along its major axis
+//! (the axis along which it moves fastest in cell units) and by t (|t| ≤ 1) cells along the
+//! minor axis. The digital lines b = c + round(t·a), c ∈ ℤ, partition the plane's cells: each
+//! cell lies on exactly one line. Walking a line from its far end backwards, a cell's distance
+//! is one step plus the next cell's distance, half a step if the next cell is solid (the face
+//! lies midway), or the exact distance to the domain boundary if the line leaves the domain
+//! there. So each cell's value is the ray distance from the point (a, c + t·a), which lies on
+//! the cell's own column within half a cell of its centre, sampling obstacles at every column
+//! the ray crosses. Tests compare it with brute-force marching from the exact centre.
+
+/// How the ray ends when it leaves the domain through a side: at the boundary (`Stop`, e.g.
+/// the ground or the lateral domain edge) or never (`Open`, e.g. the sky above the top).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Side {
+    Stop,
+    Open,
+}
+
+/// A 2D slice of the voxel grid: `solid[b * na + a]`, spacings in metres, and what each side
+/// (a low, a high, b low, b high) does to a ray.
+pub struct Plane<'a> {
+    pub solid: &'a [u8],
+    pub na: usize,
+    pub nb: usize,
+    pub sa: f64,
+    pub sb: f64,
+    pub sides: [Side; 4],
+}
+
+/// Scratch reused across directions of one plane, so sweeps do not allocate.
+#[derive(Default)]
+pub struct SweepScratch {
+    offsets: Vec<i64>,
+    /// A distance plane for callers that accumulate over many directions.
+    pub dist: Vec<f32>,
+}
+
+/// Write into `out[b * na + a]` the free distance (metres, +∞ if the ray never stops) along
+/// the unit direction (ca, cb) given in metres. Solid cells get 0.
+pub fn sweep(plane: &Plane, dir: [f64; 2], out: &mut [f32], scratch: &mut SweepScratch) {
+    debug_assert_eq!(out.len(), plane.na * plane.nb);
+    sweep_with(plane, dir, scratch, |idx, d| out[idx] = d);
+}
+
+/// The sweep itself: calls `emit(b * na + a, distance)` exactly once for every cell.
+#[inline]
+pub fn sweep_with(
+    plane: &Plane,
+    dir: [f64; 2],
+    scratch: &mut SweepScratch,
+    mut emit: impl FnMut(usize, f32),
+) {
+    let (na, nb) = (plane.na, plane.nb);
+    // Direction in cell units per metre.
+    let ua = dir[0] / plane.sa;
+    let ub = dir[1] / plane.sb;
+    let a_major = ua.abs() >= ub.abs();
+    // Relabel axes so the major axis is "m" and the minor axis is "n".
+    let (nm, nn, um, un) = if a_major {
+        (na, nb, ua, ub)
+    } else {
+        (nb, na, ub, ua)
+    };
+    let (stride_m, stride_n) = if a_major { (1, na) } else { (na, 1) };
+    let (m_lo, m_hi, n_lo, n_hi) = if a_major {
+        (
+            plane.sides[0],
+            plane.sides[1],
+            plane.sides[2],
+            plane.sides[3],
+        )
+    } else {
+        (
+            plane.sides[2],
+            plane.sides[3],
+            plane.sides[0],
+            plane.sides[1],
+        )
+    };
+    let forward = um >= 0.0;
+    // Minor cells per major step in the direction of travel, and per +1 of the major index.
+    let t = un / um.abs();
+    let tm = if forward { t } else { -t };
+    let step = 1.0 / um.abs(); // metres per major step
+    let half = (0.5 * step) as f32;
+    let step32 = step as f32;
+
+    // Line c holds the cells (m, c + offs[m]); offs is monotone in m. Lines are anchored at
+    // the plane's centre and rounded half away from zero (an odd function), so turning or
+    // mirroring the grid maps the family of lines onto itself: features then permute exactly.
+    let m_centre = 0.5 * (nm as f64 - 1.0);
+    let offs = &mut scratch.offsets;
+    offs.clear();
+    offs.extend((0..nm).map(|m| (tm * (m as f64 - m_centre)).round() as i64));
+    let increasing = tm >= 0.0;
+    let (omin, omax) = if increasing {
+        (offs[0], offs[nm - 1])
+    } else {
+        (offs[nm - 1], offs[0])
+    };
+    let solid = plane.solid;
+    for c in (-omax)..=(nn as i64 - 1 - omin) {
+        // The contiguous range of m where the line is inside the plane: 0 ≤ c + offs[m] < nn.
+        let inside = |m: usize| {
+            let n = c + offs[m];
+            n >= 0 && n < nn as i64
+        };
+        let (lo, hi) = if increasing {
+            (
+                offs.partition_point(|&o| c + o < 0),
+                offs.partition_point(|&o| c + o < nn as i64),
+            )
+        } else {
+            (
+                offs.partition_point(|&o| c + o >= nn as i64),
+                offs.partition_point(|&o| c + o >= 0),
+            )
+        };
+        if lo >= hi {
+            continue;
+        }
+        debug_assert!(inside(lo) && inside(hi - 1));
+        // Walk from the far end (in the direction of travel) back to the near end.
+        let far = if forward { hi - 1 } else { lo };
+        let exit = {
+            // Exact distance from the far cell's line point to the boundary it leaves through.
+            let pm = far as f64;
+            let pn = c as f64 + tm * (pm - m_centre);
+            let to_m = if forward {
+                (nm as f64 - 0.5 - pm, m_hi)
+            } else {
+                (pm + 0.5, m_lo)
+            };
+            let to_n = if t > 0.0 {
+                ((nn as f64 - 0.5 - pn) / t, n_hi)
+            } else if t < 0.0 {
+                ((pn + 0.5) / -t, n_lo)
+            } else {
+                (f64::INFINITY, n_hi)
+            };
+            let (steps, side) = if to_m.0 <= to_n.0 { to_m } else { to_n };
+            match side {
+                Side::Stop => (steps.max(0.0) * step) as f32,
+                Side::Open => f32::INFINITY,
+            }
+        };
+        let mut run = f32::NAN;
+        let mut first = true;
+        let mut visit = |m: usize| {
+            let idx = m * stride_m + (c + offs[m]) as usize * stride_n;
+            let d = if solid[idx] != 0 {
+                0.0
+            } else if first {
+                exit
+            } else if run == 0.0 {
+                half
+            } else {
+                run + step32
+            };
+            first = false;
+            run = d;
+            emit(idx, d);
+        };
+        if forward {
+            (lo..hi).rev().for_each(&mut visit);
+        } else {
+            (lo..hi).for_each(&mut visit);
+        }
+    }
+}
+
+/// Angles (radians) of `count` rays spaced uniformly around the circle, starting at 0.
+pub fn fan(count: usize) -> Vec<f64> {
+    (0..count)
+        .map(|k| 2.0 * std::f64::consts::PI * k as f64 / count as f64)
+        .collect()
+}
+
+/// Unit vectors of the fan. When `count` is a multiple of 4 the other quadrants are exact
+/// quarter turns of the first, (x, y) → (−y, x), so a city turned by 90° sees bit-for-bit the
+/// same rays.
+pub fn fan_dirs(count: usize) -> Vec<[f64; 2]> {
+    let angles = fan(count);
+    if !count.is_multiple_of(4) {
+        return angles.iter().map(|a| [a.cos(), a.sin()]).collect();
+    }
+    let q = count / 4;
+    let mut dirs: Vec<[f64; 2]> = angles[..q].iter().map(|a| [a.cos(), a.sin()]).collect();
+    dirs[0] = [1.0, 0.0];
+    for k in q..count {
+        let [x, y] = dirs[k - q];
+        dirs.push([-y, x]);
+    }
+    dirs
+}
+
+/// Weights of the angular DFT that compresses a fan of distances into modes 0..=modes:
+/// channel 0 is the mean, then (cos, sin) pairs of each mode, scaled by 2/K so a pure
+/// cos(mφ) signal of amplitude A gives A. Returns `[channel][ray]`.
+pub fn dft_weights(count: usize, modes: usize) -> Vec<Vec<f32>> {
+    let angles = fan(count);
+    let k = count as f64;
+    let mut w = vec![angles.iter().map(|_| (1.0 / k) as f32).collect::<Vec<_>>()];
+    for m in 1..=modes {
+        w.push(
+            angles
+                .iter()
+                .map(|&a| (2.0 / k * (m as f64 * a).cos()) as f32)
+                .collect(),
+        );
+        w.push(
+            angles
+                .iter()
+                .map(|&a| (2.0 / k * (m as f64 * a).sin()) as f32)
+                .collect(),
+        );
+    }
+    w
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    fn random_plane(seed: u64, na: usize, nb: usize, fill: f64) -> Vec<u8> {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        // Rectangles, so there are real walls rather than salt noise.
+        let mut s = vec![0u8; na * nb];
+        let count = ((na * nb) as f64 * fill / 12.0) as usize;
+        for _ in 0..count {
+            let a0 = rng.gen_range(0..na);
+            let b0 = rng.gen_range(0..nb);
+            let wa = rng.gen_range(1..5);
+            let wb = rng.gen_range(1..5);
+            for b in b0..(b0 + wb).min(nb) {
+                for a in a0..(a0 + wa).min(na) {
+                    s[b * na + a] = 1;
+                }
+            }
+        }
+        s
+    }
+
+    /// March the continuous ray from (a0, b0) (index units) in fine steps; stop at the first
+    /// solid cell entered or at the boundary (per the sides).
+    fn march(p: &Plane, a0: f64, b0: f64, dir: [f64; 2], h: f64) -> f64 {
+        let (da, db) = (dir[0] / p.sa, dir[1] / p.sb);
+        let mut s = 0.0;
+        loop {
+            s += h;
+            let a = a0 + da * s;
+            let b = b0 + db * s;
+            let side = if a < -0.5 {
+                Some(p.sides[0])
+            } else if a >= p.na as f64 - 0.5 {
+                Some(p.sides[1])
+            } else if b < -0.5 {
+                Some(p.sides[2])
+            } else if b >= p.nb as f64 - 0.5 {
+                Some(p.sides[3])
+            } else {
+                None
+            };
+            if let Some(side) = side {
+                return match side {
+                    Side::Stop => s,
+                    Side::Open => f64::INFINITY,
+                };
+            }
+            let (ia, ib) = ((a + 0.5).floor() as usize, (b + 0.5).floor() as usize);
+            if p.solid[ib * p.na + ia] != 0 {
+                return s;
+            }
+        }
+    }
+
+    /// March the ray from (a0, b0) sampling the cell at each whole major-axis step, as the
+    /// sweep does; the distance to a solid cell is counted to the midpoint before it.
+    fn march_columns(p: &Plane, a0: f64, b0: f64, dir: [f64; 2]) -> f64 {
+        let (ua, ub) = (dir[0] / p.sa, dir[1] / p.sb);
+        let a_major = ua.abs() >= ub.abs();
+        let um = if a_major { ua.abs() } else { ub.abs() };
+        let step = 1.0 / um;
+        let (da, db) = (ua * step, ub * step);
+        let mut k = 0.0;
+        loop {
+            k += 1.0;
+            let (a, b) = (a0 + da * k, b0 + db * k);
+            let ia = (a + 0.5).floor();
+            let ib = (b + 0.5).floor();
+            if ia < 0.0 || ib < 0.0 || ia >= p.na as f64 || ib >= p.nb as f64 {
+                // Leave the domain: exact distance from the previous sample to the boundary.
+                let (pa, pb) = (a - da, b - db);
+                let ta = if da > 0.0 {
+                    (p.na as f64 - 0.5 - pa) / da
+                } else if da < 0.0 {
+                    (pa + 0.5) / -da
+                } else {
+                    f64::INFINITY
+                };
+                let tb = if db > 0.0 {
+                    (p.nb as f64 - 0.5 - pb) / db
+                } else if db < 0.0 {
+                    (pb + 0.5) / -db
+                } else {
+                    f64::INFINITY
+                };
+                let side = if ta <= tb {
+                    if da > 0.0 { p.sides[1] } else { p.sides[0] }
+                } else if db > 0.0 {
+                    p.sides[3]
+                } else {
+                    p.sides[2]
+                };
+                return match side {
+                    Side::Stop => (k - 1.0 + ta.min(tb)) * step,
+                    Side::Open => f64::INFINITY,
+                };
+            }
+            if p.solid[ib as usize * p.na + ia as usize] != 0 {
+                return (k - 0.5) * step;
+            }
+        }
+    }
+
+    #[test]
+    fn sweep_equals_column_marching_from_the_line_point() {
+        let (na, nb) = (37, 29);
+        for seed in 0..3 {
+            let solid = random_plane(seed + 10, na, nb, 0.3);
+            let p = Plane {
+                solid: &solid,
+                na,
+                nb,
+                sa: 4.0,
+                sb: 1.5,
+                sides: [Side::Stop, Side::Stop, Side::Stop, Side::Open],
+            };
+            let mut out = vec![0f32; na * nb];
+            let mut sc = SweepScratch::default();
+            for ang in fan(20) {
+                let dir = [ang.cos(), ang.sin()];
+                sweep(&p, dir, &mut out, &mut sc);
+                let (ua, ub) = (dir[0] / p.sa, dir[1] / p.sb);
+                for b in 0..nb {
+                    for a in 0..na {
+                        if solid[b * na + a] != 0 {
+                            continue;
+                        }
+                        // The sweep's ray starts on the cell's line: offset e along the minor axis.
+                        let (a0, b0) = if ua.abs() >= ub.abs() {
+                            let x =
+                                ub / ua.abs() * ua.signum() * (a as f64 - 0.5 * (na as f64 - 1.0));
+                            (a as f64, b as f64 + x - x.round())
+                        } else {
+                            let x =
+                                ua / ub.abs() * ub.signum() * (b as f64 - 0.5 * (nb as f64 - 1.0));
+                            (a as f64 + x - x.round(), b as f64)
+                        };
+                        let want = march_columns(&p, a0, b0, dir);
+                        let got = out[b * na + a] as f64;
+                        if want.is_infinite() {
+                            assert!(got.is_infinite(), "({a},{b}) {got}");
+                        } else {
+                            assert!(
+                                (got - want).abs() < 1e-3 * want.max(1.0),
+                                "ang {ang} ({a},{b}) {got} vs {want}"
+                            );
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn axis_directions_are_exact() {
+        let (na, nb) = (23, 17);
+        let solid = random_plane(3, na, nb, 0.3);
+        let p = Plane {
+            solid: &solid,
+            na,
+            nb,
+            sa: 4.0,
+            sb: 1.5,
+            sides: [Side::Stop, Side::Stop, Side::Stop, Side::Open],
+        };
+        let mut out = vec![0f32; na * nb];
+        let mut sc = SweepScratch::default();
+        for dir in [[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]] {
+            sweep(&p, dir, &mut out, &mut sc);
+            for b in 0..nb {
+                for a in 0..na {
+                    if solid[b * na + a] != 0 {
+                        continue;
+                    }
+                    let want = march(&p, a as f64, b as f64, dir, 1e-4);
+                    let got = out[b * na + a] as f64;
+                    if want.is_infinite() {
+                        assert!(got.is_infinite());
+                    } else {
+                        assert!(
+                            (got - want).abs() < 1e-2,
+                            "dir {dir:?} ({a},{b}) {got} vs {want}"
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn oblique_directions_within_one_cell_of_brute_force() {
+        let (na, nb) = (40, 30);
+        let mut total = 0usize;
+        let mut within = 0usize;
+        let mut within_c = 0usize;
+        for seed in 0..4 {
+            let solid = random_plane(seed, na, nb, 0.25);
+            let p = Plane {
+                solid: &solid,
+                na,
+                nb,
+                sa: 4.0,
+                sb: 4.0,
+                sides: [Side::Stop; 4],
+            };
+            let mut out = vec![0f32; na * nb];
+            let mut sc = SweepScratch::default();
+            for ang in fan(32) {
+                let dir = [ang.cos(), ang.sin()];
+                sweep(&p, dir, &mut out, &mut sc);
+                for b in 0..nb {
+                    for a in 0..na {
+                        if solid[b * na + a] != 0 {
+                            assert_eq!(out[b * na + a], 0.0);
+                            continue;
+                        }
+                        let want = march(&p, a as f64, b as f64, dir, 0.01);
+                        let wc = march_columns(&p, a as f64, b as f64, dir);
+                        let got = out[b * na + a] as f64;
+                        if (got - wc).abs() <= 4.0 {
+                            within_c += 1;
+                        }
+                        total += 1;
+                        if (got - want).abs() <= 4.0 {
+                            within += 1;
+                        }
+                    }
+                }
+            }
+        }
+        let frac = within as f64 / total as f64;
+        eprintln!(
+            "MDDF sweep within one cell of brute force: {:.4} of {total}; of column marching from the centre {:.4}",
+            frac,
+            within_c as f64 / total as f64
+        );
+        // Rays that graze a corner differ by more; see the module docs.
+        assert!(frac > 0.88, "only {frac} within one cell");
+    }
+
+    #[test]
+    fn dft_weights_recover_a_cosine() {
+        let w = dft_weights(32, 3);
+        let sig: Vec<f32> = fan(32)
+            .iter()
+            .map(|a| 5.0 + 2.0 * (2.0 * a).cos() as f32)
+            .collect();
+        let coef: Vec<f32> = w
+            .iter()
+            .map(|row| row.iter().zip(&sig).map(|(a, b)| a * b).sum())
+            .collect();
+        assert!((coef[0] - 5.0).abs() < 1e-5);
+        assert!((coef[3] - 2.0).abs() < 1e-5); // cos of mode 2
+        for (c, v) in coef.iter().enumerate() {
+            if c != 0 && c != 3 {
+                assert!(v.abs() < 1e-5, "channel {c} = {v}");
+            }
+        }
+    }
+}
