@@ -146,3 +146,27 @@ fn general_angle_rotation_keeps_buildings() {
     assert!((solid - want).abs() / want < 0.05, "{solid} vs {want}");
     assert!(f.grid.nx > h.nx && f.grid.ny > h.ny);
 }
+
+#[test]
+fn occupancy_city_matches_its_height_map_at_any_direction() {
+    // A 3D-occupancy city that is just a voxelized height map must give the same features.
+    let h = random_city(5, 30, 26);
+    let p = small_params();
+    let vox = voxel::voxelize(&h, p.dz_m, p.top_m).unwrap();
+    for dir in [270.0, 180.0, 250.0] {
+        let w = Wind {
+            speed: 4.0,
+            dir_deg: dir,
+        };
+        let (a, _) = features::for_city(&City::Heights(h.clone()), &w, &p).unwrap();
+        let (b, _) = features::for_city(&City::Voxels(vox.clone()), &w, &p).unwrap();
+        assert_eq!(a.grid, b.grid, "dir {dir}");
+        assert!(
+            a.data
+                .iter()
+                .zip(&b.data)
+                .all(|(x, y)| x.to_bits() == y.to_bits()),
+            "dir {dir}"
+        );
+    }
+}

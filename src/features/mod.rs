@@ -252,23 +252,56 @@ pub fn for_city(city: &City, wind: &Wind, params: &FeatureParams) -> Result<(Fea
             (vox, frame, inside)
         }
         City::Voxels(v) => {
-            if turns != Some(0) {
-                return Err(Error::bad_arg(
-                    "--wind",
-                    "3D-occupancy cities are supported at DIR 270 only for now",
-                    "give the city as a 2D height map, or use --wind SPEED,270",
-                ));
-            }
-            check_memory(v.grid.nx, v.grid.ny, v.grid.nz)?;
+            let g = v.grid;
             let c = [
-                v.grid.origin[0] + 0.5 * v.grid.nx as f64 * v.grid.dx,
-                v.grid.origin[1] + 0.5 * v.grid.ny as f64 * v.grid.dy,
+                g.origin[0] + 0.5 * g.nx as f64 * g.dx,
+                g.origin[1] + 0.5 * g.ny as f64 * g.dy,
             ];
-            (
-                v.clone(),
-                WindFrame::identity(c),
-                vec![1u8; v.grid.nx * v.grid.ny],
-            )
+            if turns == Some(0) {
+                check_memory(g.nx, g.ny, g.nz)?;
+                (v.clone(), WindFrame::identity(c), vec![1u8; g.nx * g.ny])
+            } else {
+                // Rotate layer by layer, exactly as a height map of 0/1 values.
+                let layer = g.nx * g.ny;
+                let mut rotated = Vec::new();
+                let mut frame = WindFrame::identity(c);
+                let mut inside = Vec::new();
+                let mut dims = (0, 0, [0.0; 2]);
+                for k in 0..g.nz {
+                    let mut hm = HeightMap::new(g.nx, g.ny, g.dx, g.dy);
+                    hm.origin = [g.origin[0], g.origin[1]];
+                    for (h, &s) in hm
+                        .heights
+                        .iter_mut()
+                        .zip(&v.solid[k * layer..(k + 1) * layer])
+                    {
+                        *h = f32::from(s);
+                    }
+                    let r = rotate::to_reference(&hm, theta, turns);
+                    if k == 0 {
+                        check_memory(r.heights.nx, r.heights.ny, g.nz)?;
+                        dims = (r.heights.nx, r.heights.ny, r.heights.origin);
+                        frame = r.frame;
+                        inside = r.inside;
+                    }
+                    rotated.extend(r.heights.heights.iter().map(|&h| u8::from(h > 0.5)));
+                }
+                let grid = Grid3 {
+                    nx: dims.0,
+                    ny: dims.1,
+                    origin: [dims.2[0], dims.2[1], g.origin[2]],
+                    ..g
+                };
+                tm.rotate = t0.elapsed().as_secs_f64();
+                (
+                    Voxels {
+                        grid,
+                        solid: rotated,
+                    },
+                    frame,
+                    inside,
+                )
+            }
         }
     };
     let (data, t) = compute(&vox, params);

@@ -2,9 +2,9 @@
 //! (C and Fortran), emptiness, and messages that name the file.
 
 use crate::error::{Error, Result};
-use npyz::{DType, Order, TypeChar, WriterBuilder};
+use npyz::{DType, Order, TypeChar};
 use std::fs::File;
-use std::io::{BufReader, BufWriter};
+use std::io::{BufReader, BufWriter, Write};
 use std::path::Path;
 
 /// Element type of a loaded array, as numpy names it.
@@ -222,23 +222,81 @@ fn create(path: &Path) -> Result<BufWriter<File>> {
     ))
 }
 
-/// Write a C-order array of any npy-serializable element type.
-pub fn write<T: npyz::AutoSerialize + Copy>(
-    path: &Path,
-    shape: &[usize],
-    data: &[T],
-) -> Result<()> {
-    debug_assert_eq!(shape.iter().product::<usize>(), data.len());
-    let shape64: Vec<u64> = shape.iter().map(|&s| s as u64).collect();
-    let mut w = npyz::WriteOptions::new()
-        .default_dtype()
-        .shape(&shape64)
-        .writer(create(path)?)
-        .begin_nd()
-        .map_err(|e| Error::io(path, e))?;
-    w.extend(data.iter().copied())
-        .map_err(|e| Error::io(path, e))?;
-    w.finish().map_err(|e| Error::io(path, e))
+/// Element types geowind writes. Writing is done here rather than through npyz's per-element
+/// serializer because feature volumes reach hundreds of MB and are written in bulk.
+pub trait Element: Copy {
+    const DESCR: &'static str;
+    const SIZE: usize;
+    fn put_le(self, out: &mut [u8]);
+}
+
+impl Element for f32 {
+    const DESCR: &'static str = "<f4";
+    const SIZE: usize = 4;
+    fn put_le(self, out: &mut [u8]) {
+        out.copy_from_slice(&self.to_le_bytes());
+    }
+}
+
+impl Element for f64 {
+    const DESCR: &'static str = "<f8";
+    const SIZE: usize = 8;
+    fn put_le(self, out: &mut [u8]) {
+        out.copy_from_slice(&self.to_le_bytes());
+    }
+}
+
+impl Element for u8 {
+    const DESCR: &'static str = "|u1";
+    const SIZE: usize = 1;
+    fn put_le(self, out: &mut [u8]) {
+        out[0] = self;
+    }
+}
+
+/// The version 1.0 header for a C-order array (numpy format spec: magic, version, u16 header
+/// length, a Python dict literal padded with spaces so the data starts on a 64-byte boundary).
+fn header_bytes(descr: &str, shape: &[usize]) -> Vec<u8> {
+    let dims = match shape.len() {
+        1 => format!("({},)", shape[0]),
+        _ => format!(
+            "({})",
+            shape
+                .iter()
+                .map(|s| s.to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
+    };
+    let mut dict = format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': {dims}, }}");
+    let unpadded = 10 + dict.len() + 1;
+    dict.push_str(&" ".repeat((64 - unpadded % 64) % 64));
+    dict.push('\n');
+    let mut h = b"\x93NUMPY\x01\x00".to_vec();
+    h.extend_from_slice(&(dict.len() as u16).to_le_bytes());
+    h.extend_from_slice(dict.as_bytes());
+    h
+}
+
+/// Write a C-order array.
+pub fn write<T: Element>(path: &Path, shape: &[usize], data: &[T]) -> Result<()> {
+    assert_eq!(
+        shape.iter().product::<usize>(),
+        data.len(),
+        "shape and data disagree"
+    );
+    let mut w = create(path)?;
+    let io = |e| Error::io(path, e);
+    w.write_all(&header_bytes(T::DESCR, shape)).map_err(io)?;
+    let mut buf = vec![0u8; 1 << 16];
+    for chunk in data.chunks(buf.len() / T::SIZE) {
+        let bytes = &mut buf[..chunk.len() * T::SIZE];
+        for (v, out) in chunk.iter().zip(bytes.chunks_exact_mut(T::SIZE)) {
+            v.put_le(out);
+        }
+        w.write_all(bytes).map_err(io)?;
+    }
+    w.flush().map_err(io)
 }
 
 #[cfg(test)]
@@ -250,6 +308,15 @@ mod tests {
         // A 2x3 array [[0,1,2],[3,4,5]] stored in Fortran order is 0,3,1,4,2,5.
         let f = vec![0, 3, 1, 4, 2, 5];
         assert_eq!(fortran_to_c(&[2, 3], f), vec![0, 1, 2, 3, 4, 5]);
+    }
+
+    #[test]
+    fn header_is_aligned() {
+        for shape in [vec![3], vec![2, 3], vec![100, 300, 300, 17]] {
+            let h = header_bytes("<f4", &shape);
+            assert_eq!(h.len() % 64, 0);
+            assert_eq!(*h.last().unwrap(), b'\n');
+        }
     }
 
     #[test]
