@@ -147,21 +147,20 @@ pub fn sweep_with(
                 Side::Open => f32::INFINITY,
             }
         };
-        let mut run = f32::NAN;
-        let mut first = true;
+        // Distance = |m_ref − m| steps + off, where the reference is the next solid cell
+        // (off = −½ step: the face lies midway) or the far end (off = its exit distance).
+        // No value depends on the previous one, so the loop does not serialize on additions.
+        let mut m_ref = far as f32;
+        let mut off = exit;
         let mut visit = |m: usize| {
             let idx = m * stride_m + (c + offs[m]) as usize * stride_n;
             let d = if solid[idx] != 0 {
+                m_ref = m as f32;
+                off = -half;
                 0.0
-            } else if first {
-                exit
-            } else if run == 0.0 {
-                half
             } else {
-                run + step32
+                (m_ref - m as f32).abs() * step32 + off
             };
-            first = false;
-            run = d;
             emit(idx, d);
         };
         if forward {
