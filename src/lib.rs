@@ -4,10 +4,12 @@
 //! - [`io`]: `.npy` arrays and JSON sidecars; [`grid`], [`wind`]: the shared conventions.
 //! - [`city`]: building geometry: loading, synthetic cities, voxels, rotation into the wind frame.
 //! - [`features`]: occupancy, SDF and MDDF, the model's input.
+//! - [`energy`]: the multirotor power model and trapezoidal trajectory energy.
 //! - [`cli`]: the `geowind` command line.
 
 pub mod city;
 pub mod cli;
+pub mod energy;
 pub mod error;
 pub mod features;
 pub mod grid;
