@@ -5,6 +5,7 @@
 //! - [`city`]: building geometry: loading, synthetic cities, voxels, rotation into the wind frame.
 //! - [`features`]: occupancy, SDF and MDDF, the model's input.
 //! - [`energy`]: the multirotor power model and trapezoidal trajectory energy.
+//! - [`windfield`]: planning wind fields and gridded scalars (SDF) with spatial derivatives.
 //! - [`cli`]: the `geowind` command line.
 
 pub mod city;
@@ -16,5 +17,6 @@ pub mod grid;
 pub mod io;
 pub mod memory;
 pub mod wind;
+pub mod windfield;
 
 pub use error::{Error, Result};
