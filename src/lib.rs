@@ -6,6 +6,7 @@
 //! - [`features`]: occupancy, SDF and MDDF, the model's input.
 //! - [`energy`]: the multirotor power model and trapezoidal trajectory energy.
 //! - [`windfield`]: planning wind fields and gridded scalars (SDF) with spatial derivatives.
+//! - [`ipopt`]: a safe wrapper around the Ipopt NLP solver.
 //! - [`cli`]: the `geowind` command line.
 
 pub mod city;
@@ -15,6 +16,7 @@ pub mod error;
 pub mod features;
 pub mod grid;
 pub mod io;
+pub mod ipopt;
 pub mod memory;
 pub mod wind;
 pub mod windfield;

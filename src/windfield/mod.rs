@@ -474,11 +474,9 @@ impl WindField for GridWind {
     fn sample(&self, p: [f64; 3]) -> ([f64; 3], Jacobian) {
         let (mut v, mut j) = self.lattice.eval(p);
         if self.scale != 1.0 {
-            for r in 0..3 {
-                v[r] *= self.scale;
-                for c in 0..3 {
-                    j[r][c] *= self.scale;
-                }
+            for (vr, jr) in v.iter_mut().zip(j.iter_mut()) {
+                *vr *= self.scale;
+                jr.iter_mut().for_each(|d| *d *= self.scale);
             }
         }
         (v, j)
