@@ -7,6 +7,7 @@
 //! - [`energy`]: the multirotor power model and trapezoidal trajectory energy.
 //! - [`windfield`]: planning wind fields and gridded scalars (SDF) with spatial derivatives.
 //! - [`ipopt`]: a safe wrapper around the Ipopt NLP solver.
+//! - [`planner`]: trapezoidal-collocation trajectory optimization of energy under wind.
 //! - [`cli`]: the `geowind` command line.
 
 pub mod city;
@@ -18,6 +19,7 @@ pub mod grid;
 pub mod io;
 pub mod ipopt;
 pub mod memory;
+pub mod planner;
 pub mod wind;
 pub mod windfield;
 

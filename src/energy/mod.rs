@@ -246,6 +246,26 @@ impl Vehicle {
         }
     }
 
+    /// ‖T‖² (the raw, unsmoothed square, N²) and its gradients with respect to v and a; the
+    /// gradient with respect to w is minus the one with respect to v. Used for the thrust limit
+    /// ‖T‖ ≤ T_max, written squared so it is smooth.
+    pub fn thrust_squared_grad(
+        &self,
+        v: [f64; 3],
+        a: [f64; 3],
+        w: [f64; 3],
+    ) -> (f64, [f64; 3], [f64; 3]) {
+        let va = [v[0] - w[0], v[1] - w[1], v[2] - w[2]];
+        let (t, _) = self.thrust_of(va, a);
+        let k = self.drag_factor();
+        let s = (dot(va, va) + self.airspeed_smoothing.powi(2)).sqrt();
+        let va_t = dot(va, t);
+        // ∂‖T‖²/∂v_a = 2 (∂T/∂v_a)ᵀ T with ∂T/∂v_a = k (s I + v_a v_aᵀ / s).
+        let d_v = [0, 1, 2].map(|c| 2.0 * k * (s * t[c] + va[c] * va_t / s));
+        let d_a = [0, 1, 2].map(|c| 2.0 * self.mass * t[c]);
+        (dot(t, t), d_v, d_a)
+    }
+
     /// Hover power: v = a = w = 0.
     pub fn hover_power(&self) -> f64 {
         self.power([0.0; 3], [0.0; 3], [0.0; 3])
@@ -376,6 +396,32 @@ mod tests {
         }
         eprintln!("power gradient: worst relative FD error {worst:.2e}");
         assert!(worst < 1e-6, "worst relative FD error {worst:e}");
+    }
+
+    #[test]
+    fn thrust_squared_gradient_matches_central_differences() {
+        let veh = Vehicle::default();
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let h = 1e-6;
+        for _ in 0..100 {
+            let mut r3 = |s: f64| [0, 1, 2].map(|_| rng.gen_range(-s..s));
+            let (v, a, w) = (r3(20.0), r3(6.0), r3(8.0));
+            let (t2, d_v, d_a) = veh.thrust_squared_grad(v, a, w);
+            let tm = veh.node(v, a, w).thrust_magnitude;
+            assert_abs_diff_eq!(t2.sqrt(), tm, epsilon = 1e-9);
+            let f = |v: [f64; 3], a: [f64; 3]| veh.thrust_squared_grad(v, a, w).0;
+            for c in 0..3 {
+                let (mut vp, mut vm, mut ap, mut am) = (v, v, a, a);
+                vp[c] += h;
+                vm[c] -= h;
+                ap[c] += h;
+                am[c] -= h;
+                let fd_v = (f(vp, a) - f(vm, a)) / (2.0 * h);
+                let fd_a = (f(v, ap) - f(v, am)) / (2.0 * h);
+                assert!((d_v[c] - fd_v).abs() < 1e-5 * fd_v.abs().max(1.0));
+                assert!((d_a[c] - fd_a).abs() < 1e-5 * fd_a.abs().max(1.0));
+            }
+        }
     }
 
     #[test]

@@ -1,0 +1,273 @@
+use super::*;
+use crate::energy::J_PER_M_TO_WH_PER_KM;
+use crate::wind::Wind;
+use crate::windfield::{Interpolation, ProfileWind, UniformWind, ZeroWind};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+fn open_workspace() -> Workspace<'static> {
+    Workspace {
+        x_range: [0.0, 1200.0],
+        y_range: [0.0, 1200.0],
+        sdf: None,
+    }
+}
+
+const START: [f64; 3] = [100.0, 600.0, 75.0];
+const GOAL: [f64; 3] = [1100.0, 600.0, 75.0];
+
+/// Plan the straight 1 km route under `wind`; return (mean ground speed, Wh/km, trajectory).
+fn straight_route(wind: &dyn WindField, endpoints: Endpoints) -> (f64, f64, Trajectory) {
+    let cfg = PlannerConfig {
+        endpoints,
+        ..PlannerConfig::default()
+    };
+    let veh = Vehicle::default();
+    let ws = open_workspace();
+    let t = optimize(&cfg, &veh, wind, &ws, START, GOAL, &[]).unwrap();
+    let d = dist(START, GOAL);
+    let mean_speed = d / t.duration();
+    let whkm = t.energy / d * J_PER_M_TO_WH_PER_KM;
+    eprintln!(
+        "{endpoints:?} endpoints: mean speed {mean_speed:.3} m/s, {whkm:.3} Wh/km, {} iterations, \
+         dt {:.3} s, path {:.2} m",
+        t.iterations,
+        t.dt,
+        t.path_length()
+    );
+    (mean_speed, whkm, t)
+}
+
+fn within(value: f64, reference: f64, rel: f64) -> bool {
+    (value - reference).abs() <= rel * reference
+}
+
+/// Steady-flight optima of DESIGN.md §6: (wind along the route, ground speed, Wh/km).
+const STEADY: [(f64, f64, f64); 3] = [
+    (0.0, 13.38, 12.12),
+    (4.0, 16.04, 9.22),
+    (-4.0, 11.18, 16.83),
+];
+
+fn check_steady(k: usize, endpoints: Endpoints, tol: f64) -> Trajectory {
+    let (wind, v_ref, whkm_ref) = STEADY[k];
+    let (v, whkm, t) = straight_route(&UniformWind([wind, 0.0, 0.0]), endpoints);
+    assert!(within(v, v_ref, tol), "mean speed {v} vs {v_ref}");
+    assert!(within(whkm, whkm_ref, tol), "{whkm} vs {whkm_ref} Wh/km");
+    t
+}
+
+#[test]
+fn still_air_matches_the_steady_flight_optimum() {
+    check_steady(0, Endpoints::Free, 0.03);
+    let t = check_steady(0, Endpoints::Balanced, 0.005);
+    assert!(
+        t.positions
+            .iter()
+            .all(|p| (p[2] - 75.0).abs() < 0.5 && (p[1] - 600.0).abs() < 0.5)
+    );
+}
+
+#[test]
+fn tailwind_flies_faster_and_cheaper() {
+    check_steady(1, Endpoints::Free, 0.03);
+    check_steady(1, Endpoints::Balanced, 0.005);
+}
+
+#[test]
+fn headwind_flies_slower_and_costs_more() {
+    check_steady(2, Endpoints::Free, 0.03);
+    check_steady(2, Endpoints::Balanced, 0.005);
+}
+
+/// Grid for a vertical round tower of radius `TOWER_R` at `TOWER_C`, taller than the band.
+fn tower_sdf(interp: Interpolation) -> GridScalar {
+    let g = Grid3 {
+        nx: 60,
+        ny: 30,
+        nz: 15,
+        dx: 10.0,
+        dy: 10.0,
+        dz: 10.0,
+        origin: [0.0; 3],
+    };
+    let mut data = vec![0f32; g.len()];
+    for k in 0..g.nz {
+        for j in 0..g.ny {
+            for i in 0..g.nx {
+                data[g.idx(k, j, i)] = tower_distance(g.centre(k, j, i)) as f32;
+            }
+        }
+    }
+    GridScalar::new(g, data, interp).unwrap()
+}
+
+const TOWER_C: [f64; 2] = [300.0, 150.0];
+const TOWER_R: f64 = 40.0;
+
+fn tower_distance(p: [f64; 3]) -> f64 {
+    ((p[0] - TOWER_C[0]).powi(2) + (p[1] - TOWER_C[1]).powi(2)).sqrt() - TOWER_R
+}
+
+#[test]
+fn derivatives_match_finite_differences() {
+    let cfg = PlannerConfig {
+        nodes: 8,
+        endpoints: Endpoints::Balanced,
+        ..PlannerConfig::default()
+    };
+    let veh = Vehicle::default();
+    let sdf = tower_sdf(Interpolation::CatmullRom);
+    let ws = Workspace {
+        x_range: [0.0, 600.0],
+        y_range: [0.0, 300.0],
+        sdf: Some(&sdf),
+    };
+    // A height-dependent oblique wind so ∂w/∂x is nonzero.
+    let wind = ProfileWind::power_law(Wind {
+        speed: 5.0,
+        dir_deg: 300.0,
+    });
+    let n = cfg.nodes;
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let mut z0 = vec![0.0; 9 * n + 1];
+    for i in 0..n {
+        let s = i as f64 / (n - 1) as f64;
+        let base = [50.0 + 500.0 * s, 230.0, 75.0];
+        for c in 0..3 {
+            z0[ix(i, c)] = base[c] + rng.gen_range(-10.0..10.0);
+            z0[iv(i, c)] = [11.0, 1.0, 0.5][c] + rng.gen_range(-3.0..3.0);
+            z0[ia(i, c)] = rng.gen_range(-2.0..2.0);
+        }
+    }
+    z0[9 * n] = 3.0;
+    let mut nlp = CollocationNlp {
+        cfg: &cfg,
+        vehicle: &veh,
+        wind: &wind,
+        workspace: &ws,
+        start: node(&z0, 0),
+        goal: node(&z0, ix(n - 1, 0)),
+        z0: z0.clone(),
+        energy_scale: 1e4,
+        alphas: vec![0.25, 0.5, 0.75],
+    };
+    let nv = nlp.num_variables();
+    let m = nlp.num_constraints();
+    let mut grad = vec![0.0; nv];
+    assert!(nlp.objective_gradient(&z0, &mut grad));
+    let structure = nlp.jacobian_structure();
+    let mut values = vec![0.0; structure.len()];
+    assert!(nlp.jacobian_values(&z0, &mut values));
+    let mut dense = vec![0.0; m * nv];
+    for (&(r, c), v) in structure.iter().zip(&values) {
+        dense[r * nv + c] += v;
+    }
+    let h = 1e-6;
+    let (mut worst_f, mut worst_g): (f64, f64) = (0.0, 0.0);
+    let (mut gp, mut gm) = (vec![0.0; m], vec![0.0; m]);
+    for j in 0..nv {
+        let (mut zp, mut zm) = (z0.clone(), z0.clone());
+        zp[j] += h;
+        zm[j] -= h;
+        let fd = (nlp.objective(&zp).unwrap() - nlp.objective(&zm).unwrap()) / (2.0 * h);
+        worst_f = worst_f.max((fd - grad[j]).abs() / fd.abs().max(1e-3));
+        nlp.constraints(&zp, &mut gp);
+        nlp.constraints(&zm, &mut gm);
+        for r in 0..m {
+            let fd = (gp[r] - gm[r]) / (2.0 * h);
+            let an = dense[r * nv + j];
+            worst_g = worst_g.max((fd - an).abs() / fd.abs().max(1.0));
+        }
+    }
+    eprintln!("planner NLP: worst FD error objective {worst_f:.2e}, constraints {worst_g:.2e}");
+    assert!(worst_f < 1e-5, "objective gradient error {worst_f:e}");
+    assert!(worst_g < 1e-5, "constraint Jacobian error {worst_g:e}");
+    // Each (row, column) appears once.
+    let mut sorted = structure.clone();
+    sorted.sort_unstable();
+    sorted.dedup();
+    assert_eq!(sorted.len(), structure.len());
+}
+
+#[test]
+fn trajectory_keeps_clear_of_a_tower_across_segments() {
+    let cfg = PlannerConfig {
+        endpoints: Endpoints::Balanced,
+        ..PlannerConfig::default()
+    };
+    let veh = Vehicle::default();
+    let sdf = tower_sdf(Interpolation::CatmullRom);
+    let ws = Workspace {
+        x_range: [0.0, 600.0],
+        y_range: [0.0, 300.0],
+        sdf: Some(&sdf),
+    };
+    let (start, goal) = ([50.0, 150.0, 75.0], [550.0, 150.0, 75.0]);
+    // A warm start that goes round the tower, as an RRT path would.
+    let detour = [[250.0, 230.0, 75.0], [350.0, 230.0, 75.0]];
+    let t = optimize(&cfg, &veh, &ZeroWind, &ws, start, goal, &detour).unwrap();
+    let mut worst_interp = f64::INFINITY;
+    let mut worst_exact = f64::INFINITY;
+    for w in t.positions.windows(2) {
+        for k in 0..=cfg.segment_samples + 1 {
+            let al = k as f64 / (cfg.segment_samples + 1) as f64;
+            let p = [0, 1, 2].map(|c| (1.0 - al) * w[0][c] + al * w[1][c]);
+            worst_interp = worst_interp.min(sdf.sample(p).0);
+            worst_exact = worst_exact.min(tower_distance(p));
+        }
+    }
+    eprintln!(
+        "tower: min SDF at nodes and samples {worst_interp:.4} m (exact distance {worst_exact:.4} m), \
+         {:.2} Wh over {:.1} m, {} iterations",
+        t.energy / 3600.0,
+        t.path_length(),
+        t.iterations
+    );
+    assert!(worst_interp >= cfg.clearance - 1e-6, "{worst_interp}");
+    assert!(worst_exact >= cfg.clearance - 0.5, "{worst_exact}");
+    // No trajectory beats steady flight at the best speed over its own length (1 % slack for
+    // the discretization).
+    let bound_wh = 0.99 * 12.12 * t.path_length() / 1000.0;
+    assert!(
+        t.energy / 3600.0 > bound_wh,
+        "{} Wh < {bound_wh} Wh",
+        t.energy / 3600.0
+    );
+}
+
+#[test]
+fn endpoint_outside_the_band_is_an_error() {
+    let cfg = PlannerConfig::default();
+    let e = optimize(
+        &cfg,
+        &Vehicle::default(),
+        &ZeroWind,
+        &open_workspace(),
+        [100.0, 100.0, 10.0],
+        GOAL,
+        &[],
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("start"), "{e}");
+}
+
+#[test]
+fn resample_spaces_points_evenly() {
+    let path = [[0.0, 0.0, 0.0], [10.0, 0.0, 0.0], [10.0, 10.0, 0.0]];
+    let r = resample(&path, 5);
+    assert_eq!(r.len(), 5);
+    for w in r.windows(2) {
+        assert!((dist(w[0], w[1]) - 5.0).abs() < 1e-12);
+    }
+    assert_eq!(r[4], [10.0, 10.0, 0.0]);
+}
+
+#[test]
+fn default_config_parses_and_bad_values_are_rejected() {
+    let c = PlannerConfig::default();
+    assert_eq!(c.nodes, 40);
+    let text = DEFAULT_PLANNER_TOML.replace("z_min = 30.0", "z_min = 130.0");
+    let e = PlannerConfig::from_toml_str(&text, Path::new("p.toml")).unwrap_err();
+    assert!(e.to_string().contains("flight band"), "{e}");
+}
