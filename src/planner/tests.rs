@@ -271,3 +271,108 @@ fn default_config_parses_and_bad_values_are_rejected() {
     let e = PlannerConfig::from_toml_str(&text, Path::new("p.toml")).unwrap_err();
     assert!(e.to_string().contains("flight band"), "{e}");
 }
+
+/// The experiment behind docs/windfield.md: does the C1 interpolant help the optimizer?
+/// Same problems, trilinear vs Catmull-Rom for the SDF and for a gridded wind.
+/// `cargo test --release --lib planner::tests::interpolation_experiment -- --ignored --nocapture`
+#[test]
+#[ignore]
+fn interpolation_experiment() {
+    use crate::windfield::GridWind;
+    let veh = Vehicle::default();
+    let cfg = PlannerConfig {
+        endpoints: Endpoints::Balanced,
+        ..PlannerConfig::default()
+    };
+    let report = |what: &str, interp: Interpolation, run: &dyn Fn() -> Result<Trajectory>| {
+        let t0 = std::time::Instant::now();
+        let r = run();
+        let secs = t0.elapsed().as_secs_f64();
+        match r {
+            Ok(t) => eprintln!(
+                "{what:5} {interp:?}: {:?}, {} iterations, {secs:.2} s, {:.4} Wh",
+                t.status,
+                t.iterations,
+                t.energy / 3600.0
+            ),
+            Err(e) => eprintln!("{what:5} {interp:?}: failed after {secs:.2} s: {e}"),
+        }
+    };
+    for interp in [Interpolation::Trilinear, Interpolation::CatmullRom] {
+        let sdf = tower_sdf(interp);
+        let ws = Workspace {
+            x_range: [0.0, 600.0],
+            y_range: [0.0, 300.0],
+            sdf: Some(&sdf),
+        };
+        let detour = [[250.0, 230.0, 75.0], [350.0, 230.0, 75.0]];
+        report("tower", interp, &|| {
+            optimize(
+                &cfg,
+                &veh,
+                &ZeroWind,
+                &ws,
+                [50.0, 150.0, 75.0],
+                [550.0, 150.0, 75.0],
+                &detour,
+            )
+        });
+    }
+    // A smooth but structured wind on a 10 m grid: shear with height plus a horizontal swirl.
+    let g = Grid3 {
+        nx: 60,
+        ny: 30,
+        nz: 15,
+        dx: 10.0,
+        dy: 10.0,
+        dz: 10.0,
+        origin: [0.0; 3],
+    };
+    let mut data = Vec::with_capacity(g.len() * 3);
+    for k in 0..g.nz {
+        for j in 0..g.ny {
+            for i in 0..g.nx {
+                let p = g.centre(k, j, i);
+                let (sx, sy) = ((p[0] / 90.0).sin(), (p[1] / 70.0).cos());
+                data.push((4.0 * (p[2] / 100.0) + 2.0 * sy) as f32);
+                data.push((2.0 * sx) as f32);
+                data.push((0.5 * sx * sy) as f32);
+            }
+        }
+    }
+    let ws = Workspace {
+        x_range: [0.0, 600.0],
+        y_range: [0.0, 300.0],
+        sdf: None,
+    };
+    for interp in [Interpolation::Trilinear, Interpolation::CatmullRom] {
+        let wind = GridWind::new(g, data.clone(), interp).unwrap();
+        report("wind", interp, &|| {
+            optimize(
+                &cfg,
+                &veh,
+                &wind,
+                &ws,
+                [50.0, 150.0, 75.0],
+                [550.0, 150.0, 75.0],
+                &[],
+            )
+        });
+    } // The same with cell-to-cell noise of ±0.5 m/s, closer to a turbulent CFD mean field.
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    let rough: Vec<f32> = data.iter().map(|v| v + rng.gen_range(-0.5..0.5)).collect();
+    for interp in [Interpolation::Trilinear, Interpolation::CatmullRom] {
+        let wind = GridWind::new(g, rough.clone(), interp).unwrap();
+        report("rough", interp, &|| {
+            optimize(
+                &cfg,
+                &veh,
+                &wind,
+                &ws,
+                [50.0, 150.0, 75.0],
+                [550.0, 150.0, 75.0],
+                &[],
+            )
+        });
+    }
+}
