@@ -12,6 +12,7 @@
 
 pub mod city;
 pub mod cli;
+pub mod config;
 pub mod energy;
 pub mod error;
 pub mod features;

@@ -60,7 +60,7 @@ pub struct Vehicle {
 
 impl Default for Vehicle {
     fn default() -> Self {
-        Vehicle::from_toml_str(DEFAULT_VEHICLE_TOML, Path::new("configs/vehicle.toml"))
+        Vehicle::from_toml_str("", Path::new("configs/vehicle.toml"))
             .expect("the embedded configs/vehicle.toml is valid")
     }
 }
@@ -95,20 +95,16 @@ fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
 }
 
 impl Vehicle {
-    /// Parse a vehicle TOML; `origin` names the file in error messages.
+    /// The shipped defaults with the keys of a user TOML text (if any) laid over them;
+    /// `origin` names the user file in error messages.
     pub fn from_toml_str(text: &str, origin: &Path) -> Result<Self> {
-        let v: Vehicle = toml::from_str(text).map_err(|e| {
-            Error::bad_file(
-                origin,
-                format!("is not a valid vehicle file ({e})"),
-                "start from configs/vehicle.toml and change only the values",
-            )
-        })?;
+        let v: Vehicle =
+            crate::config::overlay(DEFAULT_VEHICLE_TOML, Some((text, origin)), "vehicle file")?;
         v.validate(origin)?;
         Ok(v)
     }
 
-    /// Load a user vehicle file.
+    /// Load a user vehicle file; keys it omits keep their default values.
     pub fn load(path: &Path) -> Result<Self> {
         let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
         Self::from_toml_str(&text, path)
@@ -450,7 +446,10 @@ mod tests {
         let text = DEFAULT_VEHICLE_TOML.replace("mass = 5.0", "mass = -5.0");
         let e = Vehicle::from_toml_str(&text, Path::new("v.toml")).unwrap_err();
         assert!(e.to_string().contains("\"mass\""), "{e}");
-        let e = Vehicle::from_toml_str("rho = 1.0", Path::new("v.toml")).unwrap_err();
+        let e = Vehicle::from_toml_str("rho_typo = 1.0", Path::new("v.toml")).unwrap_err();
         assert!(e.to_string().contains("v.toml"), "{e}");
+        // A partial file overrides only what it names.
+        let v = Vehicle::from_toml_str("mass = 6.5", Path::new("v.toml")).unwrap();
+        assert_eq!((v.mass, v.rho), (6.5, 1.18));
     }
 }

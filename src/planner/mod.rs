@@ -77,24 +77,22 @@ pub struct PlannerConfig {
 
 impl Default for PlannerConfig {
     fn default() -> Self {
-        PlannerConfig::from_toml_str(DEFAULT_PLANNER_TOML, Path::new("configs/planner.toml"))
+        PlannerConfig::from_toml_str("", Path::new("configs/planner.toml"))
             .expect("the embedded configs/planner.toml is valid")
     }
 }
 
 impl PlannerConfig {
+    /// The shipped defaults with the keys of a user TOML text laid over them; `origin` names
+    /// the user file in error messages.
     pub fn from_toml_str(text: &str, origin: &Path) -> Result<Self> {
-        let c: PlannerConfig = toml::from_str(text).map_err(|e| {
-            Error::bad_file(
-                origin,
-                format!("is not a valid planner file ({e})"),
-                "start from configs/planner.toml and change only the values",
-            )
-        })?;
+        let c: PlannerConfig =
+            crate::config::overlay(DEFAULT_PLANNER_TOML, Some((text, origin)), "planner file")?;
         c.validate(origin)?;
         Ok(c)
     }
 
+    /// Load a user planner file; keys it omits keep their default values.
     pub fn load(path: &Path) -> Result<Self> {
         let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
         Self::from_toml_str(&text, path)

@@ -267,6 +267,16 @@ fn resample_spaces_points_evenly() {
 fn default_config_parses_and_bad_values_are_rejected() {
     let c = PlannerConfig::default();
     assert_eq!(c.nodes, 40);
+    let c = PlannerConfig::from_toml_str(
+        "nodes = 20\nendpoints = \"balanced\"\n[ipopt]\nmax_iter = 50",
+        Path::new("p.toml"),
+    )
+    .unwrap();
+    assert_eq!(
+        (c.nodes, c.endpoints, c.ipopt.max_iter),
+        (20, Endpoints::Balanced, 50)
+    );
+    assert_eq!((c.z_min, c.ipopt.tol), (30.0, 1e-7));
     let text = DEFAULT_PLANNER_TOML.replace("z_min = 30.0", "z_min = 130.0");
     let e = PlannerConfig::from_toml_str(&text, Path::new("p.toml")).unwrap_err();
     assert!(e.to_string().contains("flight band"), "{e}");

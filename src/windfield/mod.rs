@@ -219,7 +219,7 @@ impl WindField for ProfileWind {
 /// How gridded data are interpolated between cell centres. Catmull-Rom is the default because
 /// the optimizer needs continuous derivatives: on a rough wind field the trilinear planner hit
 /// Ipopt's iteration limit where Catmull-Rom converged in 80 iterations (docs/windfield.md).
-/// Trilinear is about 1.6–4× cheaper per query and is enough where no derivatives are used
+/// Trilinear is about 1.6–4.4× cheaper per query and is enough where no derivatives are used
 /// (re-evaluating a planned trajectory's energy).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize, serde::Serialize)]
 #[serde(rename_all = "kebab-case")]
