@@ -874,6 +874,16 @@ mod tests {
         eprintln!("unlocked parallel solves: {bad} of 400 differ from serial");
     }
 
+    /// Heavier run of the locked path, for docs/ipopt.md:
+    /// `cargo test --lib ipopt::tests::experiment_locked -- --ignored --nocapture`.
+    #[test]
+    #[ignore]
+    fn experiment_locked_parallel_solves() {
+        let bad = parallel_mismatches(8, 50, solve);
+        eprintln!("locked parallel solves: {bad} of 400 differ from serial");
+        assert_eq!(bad, 0);
+    }
+
     #[test]
     fn unknown_option_is_rejected() {
         let opts = Options::default().num("no_such_option_xyz", 1.0);
