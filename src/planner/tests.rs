@@ -25,6 +25,13 @@ fn straight_route(wind: &dyn WindField, endpoints: Endpoints) -> (f64, f64, Traj
     let veh = Vehicle::default();
     let ws = open_workspace();
     let t = optimize(&cfg, &veh, wind, &ws, START, GOAL, &[]).unwrap();
+    // The reported energy is the trajectory's energy under the same wind.
+    let again = t.energy_under(&veh, wind);
+    assert!(
+        (again - t.energy).abs() <= 1e-9 * t.energy,
+        "{again} vs {}",
+        t.energy
+    );
     let d = dist(START, GOAL);
     let mean_speed = d / t.duration();
     let whkm = t.energy / d * J_PER_M_TO_WH_PER_KM;
@@ -111,9 +118,41 @@ fn tower_distance(p: [f64; 3]) -> f64 {
 
 #[test]
 fn derivatives_match_finite_differences() {
+    // A height-dependent oblique wind (∂w/∂z only) with balanced endpoints, and a gridded wind
+    // with a full Jacobian with free endpoints.
+    let profile = ProfileWind::power_law(Wind {
+        speed: 5.0,
+        dir_deg: 300.0,
+    });
+    fd_check(&profile, Endpoints::Balanced);
+    let g = Grid3 {
+        nx: 60,
+        ny: 30,
+        nz: 15,
+        dx: 10.0,
+        dy: 10.0,
+        dz: 10.0,
+        origin: [0.0; 3],
+    };
+    let mut data = Vec::with_capacity(g.len() * 3);
+    for k in 0..g.nz {
+        for j in 0..g.ny {
+            for i in 0..g.nx {
+                let p = g.centre(k, j, i);
+                data.push((3.0 + (p[0] / 60.0).sin() + 0.02 * p[2]) as f32);
+                data.push((p[1] / 45.0).cos() as f32);
+                data.push((0.3 * (p[0] / 80.0 + p[1] / 50.0).sin()) as f32);
+            }
+        }
+    }
+    let grid_wind = crate::windfield::GridWind::new(g, data, Interpolation::CatmullRom).unwrap();
+    fd_check(&grid_wind, Endpoints::Free);
+}
+
+fn fd_check(wind: &dyn WindField, endpoints: Endpoints) {
     let cfg = PlannerConfig {
         nodes: 8,
-        endpoints: Endpoints::Balanced,
+        endpoints,
         ..PlannerConfig::default()
     };
     let veh = Vehicle::default();
@@ -123,11 +162,6 @@ fn derivatives_match_finite_differences() {
         y_range: [0.0, 300.0],
         sdf: Some(&sdf),
     };
-    // A height-dependent oblique wind so ∂w/∂x is nonzero.
-    let wind = ProfileWind::power_law(Wind {
-        speed: 5.0,
-        dir_deg: 300.0,
-    });
     let n = cfg.nodes;
     let mut rng = ChaCha8Rng::seed_from_u64(5);
     let mut z0 = vec![0.0; 9 * n + 1];
@@ -144,7 +178,7 @@ fn derivatives_match_finite_differences() {
     let mut nlp = CollocationNlp {
         cfg: &cfg,
         vehicle: &veh,
-        wind: &wind,
+        wind,
         workspace: &ws,
         start: node(&z0, 0),
         goal: node(&z0, ix(n - 1, 0)),
@@ -180,7 +214,9 @@ fn derivatives_match_finite_differences() {
             worst_g = worst_g.max((fd - an).abs() / fd.abs().max(1.0));
         }
     }
-    eprintln!("planner NLP: worst FD error objective {worst_f:.2e}, constraints {worst_g:.2e}");
+    eprintln!(
+        "planner NLP ({endpoints:?}): worst FD error objective {worst_f:.2e}, constraints {worst_g:.2e}"
+    );
     assert!(worst_f < 1e-5, "objective gradient error {worst_f:e}");
     assert!(worst_g < 1e-5, "constraint Jacobian error {worst_g:e}");
     // Each (row, column) appears once.
