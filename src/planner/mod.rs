@@ -572,6 +572,20 @@ fn check_endpoint(name: &str, p: [f64; 3], cfg: &PlannerConfig, ws: &Workspace) 
             "give a point inside the domain and the flight band",
         ));
     }
+    // A fixed endpoint too close to a building makes the NLP infeasible; say so up front.
+    if let Some(sdf) = ws.sdf {
+        let d = sdf.sample(p).0;
+        if d < cfg.clearance {
+            return Err(Error::bad_arg(
+                name,
+                format!(
+                    "{p:?} m is {d:.2} m from the nearest building; the clearance is {} m",
+                    cfg.clearance
+                ),
+                "move the point into open air or lower \"clearance\" in the planner file",
+            ));
+        }
+    }
     Ok(())
 }
 

@@ -286,6 +286,24 @@ fn endpoint_outside_the_band_is_an_error() {
     )
     .unwrap_err();
     assert!(e.to_string().contains("start"), "{e}");
+    let sdf = tower_sdf(Interpolation::CatmullRom);
+    let ws = Workspace {
+        x_range: [0.0, 600.0],
+        y_range: [0.0, 300.0],
+        sdf: Some(&sdf),
+    };
+    let inside_tower = [TOWER_C[0], TOWER_C[1], 75.0];
+    let e = optimize(
+        &cfg,
+        &Vehicle::default(),
+        &ZeroWind,
+        &ws,
+        [50.0, 150.0, 75.0],
+        inside_tower,
+        &[],
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("nearest building"), "{e}");
 }
 
 #[test]

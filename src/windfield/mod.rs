@@ -325,6 +325,19 @@ struct Lattice<const C: usize> {
 
 impl<const C: usize> Lattice<C> {
     fn new(grid: Grid3, data: Vec<f32>, interp: Interpolation, what: &str) -> Result<Self> {
+        let spacing = [grid.dx, grid.dy, grid.dz];
+        if spacing.iter().any(|d| !(d.is_finite() && *d > 0.0))
+            || grid.origin.iter().any(|o| !o.is_finite())
+        {
+            return Err(Error::bad_arg(
+                what,
+                format!(
+                    "grid spacing {spacing:?} m or origin {:?} m is not valid",
+                    grid.origin
+                ),
+                "give positive, finite cell sizes and a finite origin",
+            ));
+        }
         if grid.is_empty() || data.len() != grid.len() * C {
             return Err(Error::bad_arg(
                 what,
@@ -698,6 +711,9 @@ mod tests {
 
         let e = GridWind::new(city, vec![0.0; 5], Interpolation::Trilinear).unwrap_err();
         assert!(e.to_string().contains("5 values"), "{e}");
+        let flat = Grid3 { dz: 0.0, ..city };
+        let e = GridScalar::new(flat, vec![0.0; flat.len()], Interpolation::Trilinear).unwrap_err();
+        assert!(e.to_string().contains("spacing"), "{e}");
     }
 
     #[test]
