@@ -440,3 +440,37 @@ fn interpolation_experiment() {
         });
     }
 }
+
+/// In the height profile (wind grows with z) the optimizer should climb for a tailwind and
+/// descend into weaker wind for a headwind (the paper's observation), which needs ∂w/∂z.
+#[test]
+fn profile_wind_makes_tailwinds_climb_and_headwinds_descend() {
+    let cfg = PlannerConfig {
+        endpoints: Endpoints::Balanced,
+        ..PlannerConfig::default()
+    };
+    let veh = Vehicle::default();
+    let westerly = ProfileWind::power_law(Wind {
+        speed: 4.0,
+        dir_deg: 270.0,
+    });
+    let ws = open_workspace();
+    let mean_z =
+        |t: &Trajectory| t.positions.iter().map(|p| p[2]).sum::<f64>() / t.positions.len() as f64;
+    let east = optimize(&cfg, &veh, &westerly, &ws, START, GOAL, &[]).unwrap();
+    let west = optimize(&cfg, &veh, &westerly, &ws, GOAL, START, &[]).unwrap();
+    let d = dist(START, GOAL);
+    let (z_tail, z_head) = (mean_z(&east), mean_z(&west));
+    let (e_tail, e_head) = (
+        east.energy / d * J_PER_M_TO_WH_PER_KM,
+        west.energy / d * J_PER_M_TO_WH_PER_KM,
+    );
+    eprintln!(
+        "profile wind: tailwind mean z {z_tail:.1} m, {e_tail:.3} Wh/km; \
+         headwind mean z {z_head:.1} m, {e_head:.3} Wh/km"
+    );
+    assert!(z_tail > 80.0, "tailwind mean altitude {z_tail}");
+    assert!(z_head < 70.0, "headwind mean altitude {z_head}");
+    // Compared with holding 75 m: the profile wind there is 4·7.5^0.15 ≈ 5.4 m/s.
+    assert!(e_tail < 12.12 && e_head > 12.12);
+}
