@@ -219,8 +219,13 @@ fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
     ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
 }
 
-/// `n` points spaced uniformly in arc length along the polyline `path`.
+/// `n` ≥ 2 points spaced uniformly in arc length along the non-empty polyline `path`, from its
+/// first to its last point.
 pub fn resample(path: &[[f64; 3]], n: usize) -> Vec<[f64; 3]> {
+    assert!(
+        !path.is_empty() && n >= 2,
+        "resample needs a path and at least 2 points"
+    );
     let cum: Vec<f64> = std::iter::once(0.0)
         .chain(path.windows(2).scan(0.0, |s, w| {
             *s += dist(w[0], w[1]);
