@@ -4,15 +4,24 @@
 //! - [`io`]: `.npy` arrays and JSON sidecars; [`grid`], [`wind`]: the shared conventions.
 //! - [`city`]: building geometry: loading, synthetic cities, voxels, rotation into the wind frame.
 //! - [`features`]: occupancy, SDF and MDDF, the model's input.
+//! - [`energy`]: the multirotor power model and trapezoidal trajectory energy.
+//! - [`windfield`]: planning wind fields and gridded scalars (SDF) with spatial derivatives.
+//! - [`ipopt`]: a safe wrapper around the Ipopt NLP solver.
+//! - [`planner`]: trapezoidal-collocation trajectory optimization of energy under wind.
 //! - [`cli`]: the `geowind` command line.
 
 pub mod city;
 pub mod cli;
+pub mod config;
+pub mod energy;
 pub mod error;
 pub mod features;
 pub mod grid;
 pub mod io;
+pub mod ipopt;
 pub mod memory;
+pub mod planner;
 pub mod wind;
+pub mod windfield;
 
 pub use error::{Error, Result};
