@@ -41,6 +41,7 @@ fn bench(c: &mut Criterion) {
         sa: 4.0,
         sb: 4.0,
         sides: [mddf::Side::Stop; 4],
+        sublines: params.ray_sublines,
     };
     let dirs = mddf::fan_dirs(32);
     let mut out = vec![0f32; 160 * 160];

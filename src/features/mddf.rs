@@ -28,12 +28,15 @@ pub struct Plane<'a> {
     pub sa: f64,
     pub sb: f64,
     pub sides: [Side; 4],
+    /// Parallel sub-lines per cell across each direction (see [`sweep_with`]); 1 = one line.
+    pub sublines: usize,
 }
 
 /// Scratch reused across directions of one plane, so sweeps do not allocate.
 #[derive(Default)]
 pub struct SweepScratch {
     offsets: Vec<i64>,
+    family: Vec<u8>,
     /// A distance plane for callers that accumulate over many directions.
     pub dist: Vec<f32>,
 }
@@ -91,82 +94,110 @@ pub fn sweep_with(
     // Line c holds the cells (m, c + offs[m]); offs is monotone in m. Lines are anchored at
     // the plane's centre and rounded half away from zero (an odd function), so turning or
     // mirroring the grid maps the family of lines onto itself: features then permute exactly.
+    // With Q sub-lines, family q is shifted by q/Q cells across the direction; every family
+    // partitions the cells, and each column m takes its values from the family whose line
+    // passes nearest the cell centres there (within ½Q of a cell). The distance error of a
+    // shifted ray grows like shift / slope on walls met at a glancing angle, so Q = 4 keeps it
+    // within a cell for the 32 default directions.
     let m_centre = 0.5 * (nm as f64 - 1.0);
-    let offs = &mut scratch.offsets;
-    offs.clear();
-    offs.extend((0..nm).map(|m| (tm * (m as f64 - m_centre)).round() as i64));
-    let increasing = tm >= 0.0;
-    let (omin, omax) = if increasing {
-        (offs[0], offs[nm - 1])
-    } else {
-        (offs[nm - 1], offs[0])
-    };
+    let q_count = plane.sublines.max(1);
     let solid = plane.solid;
-    for c in (-omax)..=(nn as i64 - 1 - omin) {
-        // The contiguous range of m where the line is inside the plane: 0 ≤ c + offs[m] < nn.
-        let inside = |m: usize| {
-            let n = c + offs[m];
-            n >= 0 && n < nn as i64
-        };
-        let (lo, hi) = if increasing {
-            (
-                offs.partition_point(|&o| c + o < 0),
-                offs.partition_point(|&o| c + o < nn as i64),
+    let best = &mut scratch.family;
+    best.clear();
+    best.extend((0..nm).map(|m| {
+        let x = tm * (m as f64 - m_centre);
+        (0..q_count)
+            .map(|q| {
+                let y = x + q as f64 / q_count as f64;
+                (q, (y - y.round()).abs())
+            })
+            .fold(
+                (0, f64::INFINITY),
+                |acc, (q, e)| if e < acc.1 { (q, e) } else { acc },
             )
+            .0 as u8
+    }));
+    for q in 0..q_count {
+        let shift = q as f64 / q_count as f64;
+        let offs = &mut scratch.offsets;
+        offs.clear();
+        offs.extend((0..nm).map(|m| (tm * (m as f64 - m_centre) + shift).round() as i64));
+        let offs = &scratch.offsets;
+        let best = &scratch.family;
+        let increasing = tm >= 0.0;
+        let (omin, omax) = if increasing {
+            (offs[0], offs[nm - 1])
         } else {
-            (
-                offs.partition_point(|&o| c + o >= nn as i64),
-                offs.partition_point(|&o| c + o >= 0),
-            )
+            (offs[nm - 1], offs[0])
         };
-        if lo >= hi {
-            continue;
-        }
-        debug_assert!(inside(lo) && inside(hi - 1));
-        // Walk from the far end (in the direction of travel) back to the near end.
-        let far = if forward { hi - 1 } else { lo };
-        let exit = {
-            // Exact distance from the far cell's line point to the boundary it leaves through.
-            let pm = far as f64;
-            let pn = c as f64 + tm * (pm - m_centre);
-            let to_m = if forward {
-                (nm as f64 - 0.5 - pm, m_hi)
-            } else {
-                (pm + 0.5, m_lo)
+        for c in (-omax)..=(nn as i64 - 1 - omin) {
+            // The contiguous range of m where the line is inside the plane: 0 ≤ c + offs[m] < nn.
+            let inside = |m: usize| {
+                let n = c + offs[m];
+                n >= 0 && n < nn as i64
             };
-            let to_n = if t > 0.0 {
-                ((nn as f64 - 0.5 - pn) / t, n_hi)
-            } else if t < 0.0 {
-                ((pn + 0.5) / -t, n_lo)
+            let (lo, hi) = if increasing {
+                (
+                    offs.partition_point(|&o| c + o < 0),
+                    offs.partition_point(|&o| c + o < nn as i64),
+                )
             } else {
-                (f64::INFINITY, n_hi)
+                (
+                    offs.partition_point(|&o| c + o >= nn as i64),
+                    offs.partition_point(|&o| c + o >= 0),
+                )
             };
-            let (steps, side) = if to_m.0 <= to_n.0 { to_m } else { to_n };
-            match side {
-                Side::Stop => (steps.max(0.0) * step) as f32,
-                Side::Open => f32::INFINITY,
+            if lo >= hi {
+                continue;
             }
-        };
-        // Distance = |m_ref − m| steps + off, where the reference is the next solid cell
-        // (off = −½ step: the face lies midway) or the far end (off = its exit distance).
-        // No value depends on the previous one, so the loop does not serialize on additions.
-        let mut m_ref = far as f32;
-        let mut off = exit;
-        let mut visit = |m: usize| {
-            let idx = m * stride_m + (c + offs[m]) as usize * stride_n;
-            let d = if solid[idx] != 0 {
-                m_ref = m as f32;
-                off = -half;
-                0.0
-            } else {
-                (m_ref - m as f32).abs() * step32 + off
+            debug_assert!(inside(lo) && inside(hi - 1));
+            // Walk from the far end (in the direction of travel) back to the near end.
+            let far = if forward { hi - 1 } else { lo };
+            let exit = {
+                // Exact distance from the far cell's line point to the boundary it leaves through.
+                let pm = far as f64;
+                let pn = c as f64 + tm * (pm - m_centre) + shift;
+                let to_m = if forward {
+                    (nm as f64 - 0.5 - pm, m_hi)
+                } else {
+                    (pm + 0.5, m_lo)
+                };
+                let to_n = if t > 0.0 {
+                    ((nn as f64 - 0.5 - pn) / t, n_hi)
+                } else if t < 0.0 {
+                    ((pn + 0.5) / -t, n_lo)
+                } else {
+                    (f64::INFINITY, n_hi)
+                };
+                let (steps, side) = if to_m.0 <= to_n.0 { to_m } else { to_n };
+                match side {
+                    Side::Stop => (steps.max(0.0) * step) as f32,
+                    Side::Open => f32::INFINITY,
+                }
             };
-            emit(idx, d);
-        };
-        if forward {
-            (lo..hi).rev().for_each(&mut visit);
-        } else {
-            (lo..hi).for_each(&mut visit);
+            // Distance = |m_ref − m| steps + off, where the reference is the next solid cell
+            // (off = −½ step: the face lies midway) or the far end (off = its exit distance).
+            // No value depends on the previous one, so the loop does not serialize on additions.
+            let mut m_ref = far as f32;
+            let mut off = exit;
+            let mut visit = |m: usize| {
+                let idx = m * stride_m + (c + offs[m]) as usize * stride_n;
+                let d = if solid[idx] != 0 {
+                    m_ref = m as f32;
+                    off = -half;
+                    0.0
+                } else {
+                    (m_ref - m as f32).abs() * step32 + off
+                };
+                if best[m] as usize == q {
+                    emit(idx, d);
+                }
+            };
+            if forward {
+                (lo..hi).rev().for_each(&mut visit);
+            } else {
+                (lo..hi).for_each(&mut visit);
+            }
         }
     }
 }
@@ -338,6 +369,7 @@ mod tests {
                 sa: 4.0,
                 sb: 1.5,
                 sides: [Side::Stop, Side::Stop, Side::Stop, Side::Open],
+                sublines: 1,
             };
             let mut out = vec![0f32; na * nb];
             let mut sc = SweepScratch::default();
@@ -387,6 +419,7 @@ mod tests {
             sa: 4.0,
             sb: 1.5,
             sides: [Side::Stop, Side::Stop, Side::Stop, Side::Open],
+            sublines: 1,
         };
         let mut out = vec![0f32; na * nb];
         let mut sc = SweepScratch::default();
@@ -412,6 +445,75 @@ mod tests {
         }
     }
 
+    /// City-like plane: blocks of 6–14 cells separated by 3–5-cell streets, each block
+    /// partly built up with rectangular buildings.
+    fn blocky_plane(seed: u64, na: usize, nb: usize) -> Vec<u8> {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut s = vec![0u8; na * nb];
+        let mut b0 = 0;
+        while b0 < nb {
+            let bl = rng.gen_range(6..15);
+            let mut a0 = 0;
+            while a0 < na {
+                let al = rng.gen_range(6..15);
+                for _ in 0..3 {
+                    let (wa, wb) = (rng.gen_range(3..=al), rng.gen_range(3..=bl));
+                    let (oa, ob) = (rng.gen_range(0..=al - wa), rng.gen_range(0..=bl - wb));
+                    for b in (b0 + ob)..(b0 + ob + wb).min(nb) {
+                        for a in (a0 + oa)..(a0 + oa + wa).min(na) {
+                            s[b * na + a] = 1;
+                        }
+                    }
+                }
+                a0 += al + rng.gen_range(3..6);
+            }
+            b0 += bl + rng.gen_range(3..6);
+        }
+        s
+    }
+
+    /// Fraction of air cells whose swept distance is within one cell length of continuous
+    /// marching from the exact cell centre, over the 32 horizontal rays.
+    fn agreement(solid: &[u8], na: usize, nb: usize) -> f64 {
+        let p = Plane {
+            solid,
+            na,
+            nb,
+            sa: 4.0,
+            sb: 4.0,
+            sides: [Side::Stop; 4],
+            sublines: 4,
+        };
+        let (mut total, mut within) = (0usize, 0usize);
+        let mut out = vec![0f32; na * nb];
+        let mut sc = SweepScratch::default();
+        for dir in fan_dirs(32) {
+            sweep(&p, dir, &mut out, &mut sc);
+            for b in 0..nb {
+                for a in 0..na {
+                    if solid[b * na + a] != 0 {
+                        continue;
+                    }
+                    let want = march(&p, a as f64, b as f64, dir, 0.01);
+                    total += 1;
+                    if (out[b * na + a] as f64 - want).abs() <= 4.0 {
+                        within += 1;
+                    }
+                }
+            }
+        }
+        within as f64 / total as f64
+    }
+
+    #[test]
+    fn city_like_planes_agree_with_brute_force() {
+        let f: Vec<f64> = (0..3)
+            .map(|s| agreement(&blocky_plane(s, 60, 50), 60, 50))
+            .collect();
+        eprintln!("MDDF within one cell of brute force on city-like planes: {f:?}");
+        assert!(f.iter().all(|&x| x > 0.95), "{f:?}");
+    }
+
     #[test]
     fn oblique_directions_within_one_cell_of_brute_force() {
         let (na, nb) = (40, 30);
@@ -427,6 +529,7 @@ mod tests {
                 sa: 4.0,
                 sb: 4.0,
                 sides: [Side::Stop; 4],
+                sublines: 4,
             };
             let mut out = vec![0f32; na * nb];
             let mut sc = SweepScratch::default();

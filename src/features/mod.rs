@@ -55,6 +55,7 @@ pub struct FeatureParams {
     pub horizontal_rays: usize,
     pub vertical_rays: usize,
     pub angular_modes: usize,
+    pub ray_sublines: usize,
     pub distance_cap_m: f64,
     pub sdf_scale_m: f64,
     pub height_scale_m: f64,
@@ -106,6 +107,13 @@ impl FeatureParams {
                     self.angular_modes
                 ),
                 "set angular_modes = 3",
+            ));
+        }
+        if !(1..=16).contains(&self.ray_sublines) {
+            return Err(Error::bad_file(
+                path,
+                format!("ray_sublines = {}; it must be 1 to 16", self.ray_sublines),
+                "set ray_sublines = 4 (the default)",
             ));
         }
         for (name, v) in [
@@ -367,6 +375,7 @@ pub fn compute(vox: &Voxels, params: &FeatureParams) -> (Vec<f32>, Timings) {
                     sa: g.dx,
                     sb: g.dy,
                     sides: [Side::Stop; 4],
+                    sublines: params.ray_sublines,
                 };
                 fan_into(&plane, &hdirs, &hweights, cap, acc, scratch);
                 let ta = Instant::now();
@@ -468,6 +477,7 @@ fn vertical_mddf(vox: &Voxels, params: &FeatureParams) -> Vec<f32> {
                 sa: g.dx,
                 sb: g.dz,
                 sides: [Side::Stop, Side::Stop, Side::Stop, Side::Open],
+                sublines: params.ray_sublines,
             };
             fan_into(&plane, &dirs, &weights, cap, acc, scratch);
         },
