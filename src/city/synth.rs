@@ -973,7 +973,7 @@ impl Gen {
         let style = d.style;
         let blocks = match style {
             Style::MidriseGrid => {
-                self.grid_blocks(d, (60.0, 130.0), (50.0, 95.0), (12.0, 18.0), 0.12)
+                self.grid_blocks(d, (60.0, 130.0), (50.0, 95.0), (11.0, 16.0), 0.12)
             }
             Style::DenseHighrise => {
                 self.grid_blocks(d, (55.0, 120.0), (50.0, 100.0), (12.0, 20.0), 0.15)
@@ -1252,7 +1252,7 @@ impl Gen {
         let med = self.rng.lognormal(19.0, 0.22).clamp(11.0, 32.0);
         let mut parcel = move |r: &mut Rnd| round_h(med * r.lognormal(1.0, 0.15), 6.0, 45.0);
         let kind = self.rng.pick(&[0.06, 0.02, 0.10, 0.07, 0.75]);
-        let s = self.rng.u(0.0, 3.0);
+        let s = self.rng.u(0.0, 2.0);
         let Some(front) = inset(b, s) else { return };
         match kind {
             0 | 1 => {} // park, square
@@ -1282,7 +1282,7 @@ impl Gen {
                 }
             }
             _ => {
-                let d = self.rng.u(15.0, 21.0);
+                let d = self.rng.u(16.0, 22.0);
                 self.perimeter(&front, d, (9.0, 22.0), 0.05, true, &mut parcel);
                 if let Some(yard) = inset(&front, d + 5.0)
                     && area(&yard) > 600.0

@@ -10,6 +10,15 @@ pub enum CityCmd {
     /// Print extent, cells, plan-area fraction, height statistics and the tallest building.
     Info(InfoArgs),
     /// Generate a synthetic city height map (F.npy + F.json) of a given urban style.
+    #[command(
+        long_about = "Generate a synthetic city: street blocks on oblique grids or irregular layouts, \
+    filled with rectangular, L-shaped and courtyard buildings, parks and squares, rasterized to a \
+    building height map.\n\n\
+    Writes F.npy (float32 heights in metres above ground, shape (ny, nx), row j = south to north, \
+    column i = west to east) and the sidecar F.json (dx, dy, origin [0,0,0], style, seed, size, \
+    generator version). The same style, size, cell and seed give byte-identical files.\n\n\
+    Example: geowind city synth --style midrise-grid --size 1200 --seed 1 --out city.npy"
+    )]
     Synth(SynthArgs),
 }
 
@@ -27,22 +36,13 @@ pub struct InfoArgs {
 }
 
 #[derive(Args, Debug)]
-#[command(
-    long_about = "Generate a synthetic city: street blocks on oblique grids or irregular layouts, \
-filled with rectangular, L-shaped and courtyard buildings, parks and squares, rasterized to a \
-building height map.\n\n\
-Writes F.npy (float32 heights in metres above ground, shape (ny, nx), row j = south to north, \
-column i = west to east) and the sidecar F.json (dx, dy, origin [0,0,0], style, seed, size, \
-generator version). The same style, size, cell and seed give byte-identical files.\n\n\
-Example: geowind city synth --style midrise-grid --size 1200 --seed 1 --out city.npy"
-)]
 pub struct SynthArgs {
     /// Urban style.
     #[arg(long, value_enum, value_name = "STYLE")]
     pub style: synth::Style,
     /// City size in metres, X or X,Y (east × north; one value makes a square), 40 m to 25 km.
     /// Rounded to a whole number of cells (a note says so).
-    #[arg(long, value_name = "X[,Y]")]
+    #[arg(long, value_name = "X[,Y]", allow_hyphen_values = true)]
     pub size: String,
     /// Random seed (a non-negative integer); each seed gives a different city of the style.
     #[arg(long, value_name = "N")]
@@ -51,7 +51,12 @@ pub struct SynthArgs {
     #[arg(long, value_name = "F.npy")]
     pub out: PathBuf,
     /// Horizontal cell size in metres (0.5 to 20).
-    #[arg(long, value_name = "METRES", default_value_t = crate::grid::DEFAULT_DX)]
+    #[arg(
+        long,
+        value_name = "METRES",
+        default_value_t = crate::grid::DEFAULT_DX,
+        allow_hyphen_values = true
+    )]
     pub cell: f64,
 }
 
