@@ -153,13 +153,14 @@ impl SynthParams {
         [self.nx as f64 * self.cell, self.ny as f64 * self.cell]
     }
 
-    /// Rough peak memory of [`generate`], bytes: the grid, the stats copy, and footprints.
+    /// Rough peak memory of [`generate`], bytes: the grid and the statistics' copy of it
+    /// (8 bytes a cell) plus footprints (measured: about one per 200 m² of plan in the densest
+    /// style, under 250 bytes each).
     pub fn memory_estimate(&self) -> u64 {
         let cells = self.nx as u64 * self.ny as u64;
         let [w, h] = self.extent();
-        // About one footprint per 150 m² of plan in the densest style, ~300 bytes each.
-        let footprints = ((w + 200.0) * (h + 200.0) / 150.0) as u64;
-        cells * 12 + footprints * 300
+        let footprints = ((w + 2.0 * MARGIN) * (h + 2.0 * MARGIN) / 200.0) as u64;
+        cells * 8 + footprints * 250
     }
 }
 
@@ -209,12 +210,7 @@ pub fn generate(p: &SynthParams) -> Result<(HeightMap, usize)> {
     let [w, h] = p.extent();
     let mut g = Gen::new(p.seed, p.style, w, h);
     g.city();
-    let parks = std::mem::take(&mut g.parks);
-    g.buildings.retain(|b| {
-        !parks
-            .iter()
-            .any(|p| inside_convex(p, centroid(&b.rings[0])))
-    });
+    g.drop_in_parks();
     let mut hm = HeightMap::new(p.nx, p.ny, p.cell, p.cell);
     rasterize(&g.buildings, &mut hm);
     for c in &g.corridors {
@@ -695,6 +691,41 @@ impl Gen {
         }
     }
 
+    /// Leave out footprints centred in a park (parks are looked up through a coarse grid so
+    /// huge cities stay fast).
+    fn drop_in_parks(&mut self) {
+        if self.parks.is_empty() {
+            return;
+        }
+        const CELL: f64 = 500.0;
+        let (kx, ky) = (
+            ((self.w + 2.0 * MARGIN) / CELL).ceil() as usize + 1,
+            ((self.h + 2.0 * MARGIN) / CELL).ceil() as usize + 1,
+        );
+        let key = |x: f64, y: f64| {
+            let i = ((x + MARGIN) / CELL).floor().clamp(0.0, kx as f64 - 1.0) as usize;
+            let j = ((y + MARGIN) / CELL).floor().clamp(0.0, ky as f64 - 1.0) as usize;
+            j * kx + i
+        };
+        let mut grid: Vec<Vec<usize>> = vec![Vec::new(); kx * ky];
+        for (n, p) in self.parks.iter().enumerate() {
+            let [x0, x1, y0, y1] = poly_bbox(p);
+            let (a, b) = (key(x0, y0), key(x1, y1));
+            for j in a / kx..=b / kx {
+                for i in a % kx..=b % kx {
+                    grid[j * kx + i].push(n);
+                }
+            }
+        }
+        let parks = std::mem::take(&mut self.parks);
+        self.buildings.retain(|b| {
+            let c = centroid(&b.rings[0]);
+            !grid[key(c[0], c[1])]
+                .iter()
+                .any(|&n| inside_convex(&parks[n], c))
+        });
+    }
+
     fn bounds(&self) -> Vec<P> {
         bbox_poly(-MARGIN, -MARGIN, self.w + MARGIN, self.h + MARGIN)
     }
@@ -982,23 +1013,39 @@ impl Gen {
                 let su = self.rng.u(110.0, 170.0);
                 let sv = self.rng.u(50.0, 62.0);
                 let c = centroid(&d.region);
-                self.lattice_blocks(d, &[(c, d.angle, su, sv)], 0.08, false, 30.0, 650.0, |h| {
-                    10.0 + 3.0 * h
-                })
+                self.lattice_blocks(
+                    d,
+                    &[(c, d.angle, su, sv)],
+                    f64::INFINITY,
+                    0.08,
+                    false,
+                    30.0,
+                    650.0,
+                    |h| 10.0 + 3.0 * h,
+                )
             }
             Style::Irregular => {
                 let [x0, x1, y0, y1] = poly_bbox(&d.region);
-                let area = (x1 - x0) * (y1 - y0);
-                let k = (area / (260.0f64 * 260.0)).round().clamp(1.0, 400.0) as usize;
+                // Quarters of ~260 m, each with its own block orientation and size, centred on a
+                // jittered grid so no quarter is far larger than its neighbours.
+                let spacing = 260.0;
+                let kx = ((x1 - x0) / spacing).ceil().max(1.0) as usize;
+                let ky = ((y1 - y0) / spacing).ceil().max(1.0) as usize;
                 let mut subs = Vec::new();
-                for _ in 0..k {
-                    let c = [self.rng.u(x0, x1), self.rng.u(y0, y1)];
-                    let a = self.rng.u(0.0, PI / 2.0);
-                    let su = self.rng.u(55.0, 80.0);
-                    let sv = su * self.rng.u(0.55, 0.85);
-                    subs.push((c, a, su, sv));
+                for j in 0..ky {
+                    for i in 0..kx {
+                        let c = [
+                            x0 + (i as f64 + self.rng.u(0.2, 0.8)) * spacing,
+                            y0 + (j as f64 + self.rng.u(0.2, 0.8)) * spacing,
+                        ];
+                        let a = self.rng.u(0.0, PI / 2.0);
+                        let su = self.rng.u(55.0, 80.0);
+                        let sv = su * self.rng.u(0.55, 0.85);
+                        subs.push((c, a, su, sv));
+                    }
                 }
-                self.lattice_blocks(d, &subs, 0.22, true, 18.0, 380.0, |h| {
+                let reach = 1.5 * spacing;
+                self.lattice_blocks(d, &subs, reach, 0.22, true, 18.0, 380.0, |h| {
                     if h < 0.8 {
                         5.0 + 4.0 * h / 0.8
                     } else {
@@ -1065,11 +1112,14 @@ impl Gen {
     /// Irregular blocks: Voronoi cells of lattice points (one rotated, stretched, jittered lattice
     /// per sub-district, bent by a smooth warp so street rows curve), each cell shrunk by half of
     /// the street width shared with each neighbour (`street(h)` for a hash h in [0, 1)).
+    /// Every point of a sub-district lies within `reach` of its centre (the lattice is only laid
+    /// out there, so cost stays linear in the number of sub-districts).
     #[allow(clippy::too_many_arguments)]
     fn lattice_blocks(
         &mut self,
         d: &District,
         subs: &[(P, f64, f64, f64)],
+        reach: f64,
         jitter: f64,
         brick: bool,
         warp_amp: f64,
@@ -1084,7 +1134,6 @@ impl Gen {
             y0 - 2.0 * smax,
             y1 + 2.0 * smax,
         );
-        let bb = bbox_poly(x0, y0, x1, y1);
         // Warp: a few long sine waves of random direction and phase.
         let waves: Vec<(P, f64, P)> = (0..3)
             .map(|_| {
@@ -1105,7 +1154,18 @@ impl Gen {
         let mut sites = Vec::new();
         for (n, &(c, a, su, sv)) in subs.iter().enumerate() {
             let u = dir(a);
-            let (u0, u1, v0, v1) = extents(&bb, c, u);
+            let (wx0, wx1) = ((c[0] - reach).max(x0), (c[0] + reach).min(x1));
+            let (wy0, wy1) = ((c[1] - reach).max(y0), (c[1] + reach).min(y1));
+            if wx1 <= wx0 || wy1 <= wy0 {
+                continue;
+            }
+            let (u0, u1, v0, v1) = extents(&bbox_poly(wx0, wy0, wx1, wy1), c, u);
+            let near: Vec<P> = subs
+                .iter()
+                .enumerate()
+                .filter(|&(m, s)| m != n && norm(sub(s.0, c)) < 2.0 * reach + 1.0)
+                .map(|(_, s)| s.0)
+                .collect();
             let shift = if brick { self.rng.u(0.25, 0.75) } else { 0.0 };
             let (j0, j1) = ((v0 / sv).floor() as i64, (v1 / sv).ceil() as i64);
             let (i0, i1) = ((u0 / su).floor() as i64 - 1, (u1 / su).ceil() as i64 + 1);
@@ -1116,16 +1176,12 @@ impl Gen {
                     let lu = i as f64 * su + row + self.rng.u(-jitter, jitter) * su;
                     let lv = j as f64 * sv + self.rng.u(-jitter, jitter) * sv;
                     let p = add(c, add(mul(u, lu), mul(left(u), lv)));
-                    if p[0] < x0 || p[0] > x1 || p[1] < y0 || p[1] > y1 {
+                    if p[0] < wx0 || p[0] > wx1 || p[1] < wy0 || p[1] > wy1 {
                         continue;
                     }
                     // Keep the point only in its own sub-district (nearest centre).
                     let mine = norm(sub(p, c));
-                    if subs
-                        .iter()
-                        .enumerate()
-                        .any(|(m, s)| m != n && norm(sub(p, s.0)) < mine)
-                    {
+                    if near.iter().any(|&o| norm(sub(p, o)) < mine) {
                         continue;
                     }
                     sites.push(warp(p));
