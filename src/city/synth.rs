@@ -1657,6 +1657,39 @@ mod tests {
         assert_eq!((a.nx, a.ny), (100, 80));
     }
 
+    fn fnv1a(h: &HeightMap) -> u64 {
+        h.heights
+            .iter()
+            .flat_map(|v| v.to_le_bytes())
+            .fold(0xcbf2_9ce4_8422_2325, |acc, b| {
+                (acc ^ b as u64).wrapping_mul(0x0100_0000_01b3)
+            })
+    }
+
+    /// Pins the exact output, so a platform that computes differently (or a change to the
+    /// generator that forgot to bump GENERATOR_VERSION) is caught.
+    #[test]
+    fn output_is_pinned_for_this_generator_version() {
+        assert_eq!(
+            GENERATOR_VERSION, 1,
+            "update the pinned hashes with the version"
+        );
+        let got = [
+            fnv1a(&city(Style::MidriseGrid, "240", 1006)),
+            fnv1a(&city(Style::Mixed, "400,320", 7)),
+            fnv1a(&city(Style::Irregular, "300", 3)),
+        ];
+        assert_eq!(
+            got,
+            [
+                0x0661_5f92_bec9_1d71,
+                0xd2e2_1207_e9af_cbe3,
+                0x862c_9d0d_6e62_4c99
+            ],
+            "{got:#x?}"
+        );
+    }
+
     fn raster(rings: Vec<Vec<P>>) -> usize {
         let mut hm = HeightMap::new(20, 20, 4.0, 4.0);
         rasterize(

@@ -45,7 +45,7 @@ pub struct SynthArgs {
     #[arg(long, value_name = "X[,Y]", allow_hyphen_values = true)]
     pub size: String,
     /// Random seed (a non-negative integer); each seed gives a different city of the style.
-    #[arg(long, value_name = "N")]
+    #[arg(long, value_name = "N", allow_hyphen_values = true)]
     pub seed: u64,
     /// Output height map, a .npy path; the sidecar .json is written beside it.
     #[arg(long, value_name = "F.npy")]
