@@ -101,3 +101,33 @@ fn unknown_style_and_bad_size_name_the_flag() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("--cell"));
     assert!(!std::path::Path::new(out).exists(), "no file on error");
 }
+
+#[test]
+fn sample_ci_city_is_reproducible() {
+    // data/cities/ci.npy must be what data/cities/README.md says made it.
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("ci.npy");
+    let o = geowind(&[
+        "city",
+        "synth",
+        "--style",
+        "midrise-grid",
+        "--size",
+        "240",
+        "--seed",
+        "1006",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let data = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("data/cities");
+    assert_eq!(
+        std::fs::read(&out).unwrap(),
+        std::fs::read(data.join("ci.npy")).unwrap(),
+        "regenerate data/cities (see its README) after changing the generator"
+    );
+    assert_eq!(
+        std::fs::read(out.with_extension("json")).unwrap(),
+        std::fs::read(data.join("ci.json")).unwrap()
+    );
+}
