@@ -211,6 +211,11 @@ pub fn generate(p: &SynthParams) -> Result<(HeightMap, usize)> {
     let mut g = Gen::new(p.seed, p.style, w, h);
     g.city();
     g.drop_in_parks();
+    // Footprints wholly in the margin beyond the edge do not count.
+    g.buildings.retain(|b| {
+        let [x0, x1, y0, y1] = poly_bbox(&b.rings[0]);
+        x1 > 0.0 && x0 < w && y1 > 0.0 && y0 < h
+    });
     let mut hm = HeightMap::new(p.nx, p.ny, p.cell, p.cell);
     rasterize(&g.buildings, &mut hm);
     for c in &g.corridors {
@@ -792,10 +797,14 @@ impl Gen {
             .collect()
     }
 
-    /// District sites on a jittered grid of about `spacing` metres.
-    fn district_sites(&mut self, spacing: f64) -> Vec<P> {
-        let kx = (self.w / spacing).round().max(1.0) as usize;
-        let ky = (self.h / spacing).round().max(1.0) as usize;
+    /// District sites on a jittered grid of about `spacing` metres, at least `min_k` a side
+    /// where a side is 500 m or more.
+    fn district_sites(&mut self, spacing: f64, min_k: usize) -> Vec<P> {
+        let k = |side: f64| {
+            let n = (side / spacing).round().max(1.0) as usize;
+            if side >= 500.0 { n.max(min_k) } else { n }
+        };
+        let (kx, ky) = (k(self.w), k(self.h));
         let (cx, cy) = (self.w / kx as f64, self.h / ky as f64);
         let mut sites = Vec::new();
         for j in 0..ky {
@@ -837,7 +846,7 @@ impl Gen {
                     .collect()
             }
             Style::Suburban if self.w.min(self.h) >= 500.0 => {
-                let sites = self.district_sites(450.0);
+                let sites = self.district_sites(450.0, 1);
                 let border = self.rng.u(7.0, 10.0);
                 let regions = self.partition(&sites, border);
                 regions
@@ -861,7 +870,8 @@ impl Gen {
 
     fn mixed(&mut self) {
         let spacing = self.rng.u(650.0, 850.0);
-        let sites = self.district_sites(spacing);
+        // Even a small mixed city has several districts.
+        let sites = self.district_sites(spacing, 2);
         let border = self.rng.u(8.0, 12.0);
         let regions = self.partition(&sites, border);
         let c = [self.w / 2.0, self.h / 2.0];
@@ -1783,11 +1793,11 @@ mod tests {
         // (style, λp range, median height range) as documented in docs/cities.md, checked
         // per seed with a margin for 800 m cities.
         let cases = [
-            (Style::MidriseGrid, (0.30, 0.50), (14.0, 30.0)),
-            (Style::DenseHighrise, (0.36, 0.60), (25.0, 50.0)),
-            (Style::Suburban, (0.12, 0.28), (5.0, 12.0)),
-            (Style::Irregular, (0.32, 0.55), (10.0, 24.0)),
-            (Style::Mixed, (0.20, 0.50), (8.0, 35.0)),
+            (Style::MidriseGrid, (0.33, 0.46), (15.0, 25.0)),
+            (Style::DenseHighrise, (0.40, 0.56), (28.0, 45.0)),
+            (Style::Suburban, (0.15, 0.24), (5.0, 12.0)),
+            (Style::Irregular, (0.38, 0.52), (11.0, 20.0)),
+            (Style::Mixed, (0.18, 0.45), (10.0, 35.0)),
         ];
         for (style, lp, med) in cases {
             for seed in [11, 12, 13] {
