@@ -35,11 +35,11 @@ pub const MAX_CELLS: u64 = 100_000_000;
 pub enum Style {
     /// Mid-rise perimeter blocks with courtyards on an oblique street grid, avenues, parks (λp ≈ 0.4, heights ≈ 15–30 m).
     MidriseGrid,
-    /// Downtown: podiums, towers to 120 m and block-filling buildings on a tight grid (λp ≈ 0.5, median ≈ 35 m).
+    /// Downtown: podiums, towers to 120 m and block-filling buildings on a tight grid (λp ≈ 0.45, median ≈ 35 m).
     DenseHighrise,
     /// Detached houses along gently curving streets, some apartments, shops and parks (λp ≈ 0.2, 5–12 m).
     Suburban,
-    /// Old town: irregular blocks of varying orientation, narrow lanes, curved branching main streets, a central square (λp ≈ 0.4).
+    /// Old town: irregular blocks of varying orientation, narrow lanes, curved branching main streets, a central square (λp ≈ 0.45, 10–30 m).
     Irregular,
     /// Districts of the other styles with different grid angles, crossed by a river or a wide avenue.
     Mixed,
@@ -153,14 +153,14 @@ impl SynthParams {
         [self.nx as f64 * self.cell, self.ny as f64 * self.cell]
     }
 
-    /// Rough peak memory of [`generate`], bytes: the grid and the statistics' copy of it
-    /// (8 bytes a cell) plus footprints (measured: about one per 200 m² of plan in the densest
+    /// Rough peak memory of [`generate`], bytes: the grid, the corridor mask and the
+    /// statistics' copy of the grid (12 bytes a cell) plus footprints (measured: about one per 200 m² of plan in the densest
     /// style, under 250 bytes each).
     pub fn memory_estimate(&self) -> u64 {
         let cells = self.nx as u64 * self.ny as u64;
         let [w, h] = self.extent();
         let footprints = ((w + 2.0 * MARGIN) * (h + 2.0 * MARGIN) / 200.0) as u64;
-        cells * 8 + footprints * 250
+        cells * 12 + footprints * 250
     }
 }
 
@@ -216,10 +216,26 @@ pub fn generate(p: &SynthParams) -> Result<(HeightMap, usize)> {
         let [x0, x1, y0, y1] = poly_bbox(&b.rings[0]);
         x1 > 0.0 && x0 < w && y1 > 0.0 && y0 < h
     });
+    // Corridors: footprints centred in one are left out, the rest are cut at its edge.
+    let mut open = HeightMap::new(p.nx, p.ny, p.cell, p.cell);
+    for c in &g.corridors {
+        mark_corridor(&mut open, c, 1.0);
+    }
+    g.buildings.retain(|b| {
+        let c = centroid(&b.rings[0]);
+        let (i, j) = ((c[0] / p.cell).floor(), (c[1] / p.cell).floor());
+        !(i >= 0.0
+            && j >= 0.0
+            && (i as usize) < p.nx
+            && (j as usize) < p.ny
+            && open.at(j as usize, i as usize) > 0.0)
+    });
     let mut hm = HeightMap::new(p.nx, p.ny, p.cell, p.cell);
     rasterize(&g.buildings, &mut hm);
-    for c in &g.corridors {
-        clear_corridor(&mut hm, c);
+    for (h, &o) in hm.heights.iter_mut().zip(&open.heights) {
+        if o > 0.0 {
+            *h = 0.0;
+        }
     }
     Ok((hm, g.buildings.len()))
 }
@@ -616,7 +632,8 @@ fn dist_to_segment(p: P, a: P, b: P) -> f64 {
     norm(sub(p, add(a, mul(e, t))))
 }
 
-fn clear_corridor(hm: &mut HeightMap, c: &Corridor) {
+/// Set every cell whose centre lies in the corridor to `value`.
+fn mark_corridor(hm: &mut HeightMap, c: &Corridor, value: f32) {
     let segs: Vec<(P, P)> = if c.pts.len() == 1 {
         vec![(c.pts[0], c.pts[0])]
     } else {
@@ -643,7 +660,7 @@ fn clear_corridor(hm: &mut HeightMap, c: &Corridor) {
                     hm.origin[1] + (j as f64 + 0.5) * hm.dy,
                 ];
                 if dist_to_segment(p, a, b) <= hw {
-                    hm.heights[j * hm.nx + i] = 0.0;
+                    hm.heights[j * hm.nx + i] = value;
                 }
             }
         }
@@ -1693,8 +1710,8 @@ mod tests {
             got,
             [
                 0x0661_5f92_bec9_1d71,
-                0xd2e2_1207_e9af_cbe3,
-                0x862c_9d0d_6e62_4c99
+                0x7646_2453_b5d1_e8dc,
+                0x2189_d0b0_c1fb_f1b5
             ],
             "{got:#x?}"
         );
