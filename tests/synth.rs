@@ -131,3 +131,33 @@ fn sample_ci_city_is_reproducible() {
         std::fs::read(data.join("ci.json")).unwrap()
     );
 }
+
+#[test]
+fn size_is_rounded_to_whole_cells_with_a_note() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("r.npy");
+    let o = geowind(&[
+        "city",
+        "synth",
+        "--style",
+        "suburban",
+        "--size",
+        "242,200",
+        "--seed",
+        "2",
+        "--cell",
+        "4",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("note: --size: x = 242 m") && err.contains("244 m (61 cells)"),
+        "{err}"
+    );
+    let sc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.with_extension("json")).unwrap())
+            .unwrap();
+    assert_eq!(sc["size"], serde_json::json!([244.0, 200.0]));
+}

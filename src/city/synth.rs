@@ -4,7 +4,7 @@
 //! blocks (convex polygons), each block is filled with building footprints (oriented rectangles,
 //! L-shapes, courtyard rings), and the footprints are rasterized by cell-centre coverage, the
 //! tallest footprint winning where they overlap. Open corridors (a river, wide avenues, main
-//! streets) are cleared afterwards.
+//! streets) drop the footprints centred in them and are cleared afterwards.
 //!
 //! Determinism: the same inputs give byte-identical output on every platform. All randomness
 //! comes from one ChaCha8 stream, and the transcendental functions used on random numbers are
@@ -114,8 +114,10 @@ impl SynthParams {
             let n = (s / cell).round().max(1.0) as usize;
             let got = n as f64 * cell;
             if (got - s).abs() > 1e-9 * s.max(1.0) {
+                // Shown to the millimetre: n·cell is often not exact in binary.
+                let shown = (got * 1000.0).round() / 1000.0;
                 notes.push(format!(
-                    "--size: {axis} = {s} m is not a whole number of {cell} m cells; using {got} m ({n} cells)"
+                    "--size: {axis} = {s} m is not a whole number of {cell} m cells; using {shown} m ({n} cells)"
                 ));
             }
             n
@@ -154,8 +156,8 @@ impl SynthParams {
     }
 
     /// Rough peak memory of [`generate`], bytes: the grid, the corridor mask and the
-    /// statistics' copy of the grid (12 bytes a cell) plus footprints (measured: about one per 200 m² of plan in the densest
-    /// style, under 250 bytes each).
+    /// statistics' copy of the grid (12 bytes a cell) plus footprints (measured: about one per
+    /// 200 m² of plan in the densest style, under 250 bytes each).
     pub fn memory_estimate(&self) -> u64 {
         let cells = self.nx as u64 * self.ny as u64;
         let [w, h] = self.extent();
@@ -179,7 +181,9 @@ fn parse_size(s: &str) -> Result<(f64, f64)> {
     let mut v = Vec::new();
     for p in &parts {
         let x: f64 = p
-            .trim_end_matches('m')
+            .strip_suffix('m')
+            .unwrap_or(p)
+            .trim()
             .parse()
             .map_err(|_| bad(format!("'{p}' is not a number of metres")))?;
         if !x.is_finite() || x <= 0.0 {
