@@ -37,26 +37,44 @@ pub struct Plane<'a> {
 pub struct SweepScratch {
     offsets: Vec<i64>,
     family: Vec<u8>,
-    /// A distance plane for callers that accumulate over many directions.
+    line: Vec<(u32, bool)>,
+    /// Distance planes for callers that accumulate over many directions.
     pub dist: Vec<f32>,
+    pub dist_back: Vec<f32>,
 }
 
 /// Write into `out[b * na + a]` the free distance (metres, +∞ if the ray never stops) along
 /// the unit direction (ca, cb) given in metres. Solid cells get 0.
 pub fn sweep(plane: &Plane, dir: [f64; 2], out: &mut [f32], scratch: &mut SweepScratch) {
-    debug_assert_eq!(out.len(), plane.na * plane.nb);
-    sweep_with(plane, dir, scratch, |idx, d| out[idx] = d);
+    let n = plane.na * plane.nb;
+    assert_eq!(out.len(), n);
+    let mut fwd = std::mem::take(&mut scratch.dist);
+    let mut bwd = std::mem::take(&mut scratch.dist_back);
+    fwd.resize(n + 1, 0.0);
+    bwd.resize(n + 1, 0.0);
+    sweep_pair(plane, dir, &mut fwd, &mut bwd, scratch);
+    out.copy_from_slice(&fwd[..n]);
+    scratch.dist = fwd;
+    scratch.dist_back = bwd;
 }
 
-/// The sweep itself: calls `emit(b * na + a, distance)` exactly once for every cell.
-#[inline]
-pub fn sweep_with(
+/// Distances along `dir` into `fwd[cell]` and along `−dir` into `bwd[cell]`, for every cell
+/// `b * na + a`. Both slices hold na·nb + 1 values: the last is a scratch slot that receives
+/// the writes of sub-lines a cell does not take its value from (so the walk needs no branch).
+/// The two opposite directions share their lines, so each line is walked once for both.
+pub fn sweep_pair(
     plane: &Plane,
     dir: [f64; 2],
+    fwd: &mut [f32],
+    bwd: &mut [f32],
     scratch: &mut SweepScratch,
-    mut emit: impl FnMut(usize, f32),
 ) {
     let (na, nb) = (plane.na, plane.nb);
+    let dummy = na * nb;
+    assert!(
+        fwd.len() == dummy + 1 && bwd.len() == dummy + 1,
+        "sweep buffers hold na·nb + 1"
+    );
     // Direction in cell units per metre.
     let ua = dir[0] / plane.sa;
     let ub = dir[1] / plane.sb;
@@ -68,37 +86,33 @@ pub fn sweep_with(
         (nb, na, ub, ua)
     };
     let (stride_m, stride_n) = if a_major { (1, na) } else { (na, 1) };
+    let s = plane.sides;
     let (m_lo, m_hi, n_lo, n_hi) = if a_major {
-        (
-            plane.sides[0],
-            plane.sides[1],
-            plane.sides[2],
-            plane.sides[3],
-        )
+        (s[0], s[1], s[2], s[3])
     } else {
-        (
-            plane.sides[2],
-            plane.sides[3],
-            plane.sides[0],
-            plane.sides[1],
-        )
+        (s[2], s[3], s[0], s[1])
     };
-    let forward = um >= 0.0;
-    // Minor cells per major step in the direction of travel, and per +1 of the major index.
-    let t = un / um.abs();
-    let tm = if forward { t } else { -t };
+    // `dir` travels toward +m when um ≥ 0; −dir travels the other way along the same lines.
+    let dir_up = um >= 0.0;
+    // Minor cells per +1 of the major index along the line.
+    let tm = un / um;
     let step = 1.0 / um.abs(); // metres per major step
     let half = (0.5 * step) as f32;
     let step32 = step as f32;
+    let side_dist = |steps: f64, side: Side| match side {
+        Side::Stop => (steps.max(0.0) * step) as f32,
+        Side::Open => f32::INFINITY,
+    };
 
     // Line c holds the cells (m, c + offs[m]); offs is monotone in m. Lines are anchored at
     // the plane's centre and rounded half away from zero (an odd function), so turning or
     // mirroring the grid maps the family of lines onto itself: features then permute exactly.
     // With Q sub-lines, family q is shifted by q/Q cells across the direction; every family
     // partitions the cells, and each column m takes its values from the family whose line
-    // passes nearest the cell centres there (within ½Q of a cell). The distance error of a
-    // shifted ray grows like shift / slope on walls met at a glancing angle, so Q = 4 keeps it
-    // within a cell for the 32 default directions.
+    // passes nearest the cell centres there (within 1/(2Q) of a cell). The distance error of a
+    // shifted ray grows like shift / slope on walls met at a glancing angle, so Q = 3 keeps it
+    // within about a cell for the 32 default directions. Q must be odd: an even Q puts a
+    // family exactly half a cell off, where rounding ties would break the turn symmetry.
     let m_centre = 0.5 * (nm as f64 - 1.0);
     let q_count = plane.sublines.max(1);
     let solid = plane.solid;
@@ -117,6 +131,7 @@ pub fn sweep_with(
             )
             .0 as u8
     }));
+    let increasing = tm >= 0.0;
     for q in 0..q_count {
         let shift = q as f64 / q_count as f64;
         let offs = &mut scratch.offsets;
@@ -124,7 +139,7 @@ pub fn sweep_with(
         offs.extend((0..nm).map(|m| (tm * (m as f64 - m_centre) + shift).round() as i64));
         let offs = &scratch.offsets;
         let best = &scratch.family;
-        let increasing = tm >= 0.0;
+        let line = &mut scratch.line;
         let (omin, omax) = if increasing {
             (offs[0], offs[nm - 1])
         } else {
@@ -132,10 +147,6 @@ pub fn sweep_with(
         };
         for c in (-omax)..=(nn as i64 - 1 - omin) {
             // The contiguous range of m where the line is inside the plane: 0 ≤ c + offs[m] < nn.
-            let inside = |m: usize| {
-                let n = c + offs[m];
-                n >= 0 && n < nn as i64
-            };
             let (lo, hi) = if increasing {
                 (
                     offs.partition_point(|&o| c + o < 0),
@@ -150,55 +161,98 @@ pub fn sweep_with(
             if lo >= hi {
                 continue;
             }
-            debug_assert!(inside(lo) && inside(hi - 1));
-            // Walk from the far end (in the direction of travel) back to the near end.
-            let far = if forward { hi - 1 } else { lo };
-            let exit = {
-                // Exact distance from the far cell's line point to the boundary it leaves through.
-                let pm = far as f64;
-                let pn = c as f64 + tm * (pm - m_centre) + shift;
-                let to_m = if forward {
-                    (nm as f64 - 0.5 - pm, m_hi)
-                } else {
-                    (pm + 0.5, m_lo)
-                };
-                let to_n = if t > 0.0 {
-                    ((nn as f64 - 0.5 - pn) / t, n_hi)
-                } else if t < 0.0 {
-                    ((pn + 0.5) / -t, n_lo)
+            // Exact distances from the end cells' line points to the boundary the line leaves
+            // through, walking toward +m from m = hi − 1 and toward −m from m = lo.
+            let pn = |m: usize| c as f64 + tm * (m as f64 - m_centre) + shift;
+            let exit_up = {
+                let (pm, pn) = ((hi - 1) as f64, pn(hi - 1));
+                let to_n = if tm > 0.0 {
+                    ((nn as f64 - 0.5 - pn) / tm, n_hi)
+                } else if tm < 0.0 {
+                    ((pn + 0.5) / -tm, n_lo)
                 } else {
                     (f64::INFINITY, n_hi)
                 };
-                let (steps, side) = if to_m.0 <= to_n.0 { to_m } else { to_n };
-                match side {
-                    Side::Stop => (steps.max(0.0) * step) as f32,
-                    Side::Open => f32::INFINITY,
-                }
+                let to_m = (nm as f64 - 0.5 - pm, m_hi);
+                let (st, sd) = if to_m.0 <= to_n.0 { to_m } else { to_n };
+                side_dist(st, sd)
             };
-            // Distance = |m_ref − m| steps + off, where the reference is the next solid cell
-            // (off = −½ step: the face lies midway) or the far end (off = its exit distance).
-            // No value depends on the previous one, so the loop does not serialize on additions.
-            let mut m_ref = far as f32;
-            let mut off = exit;
-            let mut visit = |m: usize| {
-                let idx = m * stride_m + (c + offs[m]) as usize * stride_n;
-                let d = if solid[idx] != 0 {
-                    m_ref = m as f32;
-                    off = -half;
-                    0.0
+            let exit_down = {
+                let (pm, pn) = (lo as f64, pn(lo));
+                let to_n = if tm > 0.0 {
+                    ((pn + 0.5) / tm, n_lo)
+                } else if tm < 0.0 {
+                    ((nn as f64 - 0.5 - pn) / -tm, n_hi)
                 } else {
-                    (m_ref - m as f32).abs() * step32 + off
+                    (f64::INFINITY, n_lo)
                 };
-                if best[m] as usize == q {
-                    emit(idx, d);
-                }
+                let to_m = (pm + 0.5, m_lo);
+                let (st, sd) = if to_m.0 <= to_n.0 { to_m } else { to_n };
+                side_dist(st, sd)
             };
-            if forward {
-                (lo..hi).rev().for_each(&mut visit);
+            // Gather the line once: the cell each position writes to (the scratch slot unless
+            // family q owns the column) and whether it is solid.
+            let len = hi - lo;
+            line.resize(len, (0, false));
+            for ((slot, m), (&o, &bq)) in line
+                .iter_mut()
+                .zip(lo..hi)
+                .zip(offs[lo..hi].iter().zip(&best[lo..hi]))
+            {
+                let idx = m * stride_m + (c + o) as usize * stride_n;
+                let target = if bq as usize == q { idx } else { dummy };
+                *slot = (target as u32, solid[idx] != 0);
+            }
+            let (half, step) = (half, step32);
+            if dir_up {
+                walk_up(line, exit_up, half, step, fwd);
+                walk_down(line, exit_down, half, step, bwd);
             } else {
-                (lo..hi).for_each(&mut visit);
+                walk_down(line, exit_down, half, step, fwd);
+                walk_up(line, exit_up, half, step, bwd);
             }
         }
+    }
+}
+
+// Distance = |m_ref − m| steps + off, where the reference is the next solid cell in the
+// direction of travel (off = −½ step: the face lies midway) or the line's end (off = its exit
+// distance). No value depends on the previous one's arithmetic, so the loop does not
+// serialize on additions.
+
+/// Walk a gathered line toward +m (from its last cell back to its first).
+#[inline(always)]
+fn walk_up(line: &[(u32, bool)], exit: f32, half: f32, step: f32, out: &mut [f32]) {
+    let (mut m_ref, mut off) = ((line.len() - 1) as f32, exit);
+    for (r, &(target, is_solid)) in line.iter().enumerate().rev() {
+        let rf = r as f32;
+        if is_solid {
+            m_ref = rf;
+            off = -half;
+        }
+        out[target as usize] = if is_solid {
+            0.0
+        } else {
+            (m_ref - rf) * step + off
+        };
+    }
+}
+
+/// Walk a gathered line toward −m (from its first cell on to its last).
+#[inline(always)]
+fn walk_down(line: &[(u32, bool)], exit: f32, half: f32, step: f32, out: &mut [f32]) {
+    let (mut m_ref, mut off) = (0f32, exit);
+    for (r, &(target, is_solid)) in line.iter().enumerate() {
+        let rf = r as f32;
+        if is_solid {
+            m_ref = rf;
+            off = -half;
+        }
+        out[target as usize] = if is_solid {
+            0.0
+        } else {
+            (rf - m_ref) * step + off
+        };
     }
 }
 
@@ -409,6 +463,94 @@ mod tests {
     }
 
     #[test]
+    fn quarter_turn_permutes_sweeps_exactly() {
+        for (na, nb) in [(30, 22), (31, 23), (30, 23)] {
+            let solid = random_plane(11, na, nb, 0.3);
+            // Turn 90° counter-clockwise: (b, a) → (b', a') = (a, nb − 1 − b).
+            let mut turned = vec![0u8; na * nb];
+            for b in 0..nb {
+                for a in 0..na {
+                    turned[a * nb + (nb - 1 - b)] = solid[b * na + a];
+                }
+            }
+            let p = Plane {
+                solid: &solid,
+                na,
+                nb,
+                sa: 4.0,
+                sb: 4.0,
+                sides: [Side::Stop; 4],
+                sublines: 3,
+            };
+            let p2 = Plane {
+                solid: &turned,
+                na: nb,
+                nb: na,
+                sa: 4.0,
+                sb: 4.0,
+                sides: [Side::Stop; 4],
+                sublines: 3,
+            };
+            let dirs = fan_dirs(32);
+            let mut sc = SweepScratch::default();
+            let (mut o1, mut o2) = (vec![0f32; na * nb], vec![0f32; na * nb]);
+            for r in 0..32 {
+                sweep(&p, dirs[r], &mut o1, &mut sc);
+                sweep(&p2, dirs[(r + 8) % 32], &mut o2, &mut sc);
+                for b in 0..nb {
+                    for a in 0..na {
+                        let x = o1[b * na + a];
+                        let y = o2[a * nb + (nb - 1 - b)];
+                        assert!(
+                            (x - y).abs() <= 1e-4 * x.abs().max(1.0),
+                            "{na}x{nb} ray {r} cell ({a},{b}): {x} vs {y}"
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn paired_sweep_equals_two_single_sweeps() {
+        let (na, nb) = (41, 23);
+        let solid = random_plane(7, na, nb, 0.3);
+        for sides in [
+            [Side::Stop; 4],
+            [Side::Stop, Side::Open, Side::Stop, Side::Open],
+        ] {
+            let p = Plane {
+                solid: &solid,
+                na,
+                nb,
+                sa: 4.0,
+                sb: 1.5,
+                sides,
+                sublines: 3,
+            };
+            let mut sc = SweepScratch::default();
+            let (mut f, mut b, mut f1, mut b1) = (
+                vec![0f32; na * nb + 1],
+                vec![0f32; na * nb + 1],
+                vec![0f32; na * nb],
+                vec![0f32; na * nb],
+            );
+            for dir in fan_dirs(20) {
+                sweep_pair(&p, dir, &mut f, &mut b, &mut sc);
+                sweep(&p, dir, &mut f1, &mut sc);
+                sweep(&p, [-dir[0], -dir[1]], &mut b1, &mut sc);
+                assert_eq!(f[..na * nb], f1[..], "forward {dir:?}");
+                for (x, y) in b.iter().zip(&b1) {
+                    assert!(
+                        x == y || (x - y).abs() <= 1e-4 * y.abs(),
+                        "backward {dir:?}: {x} vs {y}"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
     fn axis_directions_are_exact() {
         let (na, nb) = (23, 17);
         let solid = random_plane(3, na, nb, 0.3);
@@ -482,7 +624,7 @@ mod tests {
             sa: 4.0,
             sb: 4.0,
             sides: [Side::Stop; 4],
-            sublines: 4,
+            sublines: 3,
         };
         let (mut total, mut within) = (0usize, 0usize);
         let mut out = vec![0f32; na * nb];
@@ -529,7 +671,7 @@ mod tests {
                 sa: 4.0,
                 sb: 4.0,
                 sides: [Side::Stop; 4],
-                sublines: 4,
+                sublines: 3,
             };
             let mut out = vec![0f32; na * nb];
             let mut sc = SweepScratch::default();

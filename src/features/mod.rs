@@ -109,11 +109,16 @@ impl FeatureParams {
                 "set angular_modes = 3",
             ));
         }
-        if !(1..=16).contains(&self.ray_sublines) {
+        // Odd counts only: an even count puts a sub-line exactly half a cell off the centre
+        // line, where rounding ties break the exact symmetry under 90° turns.
+        if !(1..=15).contains(&self.ray_sublines) || self.ray_sublines % 2 == 0 {
             return Err(Error::bad_file(
                 path,
-                format!("ray_sublines = {}; it must be 1 to 16", self.ray_sublines),
-                "set ray_sublines = 4 (the default)",
+                format!(
+                    "ray_sublines = {}; it must be odd, 1 to 15",
+                    self.ray_sublines
+                ),
+                "set ray_sublines = 3 (the default)",
             ));
         }
         for (name, v) in [
@@ -437,20 +442,39 @@ fn fan_into(
 ) {
     acc.fill(0.0);
     let n = plane.na * plane.nb;
-    // The sweep scatters into a small distance plane (cache-resident); the accumulation then
-    // streams through the lanes in order, which vectorizes.
-    scratch.dist.resize(n, 0.0);
-    let mut dist = std::mem::take(&mut scratch.dist);
-    for (dir, w) in dirs.iter().zip(weights) {
-        mddf::sweep(plane, *dir, &mut dist, scratch);
-        for (a, &d) in acc.chunks_exact_mut(LANES).zip(&dist) {
-            let d = d.min(cap);
-            for l in 0..LANES {
-                a[l] += w[l] * d;
+    // The sweeps scatter into small distance planes (cache-resident); the accumulation then
+    // streams through the lanes in order, which vectorizes. Opposite rays share their lines,
+    // so fans of even size are swept in pairs (r, r + K/2).
+    let mut fwd = std::mem::take(&mut scratch.dist);
+    let mut bwd = std::mem::take(&mut scratch.dist_back);
+    fwd.resize(n + 1, 0.0);
+    bwd.resize(n + 1, 0.0);
+    let k = dirs.len();
+    let paired = k % 2 == 0 && (0..k / 2).all(|r| dirs[r + k / 2] == [-dirs[r][0], -dirs[r][1]]);
+    if paired {
+        for r in 0..k / 2 {
+            mddf::sweep_pair(plane, dirs[r], &mut fwd, &mut bwd, scratch);
+            let (wf, wb) = (&weights[r], &weights[r + k / 2]);
+            for ((a, &df), &db) in acc.chunks_exact_mut(LANES).zip(&fwd).zip(&bwd) {
+                let (df, db) = (df.min(cap), db.min(cap));
+                for l in 0..LANES {
+                    a[l] += wf[l] * df + wb[l] * db;
+                }
+            }
+        }
+    } else {
+        for (dir, w) in dirs.iter().zip(weights) {
+            mddf::sweep_pair(plane, *dir, &mut fwd, &mut bwd, scratch);
+            for (a, &d) in acc.chunks_exact_mut(LANES).zip(&fwd) {
+                let d = d.min(cap);
+                for l in 0..LANES {
+                    a[l] += w[l] * d;
+                }
             }
         }
     }
-    scratch.dist = dist;
+    scratch.dist = fwd;
+    scratch.dist_back = bwd;
 }
 
 /// Vertical MDDF in the x–z plane of the wind, `[ny][nz][nx][LANES]`: the ground and the
