@@ -111,7 +111,7 @@ impl FeatureParams {
         }
         // Odd counts only: an even count puts a sub-line exactly half a cell off the centre
         // line, where rounding ties break the exact symmetry under 90° turns.
-        if !(1..=15).contains(&self.ray_sublines) || self.ray_sublines % 2 == 0 {
+        if !(1..=15).contains(&self.ray_sublines) || self.ray_sublines.is_multiple_of(2) {
             return Err(Error::bad_file(
                 path,
                 format!(
@@ -450,7 +450,8 @@ fn fan_into(
     fwd.resize(n + 1, 0.0);
     bwd.resize(n + 1, 0.0);
     let k = dirs.len();
-    let paired = k % 2 == 0 && (0..k / 2).all(|r| dirs[r + k / 2] == [-dirs[r][0], -dirs[r][1]]);
+    let paired =
+        k.is_multiple_of(2) && (0..k / 2).all(|r| dirs[r + k / 2] == [-dirs[r][0], -dirs[r][1]]);
     if paired {
         for r in 0..k / 2 {
             mddf::sweep_pair(plane, dirs[r], &mut fwd, &mut bwd, scratch);
