@@ -121,15 +121,25 @@ fn sample_ci_city_is_reproducible() {
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let data = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("data/cities");
-    assert_eq!(
-        std::fs::read(&out).unwrap(),
-        std::fs::read(data.join("ci.npy")).unwrap(),
-        "regenerate data/cities (see its README) after changing the generator"
-    );
-    assert_eq!(
-        std::fs::read(out.with_extension("json")).unwrap(),
-        std::fs::read(data.join("ci.json")).unwrap()
-    );
+    for (made, shipped) in [
+        (out.clone(), data.join("ci.npy")),
+        (out.with_extension("json"), data.join("ci.json")),
+    ] {
+        let (a, b) = (
+            std::fs::read(&made).unwrap(),
+            std::fs::read(&shipped).unwrap(),
+        );
+        // Report where they differ rather than dumping both files.
+        let first = a.iter().zip(&b).position(|(x, y)| x != y);
+        assert!(
+            a.len() == b.len() && first.is_none(),
+            "{} differs from a fresh run (lengths {} vs {}, first difference at byte {first:?}): \
+             regenerate data/cities (see its README) after changing the generator or writer",
+            shipped.display(),
+            b.len(),
+            a.len()
+        );
+    }
 }
 
 #[test]
