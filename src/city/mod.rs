@@ -1,6 +1,8 @@
 //! City geometry: building height maps (2.5D) and 3D occupancy, loading with validation,
 //! voxelization, rotation into the wind frame, statistics, and synthetic cities.
 
+pub mod footprint;
+pub mod import;
 pub mod rotate;
 pub mod stats;
 pub mod synth;

@@ -20,6 +20,54 @@ pub enum CityCmd {
     Example: geowind city synth --style midrise-grid --size 1200 --seed 1 --out city.npy"
     )]
     Synth(SynthArgs),
+    /// Rasterize real building footprints (GeoJSON) into a height map (F.npy + F.json).
+    #[command(
+        long_about = "Rasterize building footprints from a GeoJSON FeatureCollection into a \
+    height map on a regular grid (cell-centre coverage; overlapping footprints take the maximum).\n\n\
+    Polygon and MultiPolygon features with holes are read; other geometries are skipped. Roof \
+    height, in order of preference: the `height` or `building:height` property (metres; strings \
+    such as \"12 m\", \"12,5\" or \"40 ft\" are understood), else `building:levels` or \
+    `levels` × 3 m, else --default-height.\n\n\
+    WGS84 longitude/latitude (the GeoJSON default) is converted to a local east–north metric \
+    frame on the tangent plane at the data's centre, recorded in the sidecar as `lonlat_origin`; \
+    projected coordinates (a `crs` member, or values outside the lon/lat range) are taken as \
+    metres as they are.\n\n\
+    Example: geowind city import buildings.geojson --cell 4 --out city.npy"
+    )]
+    Import(ImportArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct ImportArgs {
+    /// GeoJSON FeatureCollection of building footprints.
+    pub input: PathBuf,
+    /// Output height map (.npy); the sidecar .json is written beside it.
+    #[arg(long, value_name = "F.npy")]
+    pub out: PathBuf,
+    /// Horizontal cell size in metres.
+    #[arg(
+        long,
+        value_name = "METRES",
+        default_value_t = 4.0,
+        allow_hyphen_values = true
+    )]
+    pub cell: f64,
+    /// Roof height for footprints with neither a height nor a level count, metres.
+    #[arg(
+        long,
+        value_name = "METRES",
+        default_value_t = 9.0,
+        allow_hyphen_values = true
+    )]
+    pub default_height: f64,
+    /// Open ground added around the footprints, metres.
+    #[arg(
+        long,
+        value_name = "METRES",
+        default_value_t = 20.0,
+        allow_hyphen_values = true
+    )]
+    pub margin: f64,
 }
 
 #[derive(Args, Debug)]
@@ -63,6 +111,7 @@ pub struct SynthArgs {
 pub fn run(cmd: CityCmd) -> Result<()> {
     match cmd {
         CityCmd::Info(a) => info(a),
+        CityCmd::Import(a) => import(a),
         CityCmd::Synth(a) => synth_cmd(a),
     }
 }
@@ -122,5 +171,77 @@ fn info(a: InfoArgs) -> Result<()> {
         println!("city              {}", a.city.display());
         println!("{s}");
     }
+    Ok(())
+}
+
+fn import(a: ImportArgs) -> Result<()> {
+    for (flag, v, lo) in [
+        ("--cell", a.cell, f64::MIN_POSITIVE),
+        ("--default-height", a.default_height, f64::MIN_POSITIVE),
+        ("--margin", a.margin, 0.0),
+    ] {
+        if !(v.is_finite() && v >= lo) {
+            return Err(Error::bad_arg(
+                flag,
+                format!("{v} is not a valid number of metres"),
+                "give a positive value (the margin may be 0)",
+            ));
+        }
+    }
+    if a.out.extension().and_then(|e| e.to_str()) != Some("npy") {
+        return Err(Error::bad_arg(
+            "--out",
+            format!("{} does not end in .npy", a.out.display()),
+            "name the output like city.npy; its sidecar city.json is written beside it",
+        ));
+    }
+    let opt = city::import::ImportOptions {
+        cell: a.cell,
+        default_height: a.default_height,
+        margin: a.margin,
+    };
+    let (hm, r) = city::import::import_geojson(&a.input, &opt)?;
+    let mut extra = serde_json::Map::new();
+    extra.insert("source_file".into(), a.input.display().to_string().into());
+    extra.insert("generator".into(), "geowind city import".into());
+    extra.insert("footprints".into(), r.footprints.into());
+    extra.insert(
+        "heights".into(),
+        serde_json::json!({
+            "from_height_property": r.from_height,
+            "from_levels_x3m": r.from_levels,
+            "from_default": r.from_default,
+            "default_m": a.default_height,
+        }),
+    );
+    if let Some(o) = r.lonlat_origin {
+        extra.insert("lonlat_origin".into(), serde_json::json!(o));
+        extra.insert(
+            "projection".into(),
+            "local east-north tangent plane (WGS84) with (0, 0) at lonlat_origin".into(),
+        );
+    } else {
+        extra.insert(
+            "projection".into(),
+            "input coordinates, metres, unchanged".into(),
+        );
+        if let Some(crs) = &r.crs {
+            extra.insert("crs".into(), crs.clone().into());
+        }
+    }
+    hm.save(&a.out, extra)?;
+    println!(
+        "imported {} footprints ({} skipped): heights from property {}, from levels × 3 m {}, default {} m for {}",
+        r.footprints, r.skipped, r.from_height, r.from_levels, a.default_height, r.from_default
+    );
+    println!("roof heights {:.1}–{:.1} m", r.min_height, r.max_height);
+    if let Some(o) = r.lonlat_origin {
+        println!(
+            "lon/lat converted to local metres about lon {:.6}, lat {:.6}",
+            o[0], o[1]
+        );
+    }
+    println!("wrote {} and its sidecar", a.out.display());
+    println!("{}", city::stats::compute(&hm));
     Ok(())
 }
