@@ -165,3 +165,99 @@ fn real_osm_extracts() {
     );
     assert!(s.max_height <= 22.0 + 1e-6, "{s}");
 }
+
+#[test]
+fn cityjson_pitched_roof_and_transform() {
+    // CityJSON 1.1 with a vertex transform: a 20 m × 8 m house, eaves at 6 m, ridge at 10 m
+    // along y = 4 m, ground at z = 2 m. Two RoofSurfaces slope 1 m per metre across y.
+    let dir = tempfile::tempdir().unwrap();
+    let src = dir.path().join("house.city.json");
+    // Vertices in millimetres, translated by (1000, 2000, 0) m.
+    let v = |x: f64, y: f64, z: f64| {
+        serde_json::json!([
+            (x * 1000.0) as i64,
+            (y * 1000.0) as i64,
+            (z * 1000.0) as i64
+        ])
+    };
+    let verts = vec![
+        v(0.0, 0.0, 2.0),
+        v(20.0, 0.0, 2.0),
+        v(20.0, 8.0, 2.0),
+        v(0.0, 8.0, 2.0), // ground 0-3
+        v(0.0, 0.0, 8.0),
+        v(20.0, 0.0, 8.0),
+        v(20.0, 8.0, 8.0),
+        v(0.0, 8.0, 8.0), // eaves 4-7
+        v(0.0, 4.0, 12.0),
+        v(20.0, 4.0, 12.0), // ridge 8-9
+    ];
+    let doc = serde_json::json!({
+        "type": "CityJSON", "version": "1.1",
+        "transform": {"scale": [0.001, 0.001, 0.001], "translate": [1000.0, 2000.0, 0.0]},
+        "metadata": {"referenceSystem": "https://www.opengis.net/def/crs/EPSG/0/7415"},
+        "vertices": verts,
+        "CityObjects": {"house": {"type": "Building", "geometry": [{
+            "type": "Solid", "lod": "2",
+            "boundaries": [[ [[0, 3, 2, 1]], [[4, 5, 9, 8]], [[7, 8, 9, 6]],
+                             [[0, 1, 5, 4]], [[1, 2, 6, 9, 5]], [[2, 3, 7, 6]], [[3, 0, 4, 8, 7]] ]],
+            "semantics": {"surfaces": [{"type": "GroundSurface"}, {"type": "RoofSurface"}, {"type": "WallSurface"}],
+                          "values": [[0, 1, 1, 2, 2, 2, 2]]}
+        }]}}
+    });
+    std::fs::write(&src, doc.to_string()).unwrap();
+    let out = dir.path().join("house.npy");
+    let o = run(&[
+        "city",
+        "import",
+        src.to_str().unwrap(),
+        "--cell",
+        "1",
+        "--margin",
+        "0",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let h = heights(&out);
+    assert_eq!((h.nx, h.ny, h.origin), (20, 8, [1000.0, 2000.0]));
+    // Cell centres y = 0.5 … 7.5: roof height above ground = 6 + (4 − |y − 4|).
+    for j in 0..8 {
+        let y = j as f64 + 0.5;
+        let want = 6.0 + 4.0 - (y - 4.0).abs();
+        assert!(
+            (h.at(j, 10) as f64 - want).abs() < 1e-4,
+            "row {j}: {} vs {want}",
+            h.at(j, 10)
+        );
+    }
+    let sc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.with_extension("json")).unwrap())
+            .unwrap();
+    assert_eq!(sc["roof_surfaces"], 2);
+}
+
+#[test]
+fn real_cityjson_rotterdam() {
+    let f = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../shared/data/real-cities/rotterdam-delfshaven.city.json");
+    if !f.exists() {
+        eprintln!("skipping: {} not present", f.display());
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("r.npy");
+    let o = run(&[
+        "city",
+        "import",
+        f.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let msg = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(msg.contains("imported 853 buildings"), "{msg}");
+    let s = city::stats::compute(&heights(&out));
+    // The data's heights run 2.2–41 m above a base at z = 0.
+    assert!(s.max_height > 35.0 && s.max_height < 42.0, "{s}");
+}

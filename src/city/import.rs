@@ -8,7 +8,7 @@
 //! member, or values outside the lon/lat range) are taken as they are.
 
 use super::HeightMap;
-use super::footprint::{Building, P, rasterize};
+use super::footprint::{Building, P, rasterize, rasterize_with};
 use crate::error::{Error, Result};
 use serde_json::Value;
 use std::path::Path;
@@ -189,16 +189,38 @@ fn polygons_of(geom: &Value) -> Option<Vec<Vec<Vec<P>>>> {
     }
 }
 
-/// Read a GeoJSON FeatureCollection of building footprints into a height map.
-pub fn import_geojson(path: &Path, opt: &ImportOptions) -> Result<(HeightMap, ImportReport)> {
+/// What an import read, by format.
+#[derive(Debug, Clone)]
+pub enum Imported {
+    GeoJson(ImportReport),
+    CityJson(CityJsonReport),
+}
+
+/// Read a GeoJSON FeatureCollection or a CityJSON file (told apart by its `"type"`).
+pub fn import_file(path: &Path, opt: &ImportOptions) -> Result<(HeightMap, Imported)> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
     let doc: Value = serde_json::from_str(&text).map_err(|e| {
         Error::bad_file(
             path,
             format!("is not valid JSON ({e})"),
-            "export the footprints as a GeoJSON FeatureCollection",
+            "give building footprints as a GeoJSON FeatureCollection, or a CityJSON file",
         )
     })?;
+    if doc.get("type").and_then(Value::as_str) == Some("CityJSON") {
+        let (hm, r) = import_cityjson(&doc, path, opt)?;
+        Ok((hm, Imported::CityJson(r)))
+    } else {
+        let (hm, r) = import_geojson(&doc, path, opt)?;
+        Ok((hm, Imported::GeoJson(r)))
+    }
+}
+
+/// A GeoJSON FeatureCollection of building footprints as a height map.
+pub fn import_geojson(
+    doc: &Value,
+    path: &Path,
+    opt: &ImportOptions,
+) -> Result<(HeightMap, ImportReport)> {
     let features = doc
         .get("features")
         .and_then(Value::as_array)
@@ -284,7 +306,16 @@ pub fn import_geojson(path: &Path, opt: &ImportOptions) -> Result<(HeightMap, Im
         lo = [lo[0].min(c[0]), lo[1].min(c[1])];
         hi = [hi[0].max(c[0]), hi[1].max(c[1])];
     }
-    // Snap the grid to whole cells so the same data always lands on the same cells.
+    let mut hm = grid_for(lo, hi, opt, path)?;
+    rasterize(&buildings, &mut hm);
+    let heights = buildings.iter().map(|b| b.height as f64);
+    report.min_height = heights.clone().fold(f64::INFINITY, f64::min);
+    report.max_height = heights.fold(0.0, f64::max);
+    Ok((hm, report))
+}
+
+/// Grid origin and size covering `lo..hi` plus a margin, snapped to whole cells.
+fn grid_for(lo: P, hi: P, opt: &ImportOptions, path: &Path) -> Result<HeightMap> {
     let origin = [
         ((lo[0] - opt.margin) / opt.cell).floor() * opt.cell,
         ((lo[1] - opt.margin) / opt.cell).floor() * opt.cell,
@@ -295,11 +326,6 @@ pub fn import_geojson(path: &Path, opt: &ImportOptions) -> Result<(HeightMap, Im
     let ny = (((hi[1] + opt.margin) - origin[1]) / opt.cell)
         .ceil()
         .max(1.0) as usize;
-    crate::memory::ensure_fits(
-        &format!("a {nx}×{ny} height map from {}", path.display()),
-        (nx as u64) * (ny as u64) * 4,
-        "use larger cells (--cell) or crop the footprints",
-    )?;
     if (nx as u64) * (ny as u64) > 400_000_000 {
         return Err(Error::bad_file(
             path,
@@ -311,12 +337,254 @@ pub fn import_geojson(path: &Path, opt: &ImportOptions) -> Result<(HeightMap, Im
             "check the coordinates are metres or lon/lat, or use larger cells (--cell)",
         ));
     }
+    crate::memory::ensure_fits(
+        &format!("a {nx}×{ny} height map from {}", path.display()),
+        (nx as u64) * (ny as u64) * 4,
+        "use larger cells (--cell) or crop the input",
+    )?;
     let mut hm = HeightMap::new(nx, ny, opt.cell, opt.cell);
     hm.origin = origin;
-    rasterize(&buildings, &mut hm);
-    let heights = buildings.iter().map(|b| b.height as f64);
-    report.min_height = heights.clone().fold(f64::INFINITY, f64::min);
-    report.max_height = heights.fold(0.0, f64::max);
+    Ok(hm)
+}
+
+/// What a CityJSON import found.
+#[derive(Debug, Clone, Default)]
+pub struct CityJsonReport {
+    pub buildings: usize,
+    pub roof_surfaces: usize,
+    /// Buildings without RoofSurface semantics, extruded from their footprint to their top.
+    pub extruded: usize,
+    pub crs: Option<String>,
+    pub max_height: f64,
+}
+
+/// A surface's semantic type in CityJSON 0.x (`[[{"type": …}, …]]` per shell) or ≥ 1.0
+/// (`{"surfaces": […], "values": [[index, …]]}`).
+fn surface_types(geom: &Value, shells: usize) -> Vec<Vec<Option<String>>> {
+    let sem = geom.get("semantics");
+    let name = |v: &Value| v.get("type").and_then(Value::as_str).map(str::to_string);
+    let mut out = vec![Vec::new(); shells];
+    match sem {
+        Some(Value::Array(per_shell)) => {
+            for (s, shell) in per_shell.iter().enumerate().take(shells) {
+                out[s] = shell
+                    .as_array()
+                    .map_or(vec![], |v| v.iter().map(name).collect());
+            }
+        }
+        Some(obj @ Value::Object(_)) => {
+            let surfaces = obj.get("surfaces").and_then(Value::as_array);
+            let values = obj.get("values").and_then(Value::as_array);
+            if let (Some(surfaces), Some(values)) = (surfaces, values) {
+                for (s, shell) in values.iter().enumerate().take(shells) {
+                    out[s] = shell.as_array().map_or(vec![], |v| {
+                        v.iter()
+                            .map(|i| {
+                                i.as_u64()
+                                    .and_then(|i| surfaces.get(i as usize))
+                                    .and_then(name)
+                            })
+                            .collect()
+                    });
+                }
+            }
+        }
+        _ => {}
+    }
+    out
+}
+
+/// Read LoD1/LoD2 building solids from CityJSON into a roof-height map: every roof surface is
+/// rasterized with the height of its plane at each cell centre, above the building's lowest
+/// (ground) vertex; buildings without roof semantics are extruded from their footprint to
+/// their highest vertex. Coordinates are taken as metres (a projected CRS, as CityJSON uses).
+pub fn import_cityjson(
+    doc: &Value,
+    path: &Path,
+    opt: &ImportOptions,
+) -> Result<(HeightMap, CityJsonReport)> {
+    let bad = |what: &str| {
+        Error::bad_file(
+            path,
+            format!("is not CityJSON: {what}"),
+            "give a CityJSON file (CityObjects, vertices)",
+        )
+    };
+    let objects = doc
+        .get("CityObjects")
+        .and_then(Value::as_object)
+        .ok_or_else(|| bad("no CityObjects"))?;
+    let scale = doc.pointer("/transform/scale").and_then(Value::as_array);
+    let translate = doc
+        .pointer("/transform/translate")
+        .and_then(Value::as_array);
+    let tr = |a: Option<&Vec<Value>>, d: f64| -> [f64; 3] {
+        let g = |k: usize| {
+            a.and_then(|v| v.get(k))
+                .and_then(Value::as_f64)
+                .unwrap_or(d)
+        };
+        [g(0), g(1), g(2)]
+    };
+    let (sc, tl) = (tr(scale, 1.0), tr(translate, 0.0));
+    let verts: Vec<[f64; 3]> = doc
+        .get("vertices")
+        .and_then(Value::as_array)
+        .ok_or_else(|| bad("no vertices"))?
+        .iter()
+        .map(|v| {
+            let c = v.as_array()?;
+            let g = |k: usize| c.get(k).and_then(Value::as_f64);
+            Some([
+                g(0)? * sc[0] + tl[0],
+                g(1)? * sc[1] + tl[1],
+                g(2)? * sc[2] + tl[2],
+            ])
+        })
+        .collect::<Option<_>>()
+        .ok_or_else(|| bad("a vertex is not three numbers"))?;
+    let ring_of = |r: &Value| -> Option<Vec<[f64; 3]>> {
+        r.as_array()?
+            .iter()
+            .map(|i| verts.get(i.as_u64()? as usize).copied())
+            .collect()
+    };
+    // (rings in 3D, ground z, is roof) per surface, and footprints for roofless buildings.
+    struct Surface {
+        rings: Vec<Vec<[f64; 3]>>,
+        base: f64,
+        top: f64,
+        roof: bool,
+    }
+    let mut surfaces = Vec::new();
+    let mut report = CityJsonReport {
+        crs: doc
+            .pointer("/metadata/crs/epsg")
+            .map(|e| format!("EPSG:{e}"))
+            .or_else(|| {
+                doc.pointer("/metadata/referenceSystem")
+                    .and_then(Value::as_str)
+                    .map(str::to_string)
+            }),
+        ..Default::default()
+    };
+    for obj in objects.values() {
+        let ty = obj.get("type").and_then(Value::as_str).unwrap_or("");
+        if !ty.starts_with("Building") {
+            continue;
+        }
+        let Some(geoms) = obj.get("geometry").and_then(Value::as_array) else {
+            continue;
+        };
+        // The most detailed geometry of the object.
+        let Some(geom) = geoms.iter().max_by(|a, b| {
+            let lod = |g: &Value| {
+                g.get("lod")
+                    .and_then(|l| l.as_f64().or_else(|| l.as_str()?.parse().ok()))
+                    .unwrap_or(0.0)
+            };
+            lod(a).total_cmp(&lod(b))
+        }) else {
+            continue;
+        };
+        let shells: Vec<&Value> = match geom.get("type").and_then(Value::as_str) {
+            Some("Solid") => geom
+                .get("boundaries")
+                .and_then(Value::as_array)
+                .map_or(vec![], |v| v.iter().collect()),
+            Some("MultiSurface") | Some("CompositeSurface") => {
+                geom.get("boundaries").into_iter().collect()
+            }
+            _ => continue,
+        };
+        let types = surface_types(geom, shells.len());
+        let mut polys: Vec<(Vec<Vec<[f64; 3]>>, bool)> = Vec::new();
+        for (s, shell) in shells.iter().enumerate() {
+            for (f, face) in shell.as_array().into_iter().flatten().enumerate() {
+                let rings: Option<Vec<_>> = face
+                    .as_array()
+                    .map(|r| r.iter().filter_map(ring_of).collect());
+                let Some(rings) = rings.filter(|r: &Vec<Vec<[f64; 3]>>| !r.is_empty()) else {
+                    continue;
+                };
+                let roof = types
+                    .get(s)
+                    .and_then(|t| t.get(f))
+                    .and_then(|t| t.as_deref())
+                    == Some("RoofSurface");
+                polys.push((rings, roof));
+            }
+        }
+        let zs = polys
+            .iter()
+            .flat_map(|(r, _)| r.iter().flatten().map(|p| p[2]));
+        let base = zs.clone().fold(f64::INFINITY, f64::min);
+        let top = zs.fold(f64::NEG_INFINITY, f64::max);
+        if !base.is_finite() {
+            continue;
+        }
+        report.buildings += 1;
+        let has_roof = polys.iter().any(|(_, r)| *r);
+        if !has_roof {
+            report.extruded += 1;
+        }
+        for (rings, roof) in polys {
+            // Without roof semantics every face is projected and extruded to the top.
+            if roof || !has_roof {
+                surfaces.push(Surface {
+                    rings,
+                    base,
+                    top,
+                    roof,
+                });
+            }
+        }
+    }
+    if surfaces.is_empty() {
+        return Err(bad("no Building objects with surfaces"));
+    }
+    let (mut lo, mut hi) = ([f64::MAX; 2], [f64::MIN; 2]);
+    for p in surfaces.iter().flat_map(|s| s.rings.iter().flatten()) {
+        lo = [lo[0].min(p[0]), lo[1].min(p[1])];
+        hi = [hi[0].max(p[0]), hi[1].max(p[1])];
+    }
+    let mut hm = grid_for(lo, hi, opt, path)?;
+    for s in &surfaces {
+        let flat: Vec<Vec<P>> = s
+            .rings
+            .iter()
+            .map(|r| r.iter().map(|p| [p[0], p[1]]).collect())
+            .collect();
+        if s.roof {
+            // Plane through the outer ring by Newell's method; skip near-vertical faces.
+            let r = &s.rings[0];
+            let mut n = [0.0f64; 3];
+            let mut c = [0.0f64; 3];
+            for k in 0..r.len() {
+                let (a, b) = (r[k], r[(k + 1) % r.len()]);
+                n[0] += (a[1] - b[1]) * (a[2] + b[2]);
+                n[1] += (a[2] - b[2]) * (a[0] + b[0]);
+                n[2] += (a[0] - b[0]) * (a[1] + b[1]);
+                for d in 0..3 {
+                    c[d] += a[d] / r.len() as f64;
+                }
+            }
+            let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+            if len == 0.0 || n[2].abs() < 0.05 * len {
+                continue;
+            }
+            report.roof_surfaces += 1;
+            let (base, top) = (s.base, s.top);
+            rasterize_with(&flat, &mut hm, |x, y| {
+                let z = c[2] - (n[0] * (x - c[0]) + n[1] * (y - c[1])) / n[2];
+                (z.clamp(base, top) - base) as f32
+            });
+        } else {
+            let h = (s.top - s.base) as f32;
+            rasterize_with(&flat, &mut hm, |_, _| h);
+        }
+    }
+    report.max_height = hm.max_height() as f64;
     Ok((hm, report))
 }
 

@@ -20,7 +20,7 @@ pub enum CityCmd {
     Example: geowind city synth --style midrise-grid --size 1200 --seed 1 --out city.npy"
     )]
     Synth(SynthArgs),
-    /// Rasterize real building footprints (GeoJSON) into a height map (F.npy + F.json).
+    /// Rasterize real buildings (GeoJSON footprints or CityJSON solids) into a height map.
     #[command(
         long_about = "Rasterize building footprints from a GeoJSON FeatureCollection into a \
     height map on a regular grid (cell-centre coverage; overlapping footprints take the maximum).\n\n\
@@ -39,7 +39,7 @@ pub enum CityCmd {
 
 #[derive(Args, Debug)]
 pub struct ImportArgs {
-    /// GeoJSON FeatureCollection of building footprints.
+    /// GeoJSON FeatureCollection of building footprints, or a CityJSON file.
     pub input: PathBuf,
     /// Output height map (.npy); the sidecar .json is written beside it.
     #[arg(long, value_name = "F.npy")]
@@ -200,47 +200,71 @@ fn import(a: ImportArgs) -> Result<()> {
         default_height: a.default_height,
         margin: a.margin,
     };
-    let (hm, r) = city::import::import_geojson(&a.input, &opt)?;
+    let (hm, imported) = city::import::import_file(&a.input, &opt)?;
     let mut extra = serde_json::Map::new();
     extra.insert("source_file".into(), a.input.display().to_string().into());
     extra.insert("generator".into(), "geowind city import".into());
-    extra.insert("footprints".into(), r.footprints.into());
-    extra.insert(
-        "heights".into(),
-        serde_json::json!({
-            "from_height_property": r.from_height,
-            "from_levels_x3m": r.from_levels,
-            "from_default": r.from_default,
-            "default_m": a.default_height,
-        }),
-    );
-    if let Some(o) = r.lonlat_origin {
-        extra.insert("lonlat_origin".into(), serde_json::json!(o));
-        extra.insert(
-            "projection".into(),
-            "local east-north tangent plane (WGS84) with (0, 0) at lonlat_origin".into(),
-        );
-    } else {
-        extra.insert(
-            "projection".into(),
-            "input coordinates, metres, unchanged".into(),
-        );
-        if let Some(crs) = &r.crs {
-            extra.insert("crs".into(), crs.clone().into());
+    match &imported {
+        city::import::Imported::GeoJson(r) => {
+            extra.insert("footprints".into(), r.footprints.into());
+            extra.insert(
+                "heights".into(),
+                serde_json::json!({
+                    "from_height_property": r.from_height,
+                    "from_levels_x3m": r.from_levels,
+                    "from_default": r.from_default,
+                    "default_m": a.default_height,
+                }),
+            );
+            if let Some(o) = r.lonlat_origin {
+                extra.insert("lonlat_origin".into(), serde_json::json!(o));
+                extra.insert(
+                    "projection".into(),
+                    "local east-north tangent plane (WGS84) with (0, 0) at lonlat_origin".into(),
+                );
+            } else {
+                extra.insert(
+                    "projection".into(),
+                    "input coordinates, metres, unchanged".into(),
+                );
+                if let Some(crs) = &r.crs {
+                    extra.insert("crs".into(), crs.clone().into());
+                }
+            }
+            println!(
+                "imported {} footprints ({} skipped): heights from property {}, from levels × 3 m {}, default {} m for {}",
+                r.footprints,
+                r.skipped,
+                r.from_height,
+                r.from_levels,
+                a.default_height,
+                r.from_default
+            );
+            println!("roof heights {:.1}–{:.1} m", r.min_height, r.max_height);
+            if let Some(o) = r.lonlat_origin {
+                println!(
+                    "lon/lat converted to local metres about lon {:.6}, lat {:.6}",
+                    o[0], o[1]
+                );
+            }
+        }
+        city::import::Imported::CityJson(r) => {
+            extra.insert("buildings".into(), r.buildings.into());
+            extra.insert("roof_surfaces".into(), r.roof_surfaces.into());
+            extra.insert(
+                "projection".into(),
+                "input coordinates, metres, unchanged".into(),
+            );
+            if let Some(crs) = &r.crs {
+                extra.insert("crs".into(), crs.clone().into());
+            }
+            println!(
+                "imported {} buildings: {} roof surfaces rasterized at their plane heights, {} buildings without roof semantics extruded",
+                r.buildings, r.roof_surfaces, r.extruded
+            );
         }
     }
     hm.save(&a.out, extra)?;
-    println!(
-        "imported {} footprints ({} skipped): heights from property {}, from levels × 3 m {}, default {} m for {}",
-        r.footprints, r.skipped, r.from_height, r.from_levels, a.default_height, r.from_default
-    );
-    println!("roof heights {:.1}–{:.1} m", r.min_height, r.max_height);
-    if let Some(o) = r.lonlat_origin {
-        println!(
-            "lon/lat converted to local metres about lon {:.6}, lat {:.6}",
-            o[0], o[1]
-        );
-    }
     println!("wrote {} and its sidecar", a.out.display());
     println!("{}", city::stats::compute(&hm));
     Ok(())
