@@ -222,14 +222,6 @@ fn import(a: ImportArgs) -> Result<()> {
                     "projection".into(),
                     "local east-north tangent plane (WGS84) with (0, 0) at lonlat_origin".into(),
                 );
-            } else {
-                extra.insert(
-                    "projection".into(),
-                    "input coordinates, metres, unchanged".into(),
-                );
-                if let Some(crs) = &r.crs {
-                    extra.insert("crs".into(), crs.clone().into());
-                }
             }
             println!(
                 "imported {} footprints ({} skipped): heights from property {}, from levels × 3 m {}, default {} m for {}",
@@ -251,17 +243,23 @@ fn import(a: ImportArgs) -> Result<()> {
         city::import::Imported::CityJson(r) => {
             extra.insert("buildings".into(), r.buildings.into());
             extra.insert("roof_surfaces".into(), r.roof_surfaces.into());
-            extra.insert(
-                "projection".into(),
-                "input coordinates, metres, unchanged".into(),
-            );
-            if let Some(crs) = &r.crs {
-                extra.insert("crs".into(), crs.clone().into());
-            }
             println!(
                 "imported {} buildings: {} roof surfaces rasterized at their plane heights, {} buildings without roof semantics extruded",
                 r.buildings, r.roof_surfaces, r.extruded
             );
+        }
+    }
+    let crs = match &imported {
+        city::import::Imported::GeoJson(r) => r.crs.as_ref(),
+        city::import::Imported::CityJson(r) => r.crs.as_ref(),
+    };
+    if !extra.contains_key("projection") {
+        extra.insert(
+            "projection".into(),
+            "input coordinates, metres, unchanged".into(),
+        );
+        if let Some(crs) = crs {
+            extra.insert("crs".into(), crs.clone().into());
         }
     }
     hm.save(&a.out, extra)?;

@@ -32,36 +32,18 @@ fn transform_line(g: &mut [f64], w: f64, v: &mut [f64], hv: &mut [f64], z: &mut 
             continue;
         }
         let q = m as f64 + 0.5;
-        if k < 0 {
-            k = 0;
-            v[0] = q;
-            hv[0] = h;
-            z[0] = f64::NEG_INFINITY;
-            z[1] = f64::INFINITY;
-            continue;
-        }
-        loop {
+        // Drop the parabolas the new one hides entirely, then append it; `s` is where it
+        // starts to be the lowest (−∞ when it is the first).
+        let mut s = f64::NEG_INFINITY;
+        while k >= 0 {
             let ku = k as usize;
-            let s = ((h + w * q * q) - (hv[ku] + w * v[ku] * v[ku])) / (2.0 * w * (q - v[ku]));
-            if s <= z[ku] {
-                k -= 1;
-                if k < 0 {
-                    break;
-                }
-            } else {
+            let cross = ((h + w * q * q) - (hv[ku] + w * v[ku] * v[ku])) / (2.0 * w * (q - v[ku]));
+            if cross > z[ku] {
+                s = cross;
                 break;
             }
+            k -= 1;
         }
-        if k < 0 {
-            k = 0;
-            v[0] = q;
-            hv[0] = h;
-            z[0] = f64::NEG_INFINITY;
-            z[1] = f64::INFINITY;
-            continue;
-        }
-        let ku = k as usize;
-        let s = ((h + w * q * q) - (hv[ku] + w * v[ku] * v[ku])) / (2.0 * w * (q - v[ku]));
         k += 1;
         let ku = k as usize;
         v[ku] = q;
