@@ -2,6 +2,7 @@
 
 pub mod city;
 pub mod features;
+pub mod plan;
 
 use clap::{Parser, Subcommand};
 
@@ -31,6 +32,11 @@ pub enum Command {
     City(city::CityCmd),
     /// Compute geometry features (occupancy, SDF, MDDF) in the reference-wind frame.
     Features(features::FeaturesArgs),
+    /// Plan a minimum-energy trajectory from start to goal under a planning wind.
+    Plan(plan::PlanArgs),
+    /// Internal: run some of `plan`'s warm starts (job as JSON on stdin, reply on stdout).
+    #[command(hide = true)]
+    PlanWorker,
 }
 
 /// Run the CLI; returns the process exit code.
@@ -57,6 +63,8 @@ pub fn main() -> i32 {
     let result = match cli.command {
         Command::City(c) => city::run(c),
         Command::Features(a) => features::run(a),
+        Command::Plan(a) => plan::run(a, cli.threads),
+        Command::PlanWorker => plan::worker(),
     };
     match result {
         Ok(()) => 0,

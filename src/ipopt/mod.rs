@@ -57,7 +57,7 @@ pub trait Nlp {
 }
 
 /// Ipopt's `ApplicationReturnStatus`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum Status {
     SolveSucceeded,
     SolvedToAcceptableLevel,

@@ -28,8 +28,14 @@ use crate::error::{Error, Result};
 use crate::grid::Grid3;
 use crate::ipopt::{self, Nlp, Options, Status};
 use crate::windfield::{GridScalar, WindField};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 use std::path::Path;
+
+pub mod check;
+pub mod rrt;
+
+pub use check::{CheckReport, CheckSettings};
+pub use rrt::{Polygon, RrtSettings, RrtStats};
 
 /// The shipped defaults, embedded so the binary works from any directory.
 pub const DEFAULT_PLANNER_TOML: &str = include_str!("../../configs/planner.toml");
@@ -56,6 +62,18 @@ pub enum Endpoints {
     Balanced,
 }
 
+/// How Ipopt gets the Hessian of the Lagrangian.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum HessianMode {
+    /// Ipopt's limited-memory quasi-Newton (L-BFGS) approximation.
+    LimitedMemory,
+    /// The sparse Hessian assembled from central differences of the analytic gradients, block
+    /// by block (each node's 9 variables, each segment's clearance samples, and the exact
+    /// bilinear Δt terms). See docs/planner.md for why this is the default.
+    Differenced,
+}
+
 /// Planner parameters (configs/planner.toml documents each).
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -72,7 +90,10 @@ pub struct PlannerConfig {
     pub dt_max: f64,
     pub initial_speed: f64,
     pub endpoints: Endpoints,
+    pub hessian: HessianMode,
     pub ipopt: IpoptSettings,
+    pub rrt: RrtSettings,
+    pub check: CheckSettings,
 }
 
 impl Default for PlannerConfig {
@@ -164,6 +185,9 @@ pub struct Workspace<'a> {
     pub x_range: [f64; 2],
     pub y_range: [f64; 2],
     pub sdf: Option<&'a GridScalar>,
+    /// Corridor mode (DESIGN.md §5): the RRT samples and the NLP keeps every node inside this
+    /// polygon (which must then be convex).
+    pub corridor: Option<&'a Polygon>,
 }
 
 impl<'a> Workspace<'a> {
@@ -174,12 +198,13 @@ impl<'a> Workspace<'a> {
             x_range: [grid.origin[0], grid.origin[0] + e[0]],
             y_range: [grid.origin[1], grid.origin[1] + e[1]],
             sdf,
+            corridor: None,
         }
     }
 }
 
 /// An optimized trajectory.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Trajectory {
     pub positions: Vec<[f64; 3]>,
     pub velocities: Vec<[f64; 3]>,
@@ -272,6 +297,22 @@ fn node(z: &[f64], base: usize) -> [f64; 3] {
     [z[base], z[base + 1], z[base + 2]]
 }
 
+/// Central-difference steps for the differenced Hessian: positions (m), and velocities and
+/// accelerations (m/s, m/s²). Small against a 4 m cell and a 10 m/s speed, large enough that
+/// rounding in the gradients (~1e-16 relative) stays below 1e-9.
+const FD_STEP_X: f64 = 1e-3;
+const FD_STEP_VA: f64 = 1e-4;
+
+/// Multipliers of the terms of one node's share of the Lagrangian.
+struct NodeWeights {
+    obj: f64,
+    air: f64,
+    acc: f64,
+    thr: f64,
+    sdf: f64,
+    bal: f64,
+}
+
 /// The collocation NLP for one warm start.
 struct CollocationNlp<'a> {
     cfg: &'a PlannerConfig,
@@ -284,6 +325,8 @@ struct CollocationNlp<'a> {
     /// Divides E so the objective is O(1).
     energy_scale: f64,
     alphas: Vec<f64>,
+    /// Corridor half-planes a·(x, y) ≤ b, applied to every interior node.
+    half_planes: Vec<([f64; 2], f64)>,
 }
 
 impl CollocationNlp<'_> {
@@ -302,6 +345,9 @@ impl CollocationNlp<'_> {
     }
     fn balance_rows(&self) -> usize {
         usize::from(self.cfg.endpoints == Endpoints::Balanced)
+    }
+    fn corridor_rows(&self) -> usize {
+        self.half_planes.len() * (self.n() - 2)
     }
     fn sdf_rows(&self) -> usize {
         match self.workspace.sdf {
@@ -409,6 +455,16 @@ impl CollocationNlp<'_> {
             }
             row += 1;
         }
+        // Corridor: linear, and the segment samples are convex combinations of nodes, so
+        // nodes inside a convex corridor keep the whole polyline inside.
+        for i in 1..n - 1 {
+            for (a, _) in &self.half_planes {
+                value(row, a[0] * z[ix(i, 0)] + a[1] * z[ix(i, 1)]);
+                entry(row, ix(i, 0), a[0]);
+                entry(row, ix(i, 1), a[1]);
+                row += 1;
+            }
+        }
         if self.cfg.endpoints == Endpoints::Balanced {
             let (v0, v1) = (node(z, iv(0, 0)), node(z, iv(n - 1, 0)));
             let sq = |v: [f64; 3]| v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
@@ -422,6 +478,236 @@ impl CollocationNlp<'_> {
             row += 1;
         }
         debug_assert_eq!(row, self.num_constraints());
+    }
+
+    /// Row of the first clearance row, of the first limit row (airspeed, |a|, |T| per node) and
+    /// of the balance row.
+    fn row_offsets(&self) -> (usize, usize, usize) {
+        let sdf0 = 6 * (self.n() - 1);
+        let lim0 = sdf0 + self.sdf_rows();
+        (sdf0, lim0, lim0 + 3 * self.n() + self.corridor_rows())
+    }
+
+    /// Gradient in one node's [x, v, a] of that node's share of the Lagrangian:
+    /// `wt.obj`·P + λ_air·|v_a|²/v_max² + λ_acc·|a|²/a_max² + λ_thr·|T|²/T_max² + λ_sdf·SDF(x)
+    /// + `wt.bal`·|v|²/v_max². Differencing it gives the node's Hessian block.
+    fn node_lagrangian_grad(&self, y: &[f64; 9], wt: &NodeWeights) -> [f64; 9] {
+        let (x, v, a) = ([y[0], y[1], y[2]], [y[3], y[4], y[5]], [y[6], y[7], y[8]]);
+        let (v2, a2, t2) = (
+            self.cfg.v_max.powi(2),
+            self.cfg.a_max.powi(2),
+            self.cfg.t_max.powi(2),
+        );
+        let (w, jac) = self.wind.sample(x);
+        let mut g = [0.0; 9];
+        // Wind-side gradient d (∂/∂w) maps to positions through the Jacobian: ∂/∂x = Jᵀ d.
+        let mut d_w = [0.0; 3];
+        if wt.obj != 0.0 {
+            let pg = self.vehicle.power_grad(v, a, w);
+            for c in 0..3 {
+                d_w[c] += wt.obj * pg.d_wind[c];
+                g[3 + c] += wt.obj * pg.d_velocity[c];
+                g[6 + c] += wt.obj * pg.d_acceleration[c];
+            }
+        }
+        let va = [v[0] - w[0], v[1] - w[1], v[2] - w[2]];
+        for c in 0..3 {
+            g[3 + c] += wt.air * 2.0 * va[c] / v2 + wt.bal * 2.0 * v[c] / v2;
+            d_w[c] -= wt.air * 2.0 * va[c] / v2;
+            g[6 + c] += wt.acc * 2.0 * a[c] / a2;
+        }
+        if wt.thr != 0.0 {
+            let (_, dv, da) = self.vehicle.thrust_squared_grad(v, a, w);
+            for c in 0..3 {
+                g[3 + c] += wt.thr * dv[c] / t2;
+                d_w[c] -= wt.thr * dv[c] / t2;
+                g[6 + c] += wt.thr * da[c] / t2;
+            }
+        }
+        for c in 0..3 {
+            g[c] = (0..3).map(|r| d_w[r] * jac[r][c]).sum();
+        }
+        if wt.sdf != 0.0
+            && let Some(sdf) = self.workspace.sdf
+        {
+            let (_, sg) = sdf.sample(x);
+            for c in 0..3 {
+                g[c] += wt.sdf * sg[c];
+            }
+        }
+        g
+    }
+
+    /// Symmetrized central-difference Hessian of the SDF interpolant at p, times `scale`.
+    fn sdf_hessian(&self, p: [f64; 3], scale: f64) -> [[f64; 3]; 3] {
+        let sdf = self.workspace.sdf.expect("only called with an SDF");
+        let mut h = [[0.0; 3]; 3];
+        for c in 0..3 {
+            let (mut pp, mut pm) = (p, p);
+            pp[c] += FD_STEP_X;
+            pm[c] -= FD_STEP_X;
+            let (gp, gm) = (sdf.sample(pp).1, sdf.sample(pm).1);
+            for r in 0..3 {
+                h[r][c] = (gp[r] - gm[r]) / (2.0 * FD_STEP_X);
+            }
+        }
+        let mut out = [[0.0; 3]; 3];
+        for r in 0..3 {
+            for c in 0..3 {
+                out[r][c] = 0.5 * scale * (h[r][c] + h[c][r]);
+            }
+        }
+        out
+    }
+
+    /// Lower-triangle structure of the Lagrangian Hessian: each node's 9×9 block, each
+    /// segment's (x_{i+1}, x_i) block when there are clearance samples, and the Δt row.
+    fn hessian_entries(&self) -> Vec<(usize, usize)> {
+        let n = self.n();
+        let mut s = Vec::new();
+        for i in 0..n {
+            for r in 0..9 {
+                for c in 0..=r {
+                    s.push((9 * i + r, 9 * i + c));
+                }
+            }
+        }
+        if self.workspace.sdf.is_some() && !self.alphas.is_empty() {
+            for i in 0..n - 1 {
+                for r in 0..3 {
+                    for c in 0..3 {
+                        s.push((ix(i + 1, r), ix(i, c)));
+                    }
+                }
+            }
+        }
+        for j in 0..9 * n {
+            s.push((self.dt_index(), j));
+        }
+        s
+    }
+
+    // Index loops mirror the block layout of the structure.
+    #[allow(clippy::needless_range_loop)]
+    fn hessian_fill(&self, z: &[f64], obj_factor: f64, lambda: &[f64], values: &mut [f64]) {
+        let n = self.n();
+        let dt = z[self.dt_index()];
+        let (sdf0, lim0, bal_row) = self.row_offsets();
+        let seg_blocks = self.workspace.sdf.is_some() && !self.alphas.is_empty();
+        // Segment clearance samples: their SDF Hessians feed both nodes' x blocks and the
+        // cross block.
+        let mut node_xx = vec![[[0.0; 3]; 3]; n];
+        let mut cross = vec![[[0.0; 3]; 3]; n.saturating_sub(1)];
+        if seg_blocks {
+            let kseg = self.alphas.len();
+            for i in 0..n - 1 {
+                let (p0, p1) = (node(z, ix(i, 0)), node(z, ix(i + 1, 0)));
+                for (k, &al) in self.alphas.iter().enumerate() {
+                    let lam = lambda[sdf0 + n + i * kseg + k];
+                    if lam == 0.0 {
+                        continue;
+                    }
+                    let p = [0, 1, 2].map(|c| (1.0 - al) * p0[c] + al * p1[c]);
+                    let h = self.sdf_hessian(p, lam);
+                    for r in 0..3 {
+                        for c in 0..3 {
+                            node_xx[i][r][c] += (1.0 - al) * (1.0 - al) * h[r][c];
+                            node_xx[i + 1][r][c] += al * al * h[r][c];
+                            cross[i][r][c] += al * (1.0 - al) * h[r][c];
+                        }
+                    }
+                }
+            }
+        }
+        let mut k = 0;
+        let mut dt_row = vec![0.0; 9 * n];
+        for i in 0..n {
+            let bal = if self.cfg.endpoints == Endpoints::Balanced {
+                let l = lambda[bal_row];
+                if i == 0 {
+                    l
+                } else if i == n - 1 {
+                    -l
+                } else {
+                    0.0
+                }
+            } else {
+                0.0
+            };
+            let obj_node = obj_factor * self.weight(i) / self.energy_scale;
+            let wt = NodeWeights {
+                obj: obj_node * dt,
+                air: lambda[lim0 + 3 * i],
+                acc: lambda[lim0 + 3 * i + 1],
+                thr: lambda[lim0 + 3 * i + 2],
+                sdf: if self.workspace.sdf.is_some() {
+                    lambda[sdf0 + i]
+                } else {
+                    0.0
+                },
+                bal,
+            };
+            let mut y = [0.0; 9];
+            y.copy_from_slice(&z[9 * i..9 * i + 9]);
+            let mut cols = [[0.0; 9]; 9];
+            for j in 0..9 {
+                let h = if j < 3 { FD_STEP_X } else { FD_STEP_VA };
+                let (mut yp, mut ym) = (y, y);
+                yp[j] += h;
+                ym[j] -= h;
+                let (gp, gm) = (
+                    self.node_lagrangian_grad(&yp, &wt),
+                    self.node_lagrangian_grad(&ym, &wt),
+                );
+                for r in 0..9 {
+                    cols[j][r] = (gp[r] - gm[r]) / (2.0 * h);
+                }
+            }
+            for r in 0..9 {
+                for c in 0..=r {
+                    let mut v = 0.5 * (cols[c][r] + cols[r][c]);
+                    if r < 3 {
+                        v += node_xx[i][r][c];
+                    }
+                    values[k] = v;
+                    k += 1;
+                }
+            }
+            // ∂²(obj)/∂Δt∂y_i = c_i ∇P_i / E_s: the node gradient with only the objective
+            // weight, at unit Δt.
+            let only_obj = NodeWeights {
+                obj: obj_node,
+                air: 0.0,
+                acc: 0.0,
+                thr: 0.0,
+                sdf: 0.0,
+                bal: 0.0,
+            };
+            let gp = self.node_lagrangian_grad(&y, &only_obj);
+            dt_row[9 * i..9 * i + 9].copy_from_slice(&gp);
+        }
+        if seg_blocks {
+            for blk in &cross {
+                for r in 0..3 {
+                    for c in 0..3 {
+                        values[k] = blk[r][c];
+                        k += 1;
+                    }
+                }
+            }
+        }
+        // Collocation rows q_{i+1} − q_i − ½ (d_i + d_{i+1}) Δt are bilinear in (d, Δt).
+        for (first_row, inner) in [(0, iv as fn(usize, usize) -> usize), (3 * (n - 1), ia)] {
+            for i in 0..n - 1 {
+                for c in 0..3 {
+                    let lam = lambda[first_row + 3 * i + c];
+                    dt_row[inner(i, c)] -= 0.5 * lam;
+                    dt_row[inner(i + 1, c)] -= 0.5 * lam;
+                }
+            }
+        }
+        values[k..k + 9 * n].copy_from_slice(&dt_row);
+        debug_assert_eq!(k + 9 * n, values.len());
     }
 
     /// E (J) and, if asked, its gradient in the variables.
@@ -464,7 +750,11 @@ impl Nlp for CollocationNlp<'_> {
     }
 
     fn num_constraints(&self) -> usize {
-        6 * (self.n() - 1) + self.sdf_rows() + 3 * self.n() + self.balance_rows()
+        6 * (self.n() - 1)
+            + self.sdf_rows()
+            + 3 * self.n()
+            + self.corridor_rows()
+            + self.balance_rows()
     }
 
     fn variable_bounds(&self, lower: &mut [f64], upper: &mut [f64]) {
@@ -506,16 +796,20 @@ impl Nlp for CollocationNlp<'_> {
         let collocation = 6 * (self.n() - 1);
         let sdf_end = collocation + self.sdf_rows();
         let limits_end = sdf_end + 3 * self.n();
+        let corridor_end = limits_end + self.corridor_rows();
         for r in 0..lower.len() {
-            if r < collocation || r >= limits_end {
+            if r < collocation || r >= corridor_end {
                 lower[r] = 0.0;
                 upper[r] = 0.0;
             } else if r < sdf_end {
                 lower[r] = self.cfg.clearance;
                 upper[r] = f64::INFINITY;
-            } else {
+            } else if r < limits_end {
                 lower[r] = f64::NEG_INFINITY;
                 upper[r] = 1.0;
+            } else {
+                lower[r] = f64::NEG_INFINITY;
+                upper[r] = self.half_planes[(r - limits_end) % self.half_planes.len()].1;
             }
         }
     }
@@ -546,6 +840,21 @@ impl Nlp for CollocationNlp<'_> {
         s
     }
 
+    fn hessian_structure(&self) -> Option<Vec<(usize, usize)>> {
+        (self.cfg.hessian == HessianMode::Differenced).then(|| self.hessian_entries())
+    }
+
+    fn hessian_values(
+        &mut self,
+        z: &[f64],
+        obj_factor: f64,
+        lambda: &[f64],
+        values: &mut [f64],
+    ) -> bool {
+        self.hessian_fill(z, obj_factor, lambda, values);
+        values.iter().all(|v| v.is_finite())
+    }
+
     fn jacobian_values(&mut self, z: &[f64], values: &mut [f64]) -> bool {
         let mut k = 0;
         self.walk(
@@ -560,7 +869,9 @@ impl Nlp for CollocationNlp<'_> {
     }
 }
 
-fn check_endpoint(name: &str, p: [f64; 3], cfg: &PlannerConfig, ws: &Workspace) -> Result<()> {
+/// Check that a mission endpoint is finite, inside the domain and the flight band, and at
+/// least d_clr from every building; the error names the flag (`--start`, `--goal`).
+pub fn check_endpoint(name: &str, p: [f64; 3], cfg: &PlannerConfig, ws: &Workspace) -> Result<()> {
     let inside = p[0] >= ws.x_range[0]
         && p[0] <= ws.x_range[1]
         && p[1] >= ws.y_range[0]
@@ -580,6 +891,16 @@ fn check_endpoint(name: &str, p: [f64; 3], cfg: &PlannerConfig, ws: &Workspace) 
     // A fixed endpoint too close to a building makes the NLP infeasible; say so up front.
     if let Some(sdf) = ws.sdf {
         let d = sdf.sample(p).0;
+        if d < 0.0 {
+            return Err(Error::bad_arg(
+                name,
+                format!(
+                    "{p:?} m lies inside a building ({:.2} m below its surface)",
+                    -d
+                ),
+                "move the point into open air, at least \"clearance\" metres from buildings",
+            ));
+        }
         if d < cfg.clearance {
             return Err(Error::bad_arg(
                 name,
@@ -621,7 +942,24 @@ pub fn optimize(
             "give a goal away from the start",
         ));
     }
-    let dt0 = (length / ((n - 1) as f64 * cfg.initial_speed)).clamp(cfg.dt_min, cfg.dt_max);
+    // Speed profile of the warm start: the still-air cruise speed plus the mean wind component
+    // along the path (the steady optimum moves by roughly that much: 13.4 → 16.0 m/s in a
+    // 4 m/s tailwind), flown at constant speed so the uniform Δt fits equal arc-length spacing.
+    let along: f64 = pts
+        .windows(2)
+        .map(|w| {
+            let d = dist(w[0], w[1]);
+            if d <= 0.0 {
+                return 0.0;
+            }
+            let m = [0, 1, 2].map(|c| 0.5 * (w[0][c] + w[1][c]));
+            let wv = wind.value(m);
+            (0..3).map(|c| wv[c] * (w[1][c] - w[0][c])).sum::<f64>()
+        })
+        .sum::<f64>()
+        / length;
+    let speed0 = (cfg.initial_speed + along).clamp(2.0, 0.8 * cfg.v_max);
+    let dt0 = (length / ((n - 1) as f64 * speed0)).clamp(cfg.dt_min, cfg.dt_max);
     let mut z0 = vec![0.0; 9 * n + 1];
     for i in 0..n {
         let (lo, hi) = (i.saturating_sub(1), (i + 1).min(n - 1));
@@ -637,6 +975,16 @@ pub fn optimize(
     }
     z0[9 * n] = dt0;
     let energy_scale = vehicle.hover_power() * dt0 * (n - 1) as f64;
+    let half_planes = match workspace.corridor {
+        None => Vec::new(),
+        Some(poly) => poly.half_planes().ok_or_else(|| {
+            Error::bad_arg(
+                "corridor",
+                "the corridor polygon is not convex; the optimizer needs a convex corridor",
+                "pass a convex polygon, e.g. the rectangle of --corridor R",
+            )
+        })?,
+    };
     let alphas = (1..=cfg.segment_samples)
         .map(|k| k as f64 / (cfg.segment_samples + 1) as f64)
         .collect();
@@ -650,6 +998,7 @@ pub fn optimize(
         z0,
         energy_scale,
         alphas,
+        half_planes,
     };
     let options = Options::default()
         .num("tol", cfg.ipopt.tol)
@@ -667,6 +1016,108 @@ pub fn optimize(
         status: sol.status,
         iterations: sol.iterations,
     })
+}
+
+/// One warm start's outcome: its RRT path, the optimized trajectory (only if Ipopt reported
+/// success), the post-check, and why it failed if it did.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Candidate {
+    pub index: usize,
+    pub rrt: Option<RrtStats>,
+    pub trajectory: Option<Trajectory>,
+    pub check: Option<CheckReport>,
+    pub error: Option<String>,
+    /// Seconds spent in the RRT, the NLP and the post-check.
+    pub rrt_s: f64,
+    pub nlp_s: f64,
+    pub check_s: f64,
+}
+
+impl Candidate {
+    /// Solved (or acceptably solved) by Ipopt and passed the post-check.
+    pub fn feasible(&self) -> bool {
+        self.trajectory
+            .as_ref()
+            .is_some_and(|t| t.status.is_success())
+            && self.check.as_ref().is_some_and(|c| c.feasible)
+    }
+}
+
+/// Warm start `index` of a mission: RRT on seed stream `index` of `seed`, then the NLP, then
+/// the post-check. Depends only on its arguments, so candidates can run anywhere (threads,
+/// worker processes) and in any order with the same results.
+#[allow(clippy::too_many_arguments)]
+pub fn run_candidate(
+    cfg: &PlannerConfig,
+    vehicle: &Vehicle,
+    wind: &dyn WindField,
+    ws: &Workspace,
+    start: [f64; 3],
+    goal: [f64; 3],
+    seed: u64,
+    index: usize,
+) -> Candidate {
+    let mut c = Candidate {
+        index,
+        rrt: None,
+        trajectory: None,
+        check: None,
+        error: None,
+        rrt_s: 0.0,
+        nlp_s: 0.0,
+        check_s: 0.0,
+    };
+    let t0 = std::time::Instant::now();
+    let path = rrt::plan(cfg, ws, start, goal, seed, index as u64);
+    c.rrt_s = t0.elapsed().as_secs_f64();
+    let path = match path {
+        Ok((p, stats)) => {
+            c.rrt = Some(stats);
+            p
+        }
+        Err(e) => {
+            c.error = Some(e.to_string());
+            return c;
+        }
+    };
+    let t1 = std::time::Instant::now();
+    let interior = &path[1..path.len() - 1];
+    let t = optimize(cfg, vehicle, wind, ws, start, goal, interior);
+    c.nlp_s = t1.elapsed().as_secs_f64();
+    match t {
+        Ok(t) => {
+            let t2 = std::time::Instant::now();
+            let report = check::check(cfg, vehicle, wind, ws, &t);
+            c.check_s = t2.elapsed().as_secs_f64();
+            if !report.feasible {
+                c.error = Some(format!(
+                    "post-check failed: {}",
+                    report.violations.join("; ")
+                ));
+            }
+            c.check = Some(report);
+            c.trajectory = Some(t);
+        }
+        Err(e) => c.error = Some(e.to_string()),
+    }
+    c
+}
+
+/// Index (into `cands`) of the lowest planning-energy feasible candidate; ties go to the
+/// lower warm-start index, so the choice does not depend on the order candidates finished in.
+pub fn best_candidate(cands: &[Candidate]) -> Option<usize> {
+    let key = |c: &Candidate| {
+        (
+            c.trajectory.as_ref().map_or(f64::INFINITY, |t| t.energy),
+            c.index,
+        )
+    };
+    cands
+        .iter()
+        .enumerate()
+        .filter(|(_, c)| c.feasible())
+        .min_by(|a, b| key(a.1).partial_cmp(&key(b.1)).expect("finite energies"))
+        .map(|(k, _)| k)
 }
 
 #[cfg(test)]

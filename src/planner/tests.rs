@@ -10,6 +10,7 @@ fn open_workspace() -> Workspace<'static> {
         x_range: [0.0, 1200.0],
         y_range: [0.0, 1200.0],
         sdf: None,
+        corridor: None,
     }
 }
 
@@ -161,6 +162,7 @@ fn fd_check(wind: &dyn WindField, endpoints: Endpoints) {
         x_range: [0.0, 600.0],
         y_range: [0.0, 300.0],
         sdf: Some(&sdf),
+        corridor: None,
     };
     let n = cfg.nodes;
     let mut rng = ChaCha8Rng::seed_from_u64(5);
@@ -185,7 +187,9 @@ fn fd_check(wind: &dyn WindField, endpoints: Endpoints) {
         z0: z0.clone(),
         energy_scale: 1e4,
         alphas: vec![0.25, 0.5, 0.75],
+        half_planes: vec![([0.6, 0.8], 1e4), ([-1.0, 0.0], 0.0)],
     };
+    hessian_check(&mut nlp, &z0);
     let nv = nlp.num_variables();
     let m = nlp.num_constraints();
     let mut grad = vec![0.0; nv];
@@ -238,6 +242,7 @@ fn trajectory_keeps_clear_of_a_tower_across_segments() {
         x_range: [0.0, 600.0],
         y_range: [0.0, 300.0],
         sdf: Some(&sdf),
+        corridor: None,
     };
     let (start, goal) = ([50.0, 150.0, 75.0], [550.0, 150.0, 75.0]);
     // A warm start that goes round the tower, as an RRT path would.
@@ -291,6 +296,7 @@ fn endpoint_outside_the_band_is_an_error() {
         x_range: [0.0, 600.0],
         y_range: [0.0, 300.0],
         sdf: Some(&sdf),
+        corridor: None,
     };
     let inside_tower = [TOWER_C[0], TOWER_C[1], 75.0];
     let e = optimize(
@@ -303,7 +309,7 @@ fn endpoint_outside_the_band_is_an_error() {
         &[],
     )
     .unwrap_err();
-    assert!(e.to_string().contains("nearest building"), "{e}");
+    assert!(e.to_string().contains("inside a building"), "{e}");
 }
 
 #[test]
@@ -368,6 +374,7 @@ fn interpolation_experiment() {
             x_range: [0.0, 600.0],
             y_range: [0.0, 300.0],
             sdf: Some(&sdf),
+            corridor: None,
         };
         let detour = [[250.0, 230.0, 75.0], [350.0, 230.0, 75.0]];
         report("tower", interp, &|| {
@@ -408,6 +415,7 @@ fn interpolation_experiment() {
         x_range: [0.0, 600.0],
         y_range: [0.0, 300.0],
         sdf: None,
+        corridor: None,
     };
     for interp in [Interpolation::Trilinear, Interpolation::CatmullRom] {
         let wind = GridWind::new(g, data.clone(), interp).unwrap();
@@ -473,4 +481,55 @@ fn profile_wind_makes_tailwinds_climb_and_headwinds_descend() {
     assert!(z_head < 70.0, "headwind mean altitude {z_head}");
     // Compared with holding 75 m: the profile wind there is 4·7.5^0.15 ≈ 5.4 m/s.
     assert!(e_tail < 12.12 && e_head > 12.12);
+}
+
+/// The differenced Hessian against central differences of the analytic Lagrangian gradient
+/// σ∇f + Jᵀλ, with random multipliers on every row.
+fn hessian_check(nlp: &mut CollocationNlp, z0: &[f64]) {
+    let nv = nlp.num_variables();
+    let m = nlp.num_constraints();
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let lambda: Vec<f64> = (0..m).map(|_| rng.gen_range(-1.0..1.0)).collect();
+    let sigma = 0.7;
+    let structure = nlp.hessian_entries();
+    let mut values = vec![0.0; structure.len()];
+    assert!(nlp.hessian_values(z0, sigma, &lambda, &mut values));
+    let mut dense = vec![0.0; nv * nv];
+    for (&(r, c), v) in structure.iter().zip(&values) {
+        assert!(r >= c, "({r}, {c}) above the diagonal");
+        dense[r * nv + c] += v;
+        if r != c {
+            dense[c * nv + r] += v;
+        }
+    }
+    let jac = nlp.jacobian_structure();
+    let lagrangian_grad = |nlp: &mut CollocationNlp, z: &[f64]| {
+        let mut g = vec![0.0; nv];
+        assert!(nlp.objective_gradient(z, &mut g));
+        g.iter_mut().for_each(|v| *v *= sigma);
+        let mut jv = vec![0.0; jac.len()];
+        assert!(nlp.jacobian_values(z, &mut jv));
+        for (&(r, c), v) in jac.iter().zip(&jv) {
+            g[c] += lambda[r] * v;
+        }
+        g
+    };
+    let h = 1e-5;
+    let mut worst: f64 = 0.0;
+    for j in 0..nv {
+        let (mut zp, mut zm) = (z0.to_vec(), z0.to_vec());
+        zp[j] += h;
+        zm[j] -= h;
+        let (gp, gm) = (lagrangian_grad(nlp, &zp), lagrangian_grad(nlp, &zm));
+        for r in 0..nv {
+            let fd = (gp[r] - gm[r]) / (2.0 * h);
+            worst = worst.max((fd - dense[r * nv + j]).abs() / fd.abs().max(1.0));
+        }
+    }
+    eprintln!("planner NLP: worst error of the differenced Hessian {worst:.2e}");
+    assert!(worst < 1e-4, "Hessian error {worst:e}");
+    let mut sorted = structure.clone();
+    sorted.sort_unstable();
+    sorted.dedup();
+    assert_eq!(sorted.len(), structure.len());
 }

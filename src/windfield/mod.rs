@@ -482,6 +482,23 @@ impl GridWind {
             }
         }
         check_same_grid(&grid, city, &path.display().to_string())?;
+        // A NaN would silently poison every interpolated value near it.
+        let bad = arr.data.iter().filter(|v| !v.is_finite()).count();
+        if let Some(first) = arr.data.iter().position(|v| !v.is_finite()) {
+            let cell = first / 3;
+            let (k, j, i) = (
+                cell / (grid.nx * grid.ny),
+                (cell / grid.nx) % grid.ny,
+                cell % grid.nx,
+            );
+            return Err(Error::bad_file(
+                path,
+                format!(
+                    "has {bad} NaN/inf wind value(s), the first at cell (k, j, i) = ({k}, {j}, {i})"
+                ),
+                "fill the missing values (e.g. 0 inside buildings) before saving",
+            ));
+        }
         let data = arr.data.into_iter().map(|v| v as f32).collect();
         GridWind::new(grid, data, interp)
     }

@@ -1,0 +1,364 @@
+//! RRT warm starts in the free flight space (DESIGN.md §7; paper, appendix "Energy-Aware Path
+//! Planning", "Feasible Path Initialization with RRT").
+//!
+//! Free space: the horizontal domain box, the flight band, optionally a corridor polygon, and
+//! SDF ≥ d_clr + margin (the margin keeps the warm start strictly inside the NLP's clearance
+//! constraints). The extension length from a tree node is its own free radius SDF − d_clr,
+//! clamped to [step_min, step_max]: long steps in the open, short ones near buildings. An edge
+//! is accepted only if every checked point on it is free; points are checked by sphere tracing
+//! on the SDF (the next check lies no farther than the free radius of the last one, times a
+//! safety factor, and never more than `check_spacing` ahead), so thin walls cannot be jumped.
+//! The search ends when a new node lies within its own step of the goal and sees it.
+//!
+//! The raw path is then shortcut (greedily: from each waypoint, jump to the farthest later
+//! waypoint it sees) and its corners are cut (each corner replaced by points ¼ and ¾ of the way
+//! along its two legs, when those legs stay free), so the NLP starts from a taut, smooth path.
+
+use super::{PlannerConfig, Workspace, dist};
+use crate::error::{Error, Result};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+/// RRT parameters (configs/planner.toml, table [rrt]).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RrtSettings {
+    /// Warm starts R.
+    pub inits: usize,
+    pub max_iterations: usize,
+    pub goal_bias: f64,
+    pub step_min: f64,
+    pub step_max: f64,
+    /// Extra clearance beyond d_clr the RRT keeps, m.
+    pub margin: f64,
+    /// Largest distance between clearance checks along an edge, m.
+    pub check_spacing: f64,
+    /// Corner-cutting passes after shortcutting.
+    pub smoothing_passes: usize,
+}
+
+/// A simple polygon in the horizontal plane (vertices in order, either orientation, not
+/// repeated at the end). The mission corridor of DESIGN.md §5 is one.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Polygon {
+    pub vertices: Vec<[f64; 2]>,
+}
+
+impl Polygon {
+    /// Ω_task(r): the rectangle of total width r·d_sg centred on the horizontal start–goal
+    /// segment, d_sg its length (DESIGN.md §5). None when start and goal coincide horizontally.
+    pub fn corridor(start: [f64; 3], goal: [f64; 3], r: f64) -> Option<Polygon> {
+        let (dx, dy) = (goal[0] - start[0], goal[1] - start[1]);
+        let d = (dx * dx + dy * dy).sqrt();
+        if !(d > 0.0 && r > 0.0 && r.is_finite()) {
+            return None;
+        }
+        // Half width along the left normal.
+        let h = 0.5 * r * d;
+        let (nx, ny) = (-dy / d * h, dx / d * h);
+        Some(Polygon {
+            vertices: vec![
+                [start[0] + nx, start[1] + ny],
+                [start[0] - nx, start[1] - ny],
+                [goal[0] - nx, goal[1] - ny],
+                [goal[0] + nx, goal[1] + ny],
+            ],
+        })
+    }
+
+    /// Point-in-polygon by counting edge crossings of a ray toward +x; boundary points count
+    /// as inside up to rounding, which the clearance margin makes irrelevant.
+    pub fn contains(&self, p: [f64; 2]) -> bool {
+        let v = &self.vertices;
+        let mut inside = false;
+        for k in 0..v.len() {
+            let (a, b) = (v[k], v[(k + 1) % v.len()]);
+            if (a[1] > p[1]) != (b[1] > p[1]) {
+                let x = a[0] + (p[1] - a[1]) / (b[1] - a[1]) * (b[0] - a[0]);
+                if p[0] <= x {
+                    inside = !inside;
+                }
+            }
+        }
+        inside
+    }
+
+    /// Axis-aligned bounding box: ([x_min, x_max], [y_min, y_max]).
+    pub fn bbox(&self) -> ([f64; 2], [f64; 2]) {
+        let mut x = [f64::INFINITY, f64::NEG_INFINITY];
+        let mut y = x;
+        for p in &self.vertices {
+            x = [x[0].min(p[0]), x[1].max(p[0])];
+            y = [y[0].min(p[1]), y[1].max(p[1])];
+        }
+        (x, y)
+    }
+
+    /// The half-planes a·(x, y) ≤ b of a convex polygon, or None if it is not convex (or
+    /// degenerate). The NLP uses them as linear constraints.
+    pub fn half_planes(&self) -> Option<Vec<([f64; 2], f64)>> {
+        let v = &self.vertices;
+        if v.len() < 3 {
+            return None;
+        }
+        let area2: f64 = (0..v.len())
+            .map(|k| {
+                let (a, b) = (v[k], v[(k + 1) % v.len()]);
+                a[0] * b[1] - b[0] * a[1]
+            })
+            .sum();
+        if area2.abs() < 1e-12 {
+            return None;
+        }
+        let orient = area2.signum();
+        let mut out = Vec::with_capacity(v.len());
+        for k in 0..v.len() {
+            let (a, b, c) = (v[k], v[(k + 1) % v.len()], v[(k + 2) % v.len()]);
+            let cross = (b[0] - a[0]) * (c[1] - b[1]) - (b[1] - a[1]) * (c[0] - b[0]);
+            if cross * orient < 0.0 {
+                return None;
+            }
+            // Outward normal of edge a→b for a counter-clockwise polygon is (dy, −dx).
+            let (ex, ey) = (b[0] - a[0], b[1] - a[1]);
+            let len = (ex * ex + ey * ey).sqrt();
+            let n = [orient * ey / len, -orient * ex / len];
+            out.push((n, n[0] * a[0] + n[1] * a[1]));
+        }
+        Some(out)
+    }
+}
+
+/// What one RRT run did.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RrtStats {
+    pub iterations: usize,
+    pub tree_nodes: usize,
+    /// Waypoints of the raw tree path and after shortcutting and smoothing.
+    pub raw_waypoints: usize,
+    pub waypoints: usize,
+    pub raw_length_m: f64,
+    pub length_m: f64,
+}
+
+/// The free-space test shared by sampling, edge checks and smoothing.
+struct FreeSpace<'a> {
+    ws: &'a Workspace<'a>,
+    lo: [f64; 3],
+    hi: [f64; 3],
+    /// d_clr + margin.
+    keep: f64,
+    check_spacing: f64,
+}
+
+impl FreeSpace<'_> {
+    /// Free radius at p: how far p is from leaving the free space through a building (∞ without
+    /// an SDF), or a negative number if p is not free.
+    fn radius(&self, p: [f64; 3]) -> f64 {
+        if (0..3).any(|c| !(p[c] >= self.lo[c] && p[c] <= self.hi[c])) {
+            return -1.0;
+        }
+        if let Some(poly) = self.ws.corridor
+            && !poly.contains([p[0], p[1]])
+        {
+            return -1.0;
+        }
+        match self.ws.sdf {
+            Some(sdf) => sdf.sample(p).0 - self.keep,
+            None => f64::INFINITY,
+        }
+    }
+
+    fn is_free(&self, p: [f64; 3]) -> bool {
+        self.radius(p) >= 0.0
+    }
+
+    /// Every checked point of the segment a→b is free (a and b included).
+    fn edge_free(&self, a: [f64; 3], b: [f64; 3]) -> bool {
+        let len = dist(a, b);
+        let mut s = 0.0;
+        loop {
+            let t = if len > 0.0 { (s / len).min(1.0) } else { 1.0 };
+            let p = [0, 1, 2].map(|c| a[c] + t * (b[c] - a[c]));
+            let r = self.radius(p);
+            if r < 0.0 {
+                return false;
+            }
+            if t >= 1.0 {
+                return true;
+            }
+            // 0.8: the interpolated SDF is only approximately 1-Lipschitz.
+            s += (0.8 * r).clamp(0.25, self.check_spacing);
+        }
+    }
+}
+
+/// One RRT warm start from `start` to `goal`, seeded with (`seed`, `stream`): returns the
+/// shortcut and smoothed path including both endpoints.
+pub fn plan(
+    cfg: &PlannerConfig,
+    ws: &Workspace,
+    start: [f64; 3],
+    goal: [f64; 3],
+    seed: u64,
+    stream: u64,
+) -> Result<(Vec<[f64; 3]>, RrtStats)> {
+    let s = &cfg.rrt;
+    let mut lo = [ws.x_range[0], ws.y_range[0], cfg.z_min];
+    let mut hi = [ws.x_range[1], ws.y_range[1], cfg.z_max];
+    let mut free = FreeSpace {
+        ws,
+        lo,
+        hi,
+        keep: cfg.clearance + s.margin,
+        check_spacing: s.check_spacing,
+    };
+    // An endpoint inside the margin band (but clear of d_clr) would block every edge from it;
+    // the margin is a convenience for the NLP, so drop it rather than fail.
+    if !(free.is_free(start) && free.is_free(goal)) {
+        free.keep = cfg.clearance;
+    }
+    for (name, p) in [("start", start), ("goal", goal)] {
+        if !free.is_free(p) {
+            return Err(Error::bad_arg(
+                name,
+                format!(
+                    "{p:?} m is not in the RRT's free space (inside the domain, the flight band{} \
+                     and at least d_clr = {} m from buildings)",
+                    if ws.corridor.is_some() {
+                        ", the corridor"
+                    } else {
+                        ""
+                    },
+                    free.keep
+                ),
+                "move the point into open air, or lower \"clearance\" in the planner file",
+            ));
+        }
+    }
+    // Sample only where the corridor can be.
+    if let Some(poly) = ws.corridor {
+        let (bx, by) = poly.bbox();
+        lo = [lo[0].max(bx[0]), lo[1].max(by[0]), lo[2]];
+        hi = [hi[0].min(bx[1]), hi[1].min(by[1]), hi[2]];
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(stream);
+    let step_at = |p: [f64; 3]| free.radius(p).clamp(s.step_min, s.step_max);
+
+    let mut nodes = vec![start];
+    let mut parent = vec![usize::MAX];
+    let mut steps = vec![step_at(start)];
+    let mut reached = None;
+    // A start that sees the goal needs no tree.
+    if free.edge_free(start, goal) {
+        reached = Some(0);
+    }
+    let mut iterations = 0;
+    while reached.is_none() && iterations < s.max_iterations {
+        iterations += 1;
+        let target = if rng.gen_bool(s.goal_bias.clamp(0.0, 1.0)) {
+            goal
+        } else {
+            [0, 1, 2].map(|c| rng.gen_range(lo[c]..=hi[c]))
+        };
+        let (near, d) = nodes
+            .iter()
+            .enumerate()
+            .map(|(k, &p)| (k, dist(p, target)))
+            .fold((0, f64::INFINITY), |b, x| if x.1 < b.1 { x } else { b });
+        if d <= 1e-9 {
+            continue;
+        }
+        let q = nodes[near];
+        let t = steps[near].min(d) / d;
+        let new = [0, 1, 2].map(|c| q[c] + t * (target[c] - q[c]));
+        if !free.edge_free(q, new) {
+            continue;
+        }
+        let step = step_at(new);
+        nodes.push(new);
+        parent.push(near);
+        steps.push(step);
+        let k = nodes.len() - 1;
+        if dist(new, goal) <= step.max(s.step_min) && free.edge_free(new, goal) {
+            reached = Some(k);
+        }
+    }
+    let Some(last) = reached else {
+        return Err(Error::Numerical(format!(
+            "no collision-free path from start to goal within the RRT budget of {} iterations \
+             ({} tree nodes; clearance {} m + margin {} m, flight band {}–{} m{})",
+            s.max_iterations,
+            nodes.len(),
+            cfg.clearance,
+            s.margin,
+            cfg.z_min,
+            cfg.z_max,
+            if ws.corridor.is_some() {
+                ", inside the corridor"
+            } else {
+                ""
+            }
+        )));
+    };
+    let mut raw = vec![goal];
+    let mut k = last;
+    while k != usize::MAX {
+        raw.push(nodes[k]);
+        k = parent[k];
+    }
+    raw.reverse();
+    let path = smooth(&free, &shortcut(&free, &raw), s.smoothing_passes);
+    let length = |p: &[[f64; 3]]| p.windows(2).map(|w| dist(w[0], w[1])).sum::<f64>();
+    let stats = RrtStats {
+        iterations,
+        tree_nodes: nodes.len(),
+        raw_waypoints: raw.len(),
+        waypoints: path.len(),
+        raw_length_m: length(&raw),
+        length_m: length(&path),
+    };
+    Ok((path, stats))
+}
+
+/// Greedy shortcut: from each kept waypoint jump to the farthest later one it sees.
+fn shortcut(free: &FreeSpace, path: &[[f64; 3]]) -> Vec<[f64; 3]> {
+    let mut out = vec![path[0]];
+    let mut i = 0;
+    while i + 1 < path.len() {
+        let mut j = path.len() - 1;
+        while j > i + 1 && !free.edge_free(path[i], path[j]) {
+            j -= 1;
+        }
+        out.push(path[j]);
+        i = j;
+    }
+    out
+}
+
+/// Corner cutting: each interior corner b of a→b→c becomes the points ¾a+¼b… precisely
+/// b + ¼(a − b)·f and b + ¼(c − b)·f, kept only if the three new legs are free. Endpoints stay.
+fn smooth(free: &FreeSpace, path: &[[f64; 3]], passes: usize) -> Vec<[f64; 3]> {
+    let mut p = path.to_vec();
+    for _ in 0..passes {
+        if p.len() < 3 {
+            break;
+        }
+        let mut out = vec![p[0]];
+        for k in 1..p.len() - 1 {
+            let (a, b, c) = (*out.last().expect("non-empty"), p[k], p[k + 1]);
+            let q = [0, 1, 2].map(|i| b[i] + 0.25 * (a[i] - b[i]));
+            let r = [0, 1, 2].map(|i| b[i] + 0.25 * (c[i] - b[i]));
+            if free.edge_free(a, q) && free.edge_free(q, r) && free.edge_free(r, c) {
+                out.push(q);
+                out.push(r);
+            } else {
+                out.push(b);
+            }
+        }
+        out.push(p[p.len() - 1]);
+        p = out;
+    }
+    p
+}
