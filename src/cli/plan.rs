@@ -65,7 +65,7 @@ pub struct PlanArgs {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Restrict the planner to the corridor of total width R·d_sg around the start–goal line.
-    #[arg(long, value_name = "R")]
+    #[arg(long, value_name = "R", allow_hyphen_values = true)]
     pub corridor: Option<f64>,
     /// Write the plan as JSON to this file.
     #[arg(long, value_name = "plan.json")]

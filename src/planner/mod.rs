@@ -80,6 +80,7 @@ pub enum HessianMode {
 pub struct PlannerConfig {
     pub nodes: usize,
     pub segment_samples: usize,
+    pub sample_spacing: f64,
     pub clearance: f64,
     pub z_min: f64,
     pub z_max: f64,
@@ -134,6 +135,12 @@ impl PlannerConfig {
             ("dt_min", self.dt_min),
             ("dt_max", self.dt_max),
             ("initial_speed", self.initial_speed),
+            ("sample_spacing", self.sample_spacing),
+            ("rrt.step_min", self.rrt.step_min),
+            ("rrt.step_max", self.rrt.step_max),
+            ("rrt.check_spacing", self.rrt.check_spacing),
+            ("check.spacing", self.check.spacing),
+            ("check.limit_rel_tol", self.check.limit_rel_tol),
             ("ipopt.tol", self.ipopt.tol),
             ("ipopt.acceptable_tol", self.ipopt.acceptable_tol),
         ] {
@@ -166,6 +173,24 @@ impl PlannerConfig {
                     self.dt_min, self.dt_max
                 ),
                 "set dt_min ≤ dt_max",
+            );
+        }
+        if self.rrt.inits < 1 || self.rrt.max_iterations < 1 {
+            return bad(
+                format!(
+                    "\"rrt.inits\" = {} and \"rrt.max_iterations\" = {} must both be ≥ 1",
+                    self.rrt.inits, self.rrt.max_iterations
+                ),
+                "set e.g. inits = 10 and max_iterations = 20000 in [rrt]",
+            );
+        }
+        if !(0.0..=1.0).contains(&self.rrt.goal_bias) || self.rrt.step_min > self.rrt.step_max {
+            return bad(
+                format!(
+                    "\"rrt.goal_bias\" = {} must lie in [0, 1] and step_min = {} ≤ step_max = {}",
+                    self.rrt.goal_bias, self.rrt.step_min, self.rrt.step_max
+                ),
+                "set e.g. goal_bias = 0.1, step_min = 4, step_max = 60 in [rrt]",
             );
         }
         if self.ipopt.max_iter < 1 {
@@ -985,9 +1010,14 @@ pub fn optimize(
             )
         })?,
     };
-    let alphas = (1..=cfg.segment_samples)
-        .map(|k| k as f64 / (cfg.segment_samples + 1) as f64)
-        .collect();
+    // Enough samples that none is more than sample_spacing from the next: past a building edge a
+    // straight segment whose samples are s apart can dip d_clr − √(d_clr² − s²/4) below the
+    // clearance between them (0.4 m for s = 4 m, d_clr = 5 m).
+    let seg_len = length / (n - 1) as f64;
+    let k_seg = cfg
+        .segment_samples
+        .max((seg_len / cfg.sample_spacing).ceil() as usize - 1);
+    let alphas = (1..=k_seg).map(|k| k as f64 / (k_seg + 1) as f64).collect();
     let mut nlp = CollocationNlp {
         cfg,
         vehicle,

@@ -34,6 +34,8 @@ pub struct RrtSettings {
     pub margin: f64,
     /// Largest distance between clearance checks along an edge, m.
     pub check_spacing: f64,
+    /// Random partial shortcuts tried after the greedy one.
+    pub shortcut_tries: usize,
     /// Corner-cutting passes after shortcutting.
     pub smoothing_passes: usize,
 }
@@ -47,7 +49,9 @@ pub struct Polygon {
 
 impl Polygon {
     /// Ω_task(r): the rectangle of total width r·d_sg centred on the horizontal start–goal
-    /// segment, d_sg its length (DESIGN.md §5). None when start and goal coincide horizontally.
+    /// segment, d_sg its length (DESIGN.md §5), extended by half its width past both ends so
+    /// start and goal lie inside it rather than on its edge. None when start and goal coincide
+    /// horizontally.
     pub fn corridor(start: [f64; 3], goal: [f64; 3], r: f64) -> Option<Polygon> {
         let (dx, dy) = (goal[0] - start[0], goal[1] - start[1]);
         let d = (dx * dx + dy * dy).sqrt();
@@ -57,12 +61,14 @@ impl Polygon {
         // Half width along the left normal.
         let h = 0.5 * r * d;
         let (nx, ny) = (-dy / d * h, dx / d * h);
+        let (ex, ey) = (dx / d * h, dy / d * h);
+        let (s0, g0) = ([start[0] - ex, start[1] - ey], [goal[0] + ex, goal[1] + ey]);
         Some(Polygon {
             vertices: vec![
-                [start[0] + nx, start[1] + ny],
-                [start[0] - nx, start[1] - ny],
-                [goal[0] - nx, goal[1] - ny],
-                [goal[0] + nx, goal[1] + ny],
+                [s0[0] + nx, s0[1] + ny],
+                [s0[0] - nx, s0[1] - ny],
+                [g0[0] - nx, g0[1] - ny],
+                [g0[0] + nx, g0[1] + ny],
             ],
         })
     }
@@ -265,8 +271,9 @@ pub fn plan(
         let (near, d) = nodes
             .iter()
             .enumerate()
-            .map(|(k, &p)| (k, dist(p, target)))
+            .map(|(k, &p)| (k, dist2(p, target)))
             .fold((0, f64::INFINITY), |b, x| if x.1 < b.1 { x } else { b });
+        let d = d.sqrt();
         if d <= 1e-9 {
             continue;
         }
@@ -309,7 +316,8 @@ pub fn plan(
         k = parent[k];
     }
     raw.reverse();
-    let path = smooth(&free, &shortcut(&free, &raw), s.smoothing_passes);
+    let taut = random_shortcuts(&free, shortcut(&free, &raw), s.shortcut_tries, &mut rng);
+    let path = smooth(&free, &taut, s.smoothing_passes);
     let length = |p: &[[f64; 3]]| p.windows(2).map(|w| dist(w[0], w[1])).sum::<f64>();
     let stats = RrtStats {
         iterations,
@@ -320,6 +328,10 @@ pub fn plan(
         length_m: length(&path),
     };
     Ok((path, stats))
+}
+
+fn dist2(a: [f64; 3], b: [f64; 3]) -> f64 {
+    (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)
 }
 
 /// Greedy shortcut: from each kept waypoint jump to the farthest later one it sees.
@@ -335,6 +347,54 @@ fn shortcut(free: &FreeSpace, path: &[[f64; 3]]) -> Vec<[f64; 3]> {
         i = j;
     }
     out
+}
+
+/// Random partial shortcuts: join two random points of the path (anywhere on its segments,
+/// not only at waypoints) when the straight edge between them is free. This pulls the path
+/// taut round corners the greedy pass cannot reach, since tree waypoints seldom sit at them.
+fn random_shortcuts(
+    free: &FreeSpace,
+    mut path: Vec<[f64; 3]>,
+    tries: usize,
+    rng: &mut ChaCha8Rng,
+) -> Vec<[f64; 3]> {
+    for _ in 0..tries {
+        if path.len() < 3 {
+            break;
+        }
+        let cum: Vec<f64> = std::iter::once(0.0)
+            .chain(path.windows(2).scan(0.0, |acc, w| {
+                *acc += dist(w[0], w[1]);
+                Some(*acc)
+            }))
+            .collect();
+        let total = cum[cum.len() - 1];
+        let (a, b) = (rng.gen_range(0.0..total), rng.gen_range(0.0..total));
+        let (s0, s1) = (a.min(b), a.max(b));
+        // Segment index and point at arc length s.
+        let at = |s: f64| {
+            let k = cum.partition_point(|&c| c <= s).clamp(1, path.len() - 1);
+            let len = cum[k] - cum[k - 1];
+            let t = if len > 0.0 {
+                (s - cum[k - 1]) / len
+            } else {
+                0.0
+            };
+            let (p, q) = (path[k - 1], path[k]);
+            (k, [0, 1, 2].map(|c| p[c] + t * (q[c] - p[c])))
+        };
+        let ((k0, p0), (k1, p1)) = (at(s0), at(s1));
+        // Only worth it across at least one waypoint, and only if it shortens the path.
+        if k0 == k1 || dist(p0, p1) >= s1 - s0 - 1e-9 || !free.edge_free(p0, p1) {
+            continue;
+        }
+        let mut next = path[..k0].to_vec();
+        next.push(p0);
+        next.push(p1);
+        next.extend_from_slice(&path[k1..]);
+        path = next;
+    }
+    path
 }
 
 /// Corner cutting: each interior corner b of a→b→c becomes the points ¾a+¼b… precisely
