@@ -621,11 +621,18 @@ impl Times {
             );
         }
         for c in cands {
-            let (it, st) = c.trajectory.as_ref().map_or((0, "-".to_string()), |t| {
-                (t.iterations, format!("{:?}", t.status))
-            });
+            let (it, st, cb) = c
+                .trajectory
+                .as_ref()
+                .map_or((0, "-".to_string(), 0.0), |t| {
+                    (
+                        t.iterations,
+                        format!("{:?}", t.status),
+                        t.callback_times.total(),
+                    )
+                });
             s += &format!(
-                "  warm start {:2}: RRT {:.4} s ({} it.), NLP {:.4} s ({it} it., {:.2} ms/it., {st}), check {:.4} s\n",
+                "  warm start {:2}: RRT {:.4} s ({} it.), NLP {:.4} s ({it} it., {:.2} ms/it., callbacks {cb:.4} s, {st}), check {:.4} s\n",
                 c.index,
                 c.rrt_s,
                 c.rrt.map_or(0, |r| r.iterations),

@@ -240,6 +240,35 @@ pub struct Trajectory {
     pub energy: f64,
     pub status: Status,
     pub iterations: usize,
+    /// Seconds spent in the NLP callbacks, the rest of a solve being Ipopt and MUMPS.
+    #[serde(default)]
+    pub callback_times: CallbackTimes,
+}
+
+/// Time spent in each kind of NLP callback, s.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct CallbackTimes {
+    /// Objective and its gradient.
+    pub objective_s: f64,
+    /// Constraints and their Jacobian.
+    pub constraints_s: f64,
+    /// The differenced Hessian.
+    pub hessian_s: f64,
+}
+
+impl CallbackTimes {
+    fn add(&mut self, which: usize, since: std::time::Instant) {
+        let dt = since.elapsed().as_secs_f64();
+        match which {
+            0 => self.objective_s += dt,
+            1 => self.constraints_s += dt,
+            _ => self.hessian_s += dt,
+        }
+    }
+
+    pub fn total(&self) -> f64 {
+        self.objective_s + self.constraints_s + self.hessian_s
+    }
 }
 
 impl Trajectory {
@@ -352,6 +381,7 @@ struct CollocationNlp<'a> {
     alphas: Vec<f64>,
     /// Corridor half-planes a·(x, y) ≤ b, applied to every interior node.
     half_planes: Vec<([f64; 2], f64)>,
+    timing: CallbackTimes,
 }
 
 impl CollocationNlp<'_> {
@@ -844,18 +874,24 @@ impl Nlp for CollocationNlp<'_> {
     }
 
     fn objective(&mut self, z: &[f64]) -> Option<f64> {
+        let t = std::time::Instant::now();
         let e = self.energy(z, None);
+        self.timing.add(0, t);
         e.is_finite().then_some(e / self.energy_scale)
     }
 
     fn objective_gradient(&mut self, z: &[f64], grad: &mut [f64]) -> bool {
+        let t = std::time::Instant::now();
         self.energy(z, Some(grad));
         grad.iter_mut().for_each(|g| *g /= self.energy_scale);
+        self.timing.add(0, t);
         grad.iter().all(|g| g.is_finite())
     }
 
     fn constraints(&mut self, z: &[f64], g: &mut [f64]) -> bool {
+        let t = std::time::Instant::now();
         self.walk(z, |r, v| g[r] = v, |_, _, _| {});
+        self.timing.add(1, t);
         g.iter().all(|v| v.is_finite())
     }
 
@@ -876,11 +912,14 @@ impl Nlp for CollocationNlp<'_> {
         lambda: &[f64],
         values: &mut [f64],
     ) -> bool {
+        let t = std::time::Instant::now();
         self.hessian_fill(z, obj_factor, lambda, values);
+        self.timing.add(2, t);
         values.iter().all(|v| v.is_finite())
     }
 
     fn jacobian_values(&mut self, z: &[f64], values: &mut [f64]) -> bool {
+        let t = std::time::Instant::now();
         let mut k = 0;
         self.walk(
             z,
@@ -890,6 +929,7 @@ impl Nlp for CollocationNlp<'_> {
                 k += 1;
             },
         );
+        self.timing.add(1, t);
         values.iter().all(|v| v.is_finite())
     }
 }
@@ -1029,6 +1069,7 @@ pub fn optimize(
         energy_scale,
         alphas,
         half_planes,
+        timing: CallbackTimes::default(),
     };
     let options = Options::default()
         .num("tol", cfg.ipopt.tol)
@@ -1045,6 +1086,7 @@ pub fn optimize(
         energy,
         status: sol.status,
         iterations: sol.iterations,
+        callback_times: nlp.timing,
     })
 }
 

@@ -188,6 +188,7 @@ fn fd_check(wind: &dyn WindField, endpoints: Endpoints) {
         energy_scale: 1e4,
         alphas: vec![0.25, 0.5, 0.75],
         half_planes: vec![([0.6, 0.8], 1e4), ([-1.0, 0.0], 0.0)],
+        timing: CallbackTimes::default(),
     };
     hessian_check(&mut nlp, &z0);
     let nv = nlp.num_variables();
