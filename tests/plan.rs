@@ -490,6 +490,27 @@ fn cli_still_air_plan_and_json_fields() {
     assert!(doc["cfd_wh_per_km"].as_f64().unwrap() < whkm);
     let n = doc["nodes"].as_array().unwrap().len();
     assert_eq!(n, 40);
+    // Planning against the gridded tailwind itself: the tailwind optimum (b), method "field".
+    let (code, stdout, stderr) = run_plan(&[
+        "--city",
+        s(&city),
+        "--wind",
+        "4,270",
+        "--start",
+        "100,600,75",
+        "--goal",
+        "1100,600,75",
+        "--planning-wind",
+        s(&tail),
+        "--inits",
+        "1",
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{stderr}");
+    let doc: Value = serde_json::from_str(&stdout).unwrap();
+    assert_eq!(doc["method"], "field");
+    let whkm = doc["wh_per_km"].as_f64().unwrap();
+    assert!((whkm - 9.22).abs() <= 0.035 * 9.22, "{whkm}");
 }
 
 /// The plan does not depend on how many worker processes run the warm starts.
@@ -676,4 +697,14 @@ fn cli_no_path_within_the_rrt_budget_is_a_clear_error() {
         e.contains("RRT budget") && e.contains("200 iterations"),
         "{e}"
     );
+}
+
+#[test]
+fn cli_nan_in_the_city_is_a_clear_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut h = HeightMap::new(30, 30, CELL, CELL);
+    h.heights[31] = f32::NAN;
+    let city = save_city(dir.path(), "nan_city.npy", &h);
+    let e = plan_fails(&city, &[], "50,150,75", "250,150,75");
+    assert!(e.contains("nan_city.npy") && e.contains("NaN"), "{e}");
 }

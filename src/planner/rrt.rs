@@ -422,3 +422,46 @@ fn smooth(free: &FreeSpace, path: &[[f64; 3]], passes: usize) -> Vec<[f64; 3]> {
     }
     p
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn corridor_is_a_convex_rectangle_around_the_segment() {
+        let c = Polygon::corridor([0.0, 0.0, 50.0], [100.0, 0.0, 50.0], 0.2).unwrap();
+        // Width 20 m, extended 10 m past both ends.
+        assert!(c.contains([50.0, 9.9]) && !c.contains([50.0, 10.1]));
+        assert!(c.contains([-9.9, 0.0]) && !c.contains([-10.1, 0.0]));
+        assert!(c.contains([0.0, 0.0]) && c.contains([100.0, 0.0]));
+        let hp = c.half_planes().unwrap();
+        assert_eq!(hp.len(), 4);
+        for p in [[50.0, 9.9], [105.0, -5.0], [0.0, 0.0]] {
+            assert!(
+                hp.iter()
+                    .all(|(n, b)| n[0] * p[0] + n[1] * p[1] <= b + 1e-9),
+                "{p:?}"
+            );
+        }
+        assert!(hp.iter().any(|(n, b)| n[0] * 50.0 + n[1] * 10.1 > *b));
+        assert_eq!(c.bbox(), ([-10.0, 110.0], [-10.0, 10.0]));
+        assert!(Polygon::corridor([1.0, 2.0, 30.0], [1.0, 2.0, 90.0], 0.2).is_none());
+        // Clockwise order gives the same half-planes' verdicts; an L shape is not convex.
+        let cw = Polygon {
+            vertices: c.vertices.iter().rev().copied().collect(),
+        };
+        assert!(cw.half_planes().is_some() && cw.contains([50.0, 0.0]));
+        let l = Polygon {
+            vertices: vec![
+                [0.0, 0.0],
+                [2.0, 0.0],
+                [2.0, 1.0],
+                [1.0, 1.0],
+                [1.0, 2.0],
+                [0.0, 2.0],
+            ],
+        };
+        assert!(l.half_planes().is_none());
+        assert!(l.contains([0.5, 1.5]) && !l.contains([1.5, 1.5]));
+    }
+}
