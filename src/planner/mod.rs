@@ -47,6 +47,7 @@ pub struct IpoptSettings {
     pub tol: f64,
     pub max_iter: i32,
     pub acceptable_tol: f64,
+    pub mu_init: f64,
 }
 
 /// What the trajectory may do at its two ends.
@@ -143,6 +144,7 @@ impl PlannerConfig {
             ("check.limit_rel_tol", self.check.limit_rel_tol),
             ("ipopt.tol", self.ipopt.tol),
             ("ipopt.acceptable_tol", self.ipopt.acceptable_tol),
+            ("ipopt.mu_init", self.ipopt.mu_init),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return bad(
@@ -1074,7 +1076,8 @@ pub fn optimize(
     let options = Options::default()
         .num("tol", cfg.ipopt.tol)
         .int("max_iter", cfg.ipopt.max_iter)
-        .num("acceptable_tol", cfg.ipopt.acceptable_tol);
+        .num("acceptable_tol", cfg.ipopt.acceptable_tol)
+        .num("mu_init", cfg.ipopt.mu_init);
     let sol = ipopt::solve(&mut nlp, &options)?.into_success("trajectory optimization")?;
     let z = &sol.x;
     let energy = nlp.energy(z, None);
