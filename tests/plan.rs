@@ -708,3 +708,63 @@ fn cli_nan_in_the_city_is_a_clear_error() {
     let e = plan_fails(&city, &[], "50,150,75", "250,150,75");
     assert!(e.contains("nan_city.npy") && e.contains("NaN"), "{e}");
 }
+
+/// The post-check flags a trajectory through a building and one over the vehicle limits.
+#[test]
+fn post_check_rejects_collisions_and_limit_violations() {
+    let h = canyon_city();
+    let m = Mission::new(&h);
+    let ws = m.workspace();
+    let (c, k) = m.plan(&ZeroWind, START, GOAL, 1, 1);
+    let good = c[k].trajectory.clone().unwrap();
+    assert!(planner::check::check(&m.cfg, &m.vehicle, &ZeroWind, &ws, &good).feasible);
+    // Straight through the tower wall at x = 580–620 m, same timing.
+    let mut through = good.clone();
+    let n = through.positions.len();
+    for (i, p) in through.positions.iter_mut().enumerate() {
+        let s = i as f64 / (n - 1) as f64;
+        *p = [0, 1, 2].map(|c| START[c] + s * (GOAL[c] - START[c]));
+    }
+    let r = planner::check::check(&m.cfg, &m.vehicle, &ZeroWind, &ws, &through);
+    assert!(!r.feasible && r.min_clearance_m.unwrap() < 0.0);
+    assert!(
+        r.violations.iter().any(|v| v.contains("of a building")),
+        "{:?}",
+        r.violations
+    );
+    // The same path in a 30 m/s headwind exceeds the airspeed limit of 25 m/s.
+    let r = planner::check::check(
+        &m.cfg,
+        &m.vehicle,
+        &UniformWind([-30.0, 0.0, 0.0]),
+        &ws,
+        &good,
+    );
+    assert!(
+        r.violations.iter().any(|v| v.contains("airspeed")),
+        "{:?}",
+        r.violations
+    );
+}
+
+/// A solve Ipopt does not finish is never a plan: with 3 iterations allowed every warm start
+/// stops at the iteration limit, and the command fails naming the status.
+#[test]
+fn cli_unsolved_candidates_are_never_returned() {
+    let dir = tempfile::tempdir().unwrap();
+    let city = save_city(dir.path(), "canyon.npy", &canyon_city());
+    let cfg = dir.path().join("planner.toml");
+    std::fs::write(&cfg, "[ipopt]\nmax_iter = 3\n").unwrap();
+    let out = dir.path().join("plan.json");
+    let e = plan_fails(
+        &city,
+        &["--config", s(&cfg), "--out", s(&out)],
+        "100,600,75",
+        "1100,600,75",
+    );
+    assert!(
+        e.contains("MaximumIterationsExceeded") && e.contains("warm start 1"),
+        "{e}"
+    );
+    assert!(!out.exists());
+}
