@@ -397,8 +397,8 @@ fn random_shortcuts(
     path
 }
 
-/// Corner cutting: each interior corner b of a→b→c becomes the points ¾a+¼b… precisely
-/// b + ¼(a − b)·f and b + ¼(c − b)·f, kept only if the three new legs are free. Endpoints stay.
+/// Corner cutting: each interior corner b of a→b→c is replaced by b + ¼(a − b) and
+/// b + ¼(c − b) when the three new legs are free; otherwise b stays. Endpoints stay.
 fn smooth(free: &FreeSpace, path: &[[f64; 3]], passes: usize) -> Vec<[f64; 3]> {
     let mut p = path.to_vec();
     for _ in 0..passes {
