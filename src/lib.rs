@@ -4,12 +4,14 @@
 //! - [`io`]: `.npy` arrays and JSON sidecars; [`grid`], [`wind`]: the shared conventions.
 //! - [`city`]: building geometry: loading, synthetic cities, voxels, rotation into the wind frame.
 //! - [`features`]: occupancy, SDF and MDDF, the model's input.
+//! - [`fno`]: the Fourier neural operator that predicts wind on patches.
 //! - [`cli`]: the `geowind` command line.
 
 pub mod city;
 pub mod cli;
 pub mod error;
 pub mod features;
+pub mod fno;
 pub mod grid;
 pub mod io;
 pub mod memory;

@@ -1,0 +1,178 @@
+//! The architecture, as recorded in a model folder's `config.json`. The same file drives the
+//! PyTorch reference (`train/fno.py`) and the Rust forward pass, so the two cannot drift apart.
+
+use crate::error::{Error, Result};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// Value of `format` in every config this code understands.
+pub const CONFIG_FORMAT: &str = "geowind-fno/1";
+
+/// Fourier modes kept per axis. Along z and y both signs are kept (`m` lowest non-negative and
+/// `m` lowest negative frequencies); along x, the half axis of the real FFT, the `m` lowest.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Modes {
+    pub z: usize,
+    pub y: usize,
+    pub x: usize,
+}
+
+/// Per-output-channel de-normalization: the network predicts `(v - mean) / std`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OutputNorm {
+    pub mean: Vec<f32>,
+    pub std: Vec<f32>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FnoConfig {
+    pub format: String,
+    /// Feature channel list the weights were trained on (see `crate::features`).
+    pub features_version: String,
+    pub in_channels: usize,
+    pub out_channels: usize,
+    /// Latent width W of the Fourier layers.
+    pub width: usize,
+    pub modes: Modes,
+    pub n_layers: usize,
+    /// Hidden width of the projection MLP (W -> hidden -> out_channels).
+    pub projection_hidden: usize,
+    /// Patch shape (nz, ny, nx) the model was trained on; other shapes run too (modes are
+    /// clipped to what the shape holds) but predictions are only trusted at this one.
+    pub patch: [usize; 3],
+    #[serde(default)]
+    pub output_norm: Option<OutputNorm>,
+}
+
+impl FnoConfig {
+    /// Read and validate `config.json`; `check_features` also demands the crate's feature set.
+    pub fn load(path: &Path, check_features: bool) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let cfg: FnoConfig = serde_json::from_str(&text).map_err(|e| {
+            Error::bad_file(
+                path,
+                format!("is not a valid FNO config ({e})"),
+                "write it with train/fno.py (FnoConfig.save); docs/model-format.md lists the fields",
+            )
+        })?;
+        cfg.validate(path, check_features)?;
+        Ok(cfg)
+    }
+
+    pub fn validate(&self, path: &Path, check_features: bool) -> Result<()> {
+        let bad = |problem: String, fix: &str| Err(Error::bad_file(path, problem, fix));
+        if self.format != CONFIG_FORMAT {
+            return bad(
+                format!(
+                    "format is {:?}, this geowind reads {CONFIG_FORMAT:?}",
+                    self.format
+                ),
+                "export the model again with this version of train/fno.py",
+            );
+        }
+        if check_features {
+            use crate::features::{FEATURES_VERSION, N_CHANNELS};
+            if self.features_version != FEATURES_VERSION {
+                return bad(
+                    format!(
+                        "model was trained on features {:?} but this geowind computes {FEATURES_VERSION:?}",
+                        self.features_version
+                    ),
+                    "retrain the model on the current features, or use the geowind version it was trained with",
+                );
+            }
+            if self.in_channels != N_CHANNELS {
+                return bad(
+                    format!(
+                        "in_channels is {} but features {FEATURES_VERSION} have {N_CHANNELS} channels",
+                        self.in_channels
+                    ),
+                    "retrain the model with in_channels matching docs/features.md",
+                );
+            }
+        }
+        let positive = [
+            ("in_channels", self.in_channels),
+            ("out_channels", self.out_channels),
+            ("width", self.width),
+            ("n_layers", self.n_layers),
+            ("projection_hidden", self.projection_hidden),
+            ("modes.z", self.modes.z),
+            ("modes.y", self.modes.y),
+            ("modes.x", self.modes.x),
+            ("patch[0]", self.patch[0]),
+            ("patch[1]", self.patch[1]),
+            ("patch[2]", self.patch[2]),
+        ];
+        for (name, v) in positive {
+            if v == 0 {
+                return bad(
+                    format!("{name} is 0"),
+                    "every size in config.json must be at least 1",
+                );
+            }
+        }
+        if let Some(n) = &self.output_norm {
+            if n.mean.len() != self.out_channels || n.std.len() != self.out_channels {
+                return bad(
+                    format!(
+                        "output_norm has {} means and {} stds for {} output channels",
+                        n.mean.len(),
+                        n.std.len(),
+                        self.out_channels
+                    ),
+                    "give one mean and one std per output channel",
+                );
+            }
+            if n.std.iter().any(|s| !(s.is_finite() && *s > 0.0))
+                || n.mean.iter().any(|m| !m.is_finite())
+            {
+                return bad(
+                    "output_norm has a non-finite mean or a std that is not positive".into(),
+                    "recompute the normalization constants from the training targets",
+                );
+            }
+        }
+        Ok(())
+    }
+
+    /// Modes actually used on a patch of shape (nz, ny, nx): the positive corner of a full axis
+    /// keeps at most ceil(n/2) frequencies and the negative one at most floor(n/2), so corners
+    /// never overlap; the half axis keeps at most nx/2 + 1. PyTorch's reference clips identically.
+    pub fn kept_modes(&self, shape: [usize; 3]) -> KeptModes {
+        let [nz, ny, nx] = shape;
+        KeptModes {
+            z_pos: self.modes.z.min(nz.div_ceil(2)),
+            z_neg: self.modes.z.min(nz / 2),
+            y_pos: self.modes.y.min(ny.div_ceil(2)),
+            y_neg: self.modes.y.min(ny / 2),
+            x: self.modes.x.min(nx / 2 + 1),
+        }
+    }
+}
+
+/// Frequencies kept on one patch shape (see [`FnoConfig::kept_modes`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct KeptModes {
+    pub z_pos: usize,
+    pub z_neg: usize,
+    pub y_pos: usize,
+    pub y_neg: usize,
+    pub x: usize,
+}
+
+impl KeptModes {
+    pub fn z(&self) -> usize {
+        self.z_pos + self.z_neg
+    }
+    pub fn y(&self) -> usize {
+        self.y_pos + self.y_neg
+    }
+    /// Number of complex modes the spectral convolution mixes.
+    pub fn count(&self) -> usize {
+        self.z() * self.y() * self.x
+    }
+}

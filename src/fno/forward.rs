@@ -1,0 +1,478 @@
+//! The forward pass. Internally a patch's activations are (x, z, y, channel) with x slowest:
+//! pointwise layers do not care about point order, and with x outermost the x-axis transforms
+//! are one wide GEMM each (see plan.rs for the spectral layouts). Inputs and outputs keep the
+//! features file's (z, y, x, channel) order.
+
+use super::kernels::{Mat, bias_gelu, gemm, gemm_batched, gemm_wide, mix_mode};
+use super::model::{Fno, FourierLayer};
+use super::plan::Plan;
+use crate::error::{Error, Result};
+use rayon::prelude::*;
+use std::cell::RefCell;
+
+/// Scratch buffers for one patch at a time; grown on first use and then reused, so running many
+/// patches allocates nothing per patch.
+#[derive(Default)]
+pub struct Workspace {
+    h: Vec<f32>,
+    h_next: Vec<f32>,
+    /// Spectrum after the x stage (kx, part, z, y, c), reused after the inverse z stage.
+    s1: Vec<f32>,
+    /// After the z stage (kx, kz, part, y, c), reused after the inverse y stage.
+    s2: Vec<f32>,
+    /// Kept modes (kx, kz, ky, part, c) before and after mixing.
+    s3: Vec<f32>,
+    s3_mixed: Vec<f32>,
+    /// Projection output in internal point order (x, z, y, out).
+    proj: Vec<f32>,
+}
+
+fn sized(v: &mut Vec<f32>, n: usize) -> &mut [f32] {
+    if v.len() < n {
+        v.resize(n, 0.0);
+    }
+    &mut v[..n]
+}
+
+thread_local! {
+    /// Projection hidden layer for one x-slice, per worker thread.
+    static HIDDEN: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
+}
+
+impl Fno {
+    /// Check a patch shape and buffer length against the model.
+    fn check_patch(&self, shape: [usize; 3], input_len: usize, patches: usize) -> Result<()> {
+        let n: usize = shape.iter().product();
+        let c = self.config.in_channels;
+        if n == 0 {
+            return Err(Error::bad_arg(
+                "patch",
+                format!("shape {shape:?} is empty"),
+                "give a patch with at least one cell per axis",
+            ));
+        }
+        if input_len != patches * n * c {
+            return Err(Error::bad_arg(
+                "patch",
+                format!(
+                    "{input_len} values for {patches} patch(es) of shape {shape:?} with {c} channels (expected {})",
+                    patches * n * c
+                ),
+                "give (nz, ny, nx, C) patches in C order",
+            ));
+        }
+        Ok(())
+    }
+
+    /// Run many patches of one shape: `input` is (B, nz, ny, nx, in_channels), the result is
+    /// (B, nz, ny, nx, out_channels), both C order.
+    pub fn forward_batch(
+        &self,
+        input: &[f32],
+        shape: [usize; 3],
+        patches: usize,
+    ) -> Result<Vec<f32>> {
+        self.check_patch(shape, input.len(), patches)?;
+        let n: usize = shape.iter().product();
+        let (c_in, c_out) = (self.config.in_channels, self.config.out_channels);
+        let mut out = vec![0f32; patches * n * c_out];
+        let mut ws = Workspace::default();
+        for (x, y) in input
+            .chunks_exact(n * c_in)
+            .zip(out.chunks_exact_mut(n * c_out))
+        {
+            self.forward_into(x, shape, y, &mut ws)?;
+        }
+        Ok(out)
+    }
+
+    /// One patch (nz, ny, nx, in_channels) -> (nz, ny, nx, out_channels). Threads are used
+    /// inside every stage, so one patch at a time keeps all cores busy.
+    pub fn forward_into(
+        &self,
+        input: &[f32],
+        shape: [usize; 3],
+        out: &mut [f32],
+        ws: &mut Workspace,
+    ) -> Result<()> {
+        self.check_patch(shape, input.len(), 1)?;
+        let [nz, ny, nx] = shape;
+        let n = nz * ny * nx;
+        let cfg = &self.config;
+        let (c_in, w, c_out) = (cfg.in_channels, cfg.width, cfg.out_channels);
+        if out.len() != n * c_out {
+            return Err(Error::bad_arg(
+                "output",
+                format!("buffer holds {} values, needs {}", out.len(), n * c_out),
+                "size it (nz·ny·nx·out_channels)",
+            ));
+        }
+        let plan = self.plan(shape);
+        let slab = nz * ny; // points per x-slice
+
+        // Lifting: per x, the (z, y) rows of the input are strided by nx·C.
+        let h = sized(&mut ws.h, n * w);
+        h.par_chunks_mut(slab * w).enumerate().for_each(|(x, hx)| {
+            let a = Mat {
+                data: &input[x * c_in..],
+                rs: nx * c_in,
+                cs: 1,
+            };
+            gemm(
+                slab,
+                c_in,
+                w,
+                a,
+                Mat::transposed(&self.lift_w, c_in),
+                0.0,
+                hx,
+                w,
+            );
+        });
+        bias_gelu(h, &self.lift_b, false);
+
+        for (l, layer) in self.layers.iter().enumerate() {
+            let last = l + 1 == self.layers.len();
+            self.fourier_layer(layer, &plan, ws, !last);
+            std::mem::swap(&mut ws.h, &mut ws.h_next);
+        }
+
+        // Projection per x-slice: (slab × W) -> GELU(slab × hidden) -> (slab × out).
+        let h = &ws.h[..n * w];
+        let hid = cfg.projection_hidden;
+        let proj = sized(&mut ws.proj, n * c_out);
+        proj.par_chunks_mut(slab * c_out)
+            .enumerate()
+            .for_each(|(x, px)| {
+                HIDDEN.with(|cell| {
+                    let mut hidden = cell.borrow_mut();
+                    let hidden = sized(&mut hidden, slab * hid);
+                    let hx = &h[x * slab * w..(x + 1) * slab * w];
+                    gemm(
+                        slab,
+                        w,
+                        hid,
+                        Mat::rows(hx, w),
+                        Mat::transposed(&self.proj1_w, w),
+                        0.0,
+                        hidden,
+                        hid,
+                    );
+                    bias_gelu(hidden, &self.proj1_b, true);
+                    gemm(
+                        slab,
+                        hid,
+                        c_out,
+                        Mat::rows(hidden, hid),
+                        Mat::transposed(&self.proj2_w, hid),
+                        0.0,
+                        px,
+                        c_out,
+                    );
+                })
+            });
+
+        // Back to (z, y, x, out) order, with bias and de-normalization.
+        let (mean, std) = match &cfg.output_norm {
+            Some(nm) => (nm.mean.clone(), nm.std.clone()),
+            None => (vec![0.0; c_out], vec![1.0; c_out]),
+        };
+        let proj = &ws.proj[..n * c_out];
+        out.par_chunks_mut(ny * nx * c_out)
+            .enumerate()
+            .for_each(|(z, oz)| {
+                for y in 0..ny {
+                    for x in 0..nx {
+                        let src = ((x * nz + z) * ny + y) * c_out;
+                        let dst = (y * nx + x) * c_out;
+                        for c in 0..c_out {
+                            oz[dst + c] = (proj[src + c] + self.proj2_b[c]) * std[c] + mean[c];
+                        }
+                    }
+                }
+            });
+        Ok(())
+    }
+
+    /// h_next = act(K(h) + W·h + b): spectral convolution over the kept modes plus the
+    /// pointwise path.
+    fn fourier_layer(&self, layer: &FourierLayer, plan: &Plan, ws: &mut Workspace, activate: bool) {
+        let [nz, ny, nx] = plan.shape;
+        let w = self.config.width;
+        let n = nz * ny * nx;
+        let (mx, kz, ky) = (plan.kept.x, plan.kept.z(), plan.kept.y());
+        let q = ny * w; // one (y, c) plane
+        let p = nz * q; // one x-slice
+        let h = &ws.h[..n * w];
+
+        // Forward: x (real -> complex), then z, then y, each pruned to the kept frequencies.
+        let s1 = sized(&mut ws.s1, 2 * mx * p);
+        gemm_wide(2 * mx, nx, p, &plan.fwd_x, h, 0.0, s1);
+        let s2 = sized(&mut ws.s2, mx * kz * 2 * q);
+        gemm_batched(2 * kz, 2 * nz, q, &plan.fwd_z, &ws.s1[..2 * mx * p], s2);
+        let s3 = sized(&mut ws.s3, mx * kz * ky * 2 * w);
+        gemm_batched(
+            2 * ky,
+            2 * ny,
+            w,
+            &plan.fwd_y,
+            &ws.s2[..mx * kz * 2 * q],
+            s3,
+        );
+
+        // Channel mixing, one W×W complex matrix per kept mode.
+        let m = self.config.modes;
+        let mode_len = 2 * w * w;
+        let mixed = sized(&mut ws.s3_mixed, mx * kz * ky * 2 * w);
+        let s3 = &ws.s3[..mx * kz * ky * 2 * w];
+        mixed
+            .par_chunks_mut(2 * w)
+            .zip(s3.par_chunks(2 * w))
+            .enumerate()
+            .for_each(|(mode, (o, x))| {
+                let t = mode % ky;
+                let s = (mode / ky) % kz;
+                let kx = mode / (ky * kz);
+                let (zs, ys) = (plan.z_slots[s], plan.y_slots[t]);
+                let corner = zs.negative + 2 * ys.negative;
+                let widx = ((corner * m.x + kx) * m.z + zs.weight_index) * m.y + ys.weight_index;
+                mix_mode(
+                    x,
+                    &layer.spectral[widx * mode_len..(widx + 1) * mode_len],
+                    o,
+                );
+            });
+
+        // Inverse: y, then z, into the reused buffers.
+        let s2 = sized(&mut ws.s2, mx * kz * 2 * q);
+        gemm_batched(
+            2 * ny,
+            2 * ky,
+            w,
+            &plan.inv_y,
+            &ws.s3_mixed[..mx * kz * ky * 2 * w],
+            s2,
+        );
+        let s1 = sized(&mut ws.s1, 2 * mx * p);
+        gemm_batched(
+            2 * nz,
+            2 * kz,
+            q,
+            &plan.inv_z,
+            &ws.s2[..mx * kz * 2 * q],
+            s1,
+        );
+
+        // Pointwise path, then the x inverse (complex -> real) accumulated on top of it.
+        let hn = sized(&mut ws.h_next, n * w);
+        const ROWS: usize = 2048;
+        hn.par_chunks_mut(ROWS * w)
+            .zip(h.par_chunks(ROWS * w))
+            .for_each(|(o, i)| {
+                gemm(
+                    i.len() / w,
+                    w,
+                    w,
+                    Mat::rows(i, w),
+                    Mat::transposed(&layer.point_w, w),
+                    0.0,
+                    o,
+                    w,
+                );
+            });
+        gemm_wide(nx, 2 * mx, p, &plan.inv_x, &ws.s1[..2 * mx * p], 1.0, hn);
+        bias_gelu(hn, &layer.point_b, activate);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::config::{CONFIG_FORMAT, FnoConfig, Modes};
+    use super::*;
+    use std::collections::HashMap;
+
+    fn tiny_config(width: usize, modes: Modes) -> FnoConfig {
+        FnoConfig {
+            format: CONFIG_FORMAT.into(),
+            features_version: "test".into(),
+            in_channels: 2,
+            out_channels: 3,
+            width,
+            modes,
+            n_layers: 1,
+            projection_hidden: 4,
+            patch: [5, 6, 7],
+            output_norm: None,
+        }
+    }
+
+    /// Spectral convolution straight from the definition, in f64: full 3D DFT sums at each kept
+    /// frequency, complex mixing, and the half-spectrum inverse written out point by point.
+    fn naive_spectral(
+        cfg: &FnoConfig,
+        spectral_file: &[f32],
+        shape: [usize; 3],
+        h: impl Fn(usize, usize, usize, usize) -> f64,
+    ) -> Vec<f64> {
+        use std::f64::consts::TAU;
+        let [nz, ny, nx] = shape;
+        let w = cfg.width;
+        let m = cfg.modes;
+        let k = cfg.kept_modes(shape);
+        let zf: Vec<(usize, usize, usize)> = (0..k.z_pos)
+            .map(|i| (i, 0, i))
+            .chain((0..k.z_neg).map(|j| (nz - k.z_neg + j, 1, m.z - k.z_neg + j)))
+            .collect();
+        let yf: Vec<(usize, usize, usize)> = (0..k.y_pos)
+            .map(|i| (i, 0, i))
+            .chain((0..k.y_neg).map(|j| (ny - k.y_neg + j, 1, m.y - k.y_neg + j)))
+            .collect();
+        let mut out = vec![0f64; nz * ny * nx * w];
+        for &(fz, cz, wz) in &zf {
+            for &(fy, cy, wy) in &yf {
+                for kx in 0..k.x {
+                    let phase = |z: usize, y: usize, x: usize| {
+                        TAU * (fz as f64 * z as f64 / nz as f64
+                            + fy as f64 * y as f64 / ny as f64
+                            + kx as f64 * x as f64 / nx as f64)
+                    };
+                    let mut xhat = vec![(0f64, 0f64); w];
+                    for z in 0..nz {
+                        for y in 0..ny {
+                            for x in 0..nx {
+                                let a = phase(z, y, x);
+                                for (c, acc) in xhat.iter_mut().enumerate() {
+                                    let v = h(z, y, x, c);
+                                    acc.0 += v * a.cos();
+                                    acc.1 -= v * a.sin();
+                                }
+                            }
+                        }
+                    }
+                    let corner = cz + 2 * cy;
+                    let weight = |i: usize, o: usize, part: usize| {
+                        spectral_file[((((((corner * w + i) * w + o) * m.z + wz) * m.y + wy)
+                            * m.x
+                            + kx)
+                            * 2)
+                            + part] as f64
+                    };
+                    let mult = if kx == 0 || 2 * kx == nx { 1.0 } else { 2.0 };
+                    for o in 0..w {
+                        let (mut yr, mut yi) = (0f64, 0f64);
+                        for (i, &(xr, xi)) in xhat.iter().enumerate() {
+                            let (wr, wi) = (weight(i, o, 0), weight(i, o, 1));
+                            yr += xr * wr - xi * wi;
+                            yi += xr * wi + xi * wr;
+                        }
+                        for z in 0..nz {
+                            for y in 0..ny {
+                                for x in 0..nx {
+                                    let a = phase(z, y, x);
+                                    out[((z * ny + y) * nx + x) * w + o] += mult
+                                        * (yr * a.cos() - yi * a.sin())
+                                        / (nz * ny * nx) as f64;
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    fn check_layer_against_naive(shape: [usize; 3], modes: Modes) {
+        let w = 3;
+        let cfg = tiny_config(w, modes);
+        let mut tensors = {
+            let mut s = 1u64;
+            random_tensors_for(&cfg, &mut s)
+        };
+        // Zero the pointwise path so the layer output is the spectral convolution alone.
+        tensors
+            .get_mut("layers.0.pointwise.weight")
+            .unwrap()
+            .fill(0.0);
+        tensors
+            .get_mut("layers.0.pointwise.bias")
+            .unwrap()
+            .fill(0.0);
+        let spectral_file = tensors["layers.0.spectral.weight"].clone();
+        let fno = Fno::from_tensors(cfg.clone(), tensors);
+        let [nz, ny, nx] = shape;
+        let hval = |z: usize, y: usize, x: usize, c: usize| {
+            ((z * 7 + y * 3 + x * 5 + c * 11) % 13) as f64 / 6.0 - 1.0 + 0.1 * (x as f64).sin()
+        };
+        let mut ws = Workspace::default();
+        let n = nz * ny * nx;
+        ws.h = vec![0.0; n * w];
+        for z in 0..nz {
+            for y in 0..ny {
+                for x in 0..nx {
+                    for c in 0..w {
+                        ws.h[((x * nz + z) * ny + y) * w + c] = hval(z, y, x, c) as f32;
+                    }
+                }
+            }
+        }
+        let plan = fno.plan(shape);
+        fno.fourier_layer(&fno.layers[0], &plan, &mut ws, false);
+        let want = naive_spectral(&cfg, &spectral_file, shape, hval);
+        let (mut err, mut norm) = (0f64, 0f64);
+        for z in 0..nz {
+            for y in 0..ny {
+                for x in 0..nx {
+                    for c in 0..w {
+                        let got = ws.h_next[((x * nz + z) * ny + y) * w + c] as f64;
+                        let e = want[((z * ny + y) * nx + x) * w + c];
+                        err += (got - e).powi(2);
+                        norm += e * e;
+                    }
+                }
+            }
+        }
+        let rel = (err / norm).sqrt();
+        assert!(
+            norm > 0.0 && rel < 1e-5,
+            "shape {shape:?} modes {modes:?}: rel L2 {rel}"
+        );
+    }
+
+    fn random_tensors_for(cfg: &FnoConfig, state: &mut u64) -> HashMap<String, Vec<f32>> {
+        // A tiny LCG keeps this test independent of the rand crate's streams.
+        super::super::model::random_tensors(cfg, &mut |scale| {
+            *state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            let u = (*state >> 40) as f32 / (1u64 << 24) as f32;
+            (2.0 * u - 1.0) * scale.max(0.3)
+        })
+    }
+
+    #[test]
+    fn spectral_layer_matches_naive_dft_odd_shape() {
+        check_layer_against_naive([5, 6, 7], Modes { z: 2, y: 2, x: 3 });
+    }
+
+    #[test]
+    fn spectral_layer_matches_naive_dft_with_clipped_modes() {
+        // Modes beyond what 4×5×6 holds: z keeps 2+2 (incl. Nyquist), y 3+2, x all 4 bins.
+        check_layer_against_naive([4, 5, 6], Modes { z: 3, y: 4, x: 9 });
+    }
+
+    #[test]
+    fn batch_equals_single_patches() {
+        let cfg = tiny_config(4, Modes { z: 2, y: 2, x: 2 });
+        let fno = Fno::random(cfg, 7);
+        let shape = [3, 4, 5];
+        let n = 60 * 2;
+        let input: Vec<f32> = (0..2 * n)
+            .map(|i| ((i * 37) % 17) as f32 / 8.0 - 1.0)
+            .collect();
+        let batch = fno.forward_batch(&input, shape, 2).unwrap();
+        let second = fno.forward_batch(&input[n..], shape, 1).unwrap();
+        assert_eq!(&batch[60 * 3..], &second[..]);
+        assert!(fno.forward_batch(&input[1..], shape, 2).is_err());
+    }
+}

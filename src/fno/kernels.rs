@@ -1,0 +1,300 @@
+//! Numerical building blocks of the forward pass: bounds-checked GEMM wrappers around
+//! `matrixmultiply` (which picks AVX2/AVX-512 kernels at run time), exact-erf GELU and the
+//! complex channel mixing of the spectral convolution.
+
+use rayon::prelude::*;
+
+/// Extent check for a strided (rows × cols) matrix inside a slice; GEMM is given raw pointers,
+/// so every call proves here that it stays in bounds.
+fn fits(len: usize, rows: usize, cols: usize, rs: usize, cs: usize) -> bool {
+    rows == 0 || cols == 0 || (rows - 1) * rs + (cols - 1) * cs < len
+}
+
+/// A strided read-only matrix view.
+#[derive(Clone, Copy)]
+pub struct Mat<'a> {
+    pub data: &'a [f32],
+    pub rs: usize,
+    pub cs: usize,
+}
+
+impl<'a> Mat<'a> {
+    pub fn rows(data: &'a [f32], rs: usize) -> Self {
+        Mat { data, rs, cs: 1 }
+    }
+    /// The transpose of a row-major (cols × rows) matrix, e.g. a PyTorch Linear weight.
+    pub fn transposed(data: &'a [f32], rows: usize) -> Self {
+        Mat {
+            data,
+            rs: 1,
+            cs: rows,
+        }
+    }
+}
+
+/// C (m × n, row stride `rsc`, unit column stride) = A·B + beta·C.
+pub fn gemm(m: usize, k: usize, n: usize, a: Mat, b: Mat, beta: f32, c: &mut [f32], rsc: usize) {
+    assert!(
+        fits(a.data.len(), m, k, a.rs, a.cs),
+        "gemm: A out of bounds"
+    );
+    assert!(
+        fits(b.data.len(), k, n, b.rs, b.cs),
+        "gemm: B out of bounds"
+    );
+    assert!(fits(c.len(), m, n, rsc, 1), "gemm: C out of bounds");
+    if m == 0 || n == 0 {
+        return;
+    }
+    // SAFETY: the three extents were checked against their slices just above, and C is
+    // borrowed mutably so nothing else aliases it.
+    unsafe {
+        matrixmultiply::sgemm(
+            m,
+            k,
+            n,
+            1.0,
+            a.data.as_ptr(),
+            a.rs as isize,
+            a.cs as isize,
+            b.data.as_ptr(),
+            b.rs as isize,
+            b.cs as isize,
+            beta,
+            c.as_mut_ptr(),
+            rsc as isize,
+            1,
+        );
+    }
+}
+
+#[derive(Clone, Copy)]
+struct SharedOut(*mut f32);
+// SAFETY: only used by `gemm_wide`, whose tasks write disjoint column ranges.
+unsafe impl Send for SharedOut {}
+unsafe impl Sync for SharedOut {}
+impl SharedOut {
+    fn get(self) -> *mut f32 {
+        self.0
+    }
+}
+
+/// C (m × n) = A (m × k, row-major) · B (k × n, row-major) + beta·C for short, very wide
+/// products (the x-axis transforms: m, k ≤ 2·45, n ≈ 10⁵), split across threads by columns.
+pub fn gemm_wide(m: usize, k: usize, n: usize, a: &[f32], b: &[f32], beta: f32, c: &mut [f32]) {
+    assert!(
+        a.len() >= m * k && b.len() >= k * n && c.len() >= m * n,
+        "gemm_wide: bounds"
+    );
+    // Wide enough per task to amortize packing A, narrow enough to balance two or more cores.
+    const CHUNK: usize = 1536;
+    let tasks = n.div_ceil(CHUNK);
+    let out = SharedOut(c.as_mut_ptr());
+    (0..tasks).into_par_iter().for_each(|t| {
+        let c0 = t * CHUNK;
+        let w = CHUNK.min(n - c0);
+        // SAFETY: bounds checked above; task t writes only columns c0..c0+w of C, so the
+        // tasks' writes are disjoint.
+        unsafe {
+            matrixmultiply::sgemm(
+                m,
+                k,
+                w,
+                1.0,
+                a.as_ptr(),
+                k as isize,
+                1,
+                b.as_ptr().add(c0),
+                n as isize,
+                1,
+                beta,
+                out.get().add(c0),
+                n as isize,
+                1,
+            );
+        }
+    });
+}
+
+/// The same small A (m × k) times each contiguous B block (k × n) into each C block (m × n),
+/// blocks spread across threads.
+pub fn gemm_batched(m: usize, k: usize, n: usize, a: &[f32], b: &[f32], c: &mut [f32]) {
+    let blocks = c.len() / (m * n);
+    assert!(
+        b.len() >= blocks * k * n && c.len() == blocks * m * n,
+        "gemm_batched: bounds"
+    );
+    c.par_chunks_mut(m * n)
+        .zip(b.par_chunks(k * n))
+        .for_each(|(cb, bb)| gemm(m, k, n, Mat::rows(a, k), Mat::rows(bb, n), 0.0, cb, n));
+}
+
+/// Run `f` with AVX2+FMA code generation where the CPU has it (the default x86-64 target only
+/// assumes SSE2); the scalar code below is written so LLVM vectorizes it either way.
+macro_rules! multiversion {
+    ($name:ident, $generic:ident, ($($arg:ident : $ty:ty),*)) => {
+        pub fn $name($($arg: $ty),*) {
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx2,fma")]
+                unsafe fn wide($($arg: $ty),*) {
+                    $generic($($arg),*)
+                }
+                if std::arch::is_x86_feature_detected!("avx2")
+                    && std::arch::is_x86_feature_detected!("fma")
+                {
+                    // SAFETY: the features were just detected on this CPU.
+                    return unsafe { wide($($arg),*) };
+                }
+            }
+            $generic($($arg),*)
+        }
+    };
+}
+
+/// e^x for x ≤ 0 (clamped at -87, where it underflows f32 anyway): 2^n · P(r) with a degree-7
+/// Taylor polynomial on |r| ≤ ln2/2, relative error below 1e-7; branch-free so it vectorizes.
+#[inline(always)]
+fn exp_nonpositive(x: f32) -> f32 {
+    const LOG2E: f32 = std::f32::consts::LOG2_E;
+    const LN2_HI: f32 = 0.693_145_75;
+    const LN2_LO: f32 = 1.428_606_8e-6;
+    const ROUND: f32 = 12_582_912.0; // 1.5·2^23: adding and subtracting it rounds to an integer
+    let x = x.max(-87.0);
+    let n = (x * LOG2E + ROUND) - ROUND;
+    let r = (x - n * LN2_HI) - n * LN2_LO;
+    let mut p = 1.0 / 5040.0;
+    p = p * r + 1.0 / 720.0;
+    p = p * r + 1.0 / 120.0;
+    p = p * r + 1.0 / 24.0;
+    p = p * r + 1.0 / 6.0;
+    p = p * r + 0.5;
+    p = p * r + 1.0;
+    p = p * r + 1.0;
+    p * f32::from_bits(((n as i32 + 127) as u32) << 23)
+}
+
+/// erf to about 1.2e-7 relative error in erfc: the Chebyshev-fitted erfc of Numerical Recipes
+/// (§6.2), erfc(z) = t·exp(-z² + P(t)), t = 1/(1 + z/2).
+#[inline(always)]
+pub fn erf(x: f32) -> f32 {
+    let z = x.abs();
+    let t = 1.0 / (1.0 + 0.5 * z);
+    let mut p = 0.170_872_77_f32;
+    p = p * t - 0.822_152_23;
+    p = p * t + 1.488_515_87;
+    p = p * t - 1.135_203_98;
+    p = p * t + 0.278_868_07;
+    p = p * t - 0.186_288_06;
+    p = p * t + 0.096_784_18;
+    p = p * t + 0.374_091_96;
+    p = p * t + 1.000_023_68;
+    p = p * t - 1.265_512_23;
+    let erfc = t * exp_nonpositive(p - z * z);
+    (1.0 - erfc).copysign(x)
+}
+
+/// GELU with the exact erf form (PyTorch's default, not the tanh approximation).
+#[inline(always)]
+pub fn gelu(x: f32) -> f32 {
+    0.5 * x * (1.0 + erf(x * std::f32::consts::FRAC_1_SQRT_2))
+}
+
+#[inline(always)]
+fn bias_gelu_rows_generic(v: &mut [f32], bias: &[f32], activate: bool) {
+    for row in v.chunks_exact_mut(bias.len()) {
+        if activate {
+            for (x, b) in row.iter_mut().zip(bias) {
+                *x = gelu(*x + b);
+            }
+        } else {
+            for (x, b) in row.iter_mut().zip(bias) {
+                *x += b;
+            }
+        }
+    }
+}
+multiversion!(bias_gelu_rows_simd, bias_gelu_rows_generic, (v: &mut [f32], bias: &[f32], activate: bool));
+
+/// Add a per-channel bias to every row of a (rows × channels) buffer, then optionally GELU,
+/// in parallel.
+pub fn bias_gelu(v: &mut [f32], bias: &[f32], activate: bool) {
+    let ch = bias.len();
+    let rows_per_task = (16384 / ch).max(1);
+    v.par_chunks_mut(rows_per_task * ch)
+        .for_each(|chunk| bias_gelu_rows_simd(chunk, bias, activate));
+}
+
+/// out = wᵀ·x for one mode: x is (re[W_in], im[W_in]), w is (re[W_in × W_out],
+/// im[W_in × W_out]), out is (re[W_out], im[W_out]).
+#[inline(always)]
+fn mix_mode_generic(x: &[f32], w: &[f32], out: &mut [f32]) {
+    let wi_n = x.len() / 2;
+    let wo_n = out.len() / 2;
+    let (xr, xi) = x.split_at(wi_n);
+    let (wr, wim) = w.split_at(wi_n * wo_n);
+    let (or, oi) = out.split_at_mut(wo_n);
+    or.fill(0.0);
+    oi.fill(0.0);
+    for i in 0..wi_n {
+        let (a, b) = (xr[i], xi[i]);
+        let wr_row = &wr[i * wo_n..(i + 1) * wo_n];
+        let wi_row = &wim[i * wo_n..(i + 1) * wo_n];
+        for o in 0..wo_n {
+            or[o] += a * wr_row[o] - b * wi_row[o];
+            oi[o] += a * wi_row[o] + b * wr_row[o];
+        }
+    }
+}
+multiversion!(mix_mode, mix_mode_generic, (x: &[f32], w: &[f32], out: &mut [f32]));
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn erf_matches_f64_reference() {
+        // Reference: erf by its Maclaurin series in f64 (converges fast for |x| ≤ 3).
+        fn erf_series(x: f64) -> f64 {
+            let (mut term, mut sum) = (x, x);
+            for n in 1..200 {
+                term *= -x * x / n as f64;
+                sum += term / (2 * n + 1) as f64;
+            }
+            sum * 2.0 / std::f64::consts::PI.sqrt()
+        }
+        let mut worst = 0f64;
+        for i in -3000..=3000 {
+            let x = i as f64 / 1000.0;
+            worst = worst.max((erf(x as f32) as f64 - erf_series(x)).abs());
+        }
+        assert!(worst < 3e-7, "worst abs error {worst}");
+        assert_eq!(erf(10.0), 1.0);
+        assert_eq!(erf(-10.0), -1.0);
+        assert_eq!(gelu(0.0), 0.0);
+        assert!((gelu(-20.0)).abs() < 1e-30);
+    }
+
+    #[test]
+    fn mixing_is_a_complex_matrix_vector_product() {
+        // x = (1+2i, 3-1i), w = [[1, i], [2, -1+i]] (in × out).
+        let x = [1.0, 3.0, 2.0, -1.0];
+        let w = [1.0, 0.0, 2.0, -1.0, 0.0, 1.0, 0.0, 1.0];
+        let mut out = [0f32; 4];
+        mix_mode(&x, &w, &mut out);
+        // out0 = (1+2i)·1 + (3-i)·2 = 7; out1 = (1+2i)·i + (3-i)(-1+i) = -2+i + (-2+4i) = -4+5i
+        assert_eq!(out, [7.0, -4.0, 0.0, 5.0]);
+    }
+
+    #[test]
+    fn wide_gemm_matches_plain() {
+        let (m, k, n) = (3, 5, 4000);
+        let a: Vec<f32> = (0..m * k).map(|i| (i % 7) as f32 - 3.0).collect();
+        let b: Vec<f32> = (0..k * n).map(|i| ((i * 13) % 11) as f32 * 0.25).collect();
+        let mut c1 = vec![1f32; m * n];
+        let mut c2 = c1.clone();
+        gemm_wide(m, k, n, &a, &b, 1.0, &mut c1);
+        gemm(m, k, n, Mat::rows(&a, k), Mat::rows(&b, n), 1.0, &mut c2, n);
+        assert_eq!(c1, c2);
+    }
+}

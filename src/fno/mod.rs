@@ -1,0 +1,43 @@
+//! Local 3D Fourier neural operator (DESIGN.md §4): lifting to width W, L Fourier layers
+//! (spectral convolution over the lowest modes + pointwise linear path, exact GELU between),
+//! projection MLP to (u, v, w). The PyTorch reference of the same architecture is
+//! `train/fno.py`; the file format is in docs/model-format.md.
+//!
+//! Layouts: a patch is (nz, ny, nx, C) f32 in C order, channel last, as in the features file;
+//! a batch is (B, nz, ny, nx, C); the output is (…, 3) in the same order.
+
+pub mod config;
+mod forward;
+mod kernels;
+pub mod model;
+pub mod plan;
+
+pub use config::{FnoConfig, KeptModes, Modes, OutputNorm};
+pub use forward::Workspace;
+pub use model::{Fno, TensorSpec, parameter_count, random_tensors, save_model, tensor_specs};
+
+/// FLOPs of one forward pass on a patch of `shape` as this implementation computes it
+/// (multiply and add counted separately; activations and transposes not counted).
+pub fn flops_per_patch(cfg: &FnoConfig, shape: [usize; 3]) -> f64 {
+    let [nz, ny, nx] = shape;
+    let n = (nz * ny * nx) as f64;
+    let k = cfg.kept_modes(shape);
+    let (w, c, p, o) = (
+        cfg.width as f64,
+        cfg.in_channels as f64,
+        cfg.projection_hidden as f64,
+        cfg.out_channels as f64,
+    );
+    let (mx, kz, ky) = (k.x as f64, k.z() as f64, k.y() as f64);
+    let (nzf, nyf, nxf) = (nz as f64, ny as f64, nx as f64);
+    let plane = nyf * w;
+    // Multiply-accumulates per Fourier layer, stage by stage (see forward.rs).
+    let x_fwd = 2.0 * mx * nxf * nzf * plane;
+    let z_fwd = mx * (2.0 * kz) * (2.0 * nzf) * plane;
+    let y_fwd = mx * kz * (2.0 * ky) * (2.0 * nyf) * w;
+    let mixing = mx * kz * ky * w * w * 4.0;
+    let pointwise = n * w * w;
+    let per_layer = 2.0 * (x_fwd + z_fwd + y_fwd) + mixing + pointwise;
+    let macs = n * c * w + cfg.n_layers as f64 * per_layer + n * (w * p + p * o);
+    2.0 * macs
+}

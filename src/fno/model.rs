@@ -1,0 +1,337 @@
+//! A loaded FNO: weights rearranged for the forward pass, plus the loader that validates a model
+//! folder (`config.json` + `weights.safetensors`, see docs/model-format.md).
+
+use super::config::FnoConfig;
+use super::plan::Plan;
+use crate::error::{Error, Result};
+use safetensors::{Dtype, SafeTensors};
+use std::collections::{BTreeMap, HashMap};
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+
+pub const CONFIG_FILE: &str = "config.json";
+pub const WEIGHTS_FILE: &str = "weights.safetensors";
+
+/// One tensor the architecture needs: its name, shape and whether f16 storage is allowed.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct TensorSpec {
+    pub name: String,
+    pub shape: Vec<usize>,
+    pub f16_ok: bool,
+}
+
+/// Every tensor of the architecture, in file order. Names follow the PyTorch module's
+/// `state_dict()`, so training output saves without renaming.
+pub fn tensor_specs(cfg: &FnoConfig) -> Vec<TensorSpec> {
+    let (c, w, p, o) = (
+        cfg.in_channels,
+        cfg.width,
+        cfg.projection_hidden,
+        cfg.out_channels,
+    );
+    let spec = |name: String, shape: Vec<usize>, f16_ok| TensorSpec {
+        name,
+        shape,
+        f16_ok,
+    };
+    let mut v = vec![
+        spec("lift.weight".into(), vec![w, c], false),
+        spec("lift.bias".into(), vec![w], false),
+    ];
+    for l in 0..cfg.n_layers {
+        let m = cfg.modes;
+        v.push(spec(
+            format!("layers.{l}.spectral.weight"),
+            vec![4, w, w, m.z, m.y, m.x, 2],
+            true,
+        ));
+        v.push(spec(
+            format!("layers.{l}.pointwise.weight"),
+            vec![w, w],
+            false,
+        ));
+        v.push(spec(format!("layers.{l}.pointwise.bias"), vec![w], false));
+    }
+    v.push(spec("proj1.weight".into(), vec![p, w], false));
+    v.push(spec("proj1.bias".into(), vec![p], false));
+    v.push(spec("proj2.weight".into(), vec![o, p], false));
+    v.push(spec("proj2.bias".into(), vec![o], false));
+    v
+}
+
+/// Number of real parameters (a complex spectral weight counts as two).
+pub fn parameter_count(cfg: &FnoConfig) -> usize {
+    tensor_specs(cfg)
+        .iter()
+        .map(|s| s.shape.iter().product::<usize>())
+        .sum()
+}
+
+pub(crate) struct FourierLayer {
+    /// Spectral weights as [corner][kx][wz][wy][part][in][out]: each mode's W×W complex
+    /// matrix contiguous, real plane then imaginary plane, ready for the mixing kernel.
+    pub spectral: Vec<f32>,
+    /// PyTorch Linear layout (out × in).
+    pub point_w: Vec<f32>,
+    pub point_b: Vec<f32>,
+}
+
+pub struct Fno {
+    pub config: FnoConfig,
+    pub(crate) lift_w: Vec<f32>,
+    pub(crate) lift_b: Vec<f32>,
+    pub(crate) layers: Vec<FourierLayer>,
+    pub(crate) proj1_w: Vec<f32>,
+    pub(crate) proj1_b: Vec<f32>,
+    pub(crate) proj2_w: Vec<f32>,
+    pub(crate) proj2_b: Vec<f32>,
+    plans: Mutex<HashMap<[usize; 3], Arc<Plan>>>,
+}
+
+impl std::fmt::Debug for Fno {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Fno")
+            .field("config", &self.config)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Fno {
+    /// Build from named tensors in file layout (checked against [`tensor_specs`] by the caller).
+    pub fn from_tensors(config: FnoConfig, mut t: HashMap<String, Vec<f32>>) -> Fno {
+        let mut take = |name: &str| t.remove(name).expect("tensor presence checked by caller");
+        let (w, m) = (config.width, config.modes);
+        let layers = (0..config.n_layers)
+            .map(|l| {
+                let file = take(&format!("layers.{l}.spectral.weight"));
+                // File (corner, in, out, z, y, x, part) -> memory (corner, x, z, y, part, in, out).
+                let mut spectral = vec![0f32; file.len()];
+                let mode_stride = m.z * m.y * m.x * 2;
+                for corner in 0..4 {
+                    for i in 0..w {
+                        for o in 0..w {
+                            let src0 = ((corner * w + i) * w + o) * mode_stride;
+                            for z in 0..m.z {
+                                for y in 0..m.y {
+                                    for x in 0..m.x {
+                                        for part in 0..2 {
+                                            let src = src0 + ((z * m.y + y) * m.x + x) * 2 + part;
+                                            let mode = ((corner * m.x + x) * m.z + z) * m.y + y;
+                                            let dst = ((mode * 2 + part) * w + i) * w + o;
+                                            spectral[dst] = file[src];
+                                        }
+                                    }
+                                }
+                            }
+                        }
+                    }
+                }
+                FourierLayer {
+                    spectral,
+                    point_w: take(&format!("layers.{l}.pointwise.weight")),
+                    point_b: take(&format!("layers.{l}.pointwise.bias")),
+                }
+            })
+            .collect();
+        Fno {
+            lift_w: take("lift.weight"),
+            lift_b: take("lift.bias"),
+            layers,
+            proj1_w: take("proj1.weight"),
+            proj1_b: take("proj1.bias"),
+            proj2_w: take("proj2.weight"),
+            proj2_b: take("proj2.bias"),
+            config,
+            plans: Mutex::new(HashMap::new()),
+        }
+    }
+
+    /// Random weights with PyTorch-like default scales, for benchmarks and tests.
+    pub fn random(config: FnoConfig, seed: u64) -> Fno {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let tensors = random_tensors(&config, &mut |scale| rng.gen_range(-scale..scale));
+        Fno::from_tensors(config, tensors)
+    }
+
+    /// Load and validate a model folder. `check_features` demands that the config's feature
+    /// version and channel count match this build (off only for architecture-level tests).
+    pub fn load(dir: &Path, check_features: bool) -> Result<Fno> {
+        let config = FnoConfig::load(&dir.join(CONFIG_FILE), check_features)?;
+        let path = dir.join(WEIGHTS_FILE);
+        let bytes = std::fs::read(&path).map_err(|e| Error::io(&path, e))?;
+        let tensors = read_tensors(&path, &bytes, &config)?;
+        Ok(Fno::from_tensors(config, tensors))
+    }
+
+    /// The shared plan for one patch shape, built on first use.
+    pub fn plan(&self, shape: [usize; 3]) -> Arc<Plan> {
+        let mut plans = self.plans.lock().unwrap_or_else(|p| p.into_inner());
+        plans
+            .entry(shape)
+            .or_insert_with(|| Arc::new(Plan::new(&self.config, shape)))
+            .clone()
+    }
+}
+
+/// Tensors in file layout drawn from `draw(scale)` ~ U(-scale, scale), scales as PyTorch's
+/// Linear (1/sqrt(fan_in)) and the FNO spectral init (1/(W·W)).
+pub fn random_tensors(
+    cfg: &FnoConfig,
+    draw: &mut dyn FnMut(f32) -> f32,
+) -> HashMap<String, Vec<f32>> {
+    tensor_specs(cfg)
+        .into_iter()
+        .map(|s| {
+            let n: usize = s.shape.iter().product();
+            let scale = if s.name.ends_with("spectral.weight") {
+                1.0 / (cfg.width * cfg.width) as f32
+            } else {
+                let fan_in = if s.shape.len() == 2 {
+                    s.shape[1]
+                } else {
+                    cfg.width
+                };
+                1.0 / (fan_in as f32).sqrt()
+            };
+            (s.name, (0..n).map(|_| draw(scale)).collect())
+        })
+        .collect()
+}
+
+fn dtype_name(d: Dtype) -> String {
+    format!("{d}")
+}
+
+fn read_tensors(path: &Path, bytes: &[u8], cfg: &FnoConfig) -> Result<HashMap<String, Vec<f32>>> {
+    let fix_export = "export the weights again with train/fno.py (save_model) from a model built with this config.json";
+    let st = SafeTensors::deserialize(bytes).map_err(|e| {
+        Error::bad_file(
+            path,
+            format!("is not a readable safetensors file ({e})"),
+            fix_export,
+        )
+    })?;
+    let specs = tensor_specs(cfg);
+    let expected: BTreeMap<&str, &TensorSpec> =
+        specs.iter().map(|s| (s.name.as_str(), s)).collect();
+    let mut names: Vec<&str> = st.names().into_iter().collect();
+    names.sort_unstable();
+    if let Some(extra) = names.iter().find(|n| !expected.contains_key(*n)) {
+        return Err(Error::bad_file(
+            path,
+            format!(
+                "has tensor {extra:?}, which the architecture in config.json does not use (it expects {} tensors: {})",
+                specs.len(),
+                specs
+                    .iter()
+                    .map(|s| s.name.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+            "make sure config.json belongs to these weights (n_layers, names), then export again",
+        ));
+    }
+    let mut out = HashMap::new();
+    for spec in &specs {
+        let view = st.tensor(&spec.name).map_err(|_| {
+            Error::bad_file(
+                path,
+                format!(
+                    "tensor {:?} is missing (expected shape {:?})",
+                    spec.name, spec.shape
+                ),
+                "make sure config.json belongs to these weights (n_layers), then export again",
+            )
+        })?;
+        if view.shape() != spec.shape.as_slice() {
+            return Err(Error::bad_file(
+                path,
+                format!(
+                    "tensor {:?} has shape {:?} but config.json implies {:?}",
+                    spec.name,
+                    view.shape(),
+                    spec.shape
+                ),
+                "make sure config.json (width, modes, in/out channels, projection_hidden) matches the weights",
+            ));
+        }
+        let data: Vec<f32> = match view.dtype() {
+            Dtype::F32 => view
+                .data()
+                .chunks_exact(4)
+                .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                .collect(),
+            Dtype::F16 if spec.f16_ok => view
+                .data()
+                .chunks_exact(2)
+                .map(|b| half::f16::from_le_bytes([b[0], b[1]]).to_f32())
+                .collect(),
+            other => {
+                return Err(Error::bad_file(
+                    path,
+                    format!(
+                        "tensor {:?} is {}; it must be F32{}",
+                        spec.name,
+                        dtype_name(other),
+                        if spec.f16_ok { " or F16" } else { "" }
+                    ),
+                    "convert it with tensor.float() (or .half() for spectral weights) before saving",
+                ));
+            }
+        };
+        if data.iter().any(|v| !v.is_finite()) {
+            return Err(Error::bad_file(
+                path,
+                format!("tensor {:?} contains NaN or infinite values", spec.name),
+                "the training run diverged; export a checkpoint from before it did",
+            ));
+        }
+        out.insert(spec.name.clone(), data);
+    }
+    Ok(out)
+}
+
+/// Write a model folder (config.json + f32 safetensors) from tensors in file layout; used by
+/// tests and benchmarks that need a folder on disk.
+pub fn save_model(
+    dir: &Path,
+    cfg: &FnoConfig,
+    tensors: &HashMap<String, Vec<f32>>,
+) -> Result<PathBuf> {
+    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    let cfg_path = dir.join(CONFIG_FILE);
+    let json = serde_json::to_string_pretty(cfg).expect("config serializes");
+    std::fs::write(&cfg_path, json).map_err(|e| Error::io(&cfg_path, e))?;
+    let specs = tensor_specs(cfg);
+    let bytes: Vec<(String, Vec<usize>, Vec<u8>)> = specs
+        .iter()
+        .map(|s| {
+            let data = &tensors[&s.name];
+            (
+                s.name.clone(),
+                s.shape.clone(),
+                data.iter().flat_map(|v| v.to_le_bytes()).collect(),
+            )
+        })
+        .collect();
+    let views: Vec<(String, safetensors::tensor::TensorView)> = bytes
+        .iter()
+        .map(|(n, shape, b)| {
+            (
+                n.clone(),
+                safetensors::tensor::TensorView::new(Dtype::F32, shape.clone(), b)
+                    .expect("sizes match"),
+            )
+        })
+        .collect();
+    let path = dir.join(WEIGHTS_FILE);
+    safetensors::serialize_to_file(views, None, &path).map_err(|e| {
+        Error::bad_file(
+            &path,
+            format!("could not be written ({e})"),
+            "check the folder is writable",
+        )
+    })?;
+    Ok(dir.to_path_buf())
+}
