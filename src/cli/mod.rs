@@ -2,6 +2,7 @@
 
 pub mod city;
 pub mod features;
+pub mod model;
 
 use clap::{Parser, Subcommand};
 
@@ -31,6 +32,9 @@ pub enum Command {
     City(city::CityCmd),
     /// Compute geometry features (occupancy, SDF, MDDF) in the reference-wind frame.
     Features(features::FeaturesArgs),
+    /// Inspect, run and time the wind model (Fourier neural operator).
+    #[command(subcommand)]
+    Model(model::ModelCmd),
 }
 
 /// Run the CLI; returns the process exit code.
@@ -57,6 +61,7 @@ pub fn main() -> i32 {
     let result = match cli.command {
         Command::City(c) => city::run(c),
         Command::Features(a) => features::run(a),
+        Command::Model(c) => model::run(c),
     };
     match result {
         Ok(()) => 0,

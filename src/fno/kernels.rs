@@ -171,7 +171,10 @@ fn exp_nonpositive(x: f32) -> f32 {
     p = p * r + 0.5;
     p = p * r + 1.0;
     p = p * r + 1.0;
-    p * f32::from_bits(((n as i32 + 127) as u32) << 23)
+    // 2^n from the bits: adding 2^23 puts the integer n + 127 (in 1..=127) in the mantissa,
+    // which shifts into the exponent field. A bit cast, unlike `as i32`, vectorizes.
+    let biased = (n + (127.0 + 8_388_608.0)).to_bits() & 0xff;
+    p * f32::from_bits(biased << 23)
 }
 
 /// erf to about 1.2e-7 relative error in erfc: the Chebyshev-fitted erfc of Numerical Recipes
@@ -203,14 +206,15 @@ pub fn gelu(x: f32) -> f32 {
 #[inline(always)]
 fn bias_gelu_rows_generic(v: &mut [f32], bias: &[f32], activate: bool) {
     for row in v.chunks_exact_mut(bias.len()) {
-        if activate {
-            for (x, b) in row.iter_mut().zip(bias) {
-                *x = gelu(*x + b);
-            }
-        } else {
-            for (x, b) in row.iter_mut().zip(bias) {
-                *x += b;
-            }
+        for (x, b) in row.iter_mut().zip(bias) {
+            *x += b;
+        }
+    }
+    // GELU over the flat chunk rather than per row, so no short row tails fall out of the
+    // vectorized loop.
+    if activate {
+        for x in v.iter_mut() {
+            *x = gelu(*x);
         }
     }
 }

@@ -41,3 +41,18 @@ pub fn flops_per_patch(cfg: &FnoConfig, shape: [usize; 3]) -> f64 {
     let macs = n * c * w + cfg.n_layers as f64 * per_layer + n * (w * p + p * o);
     2.0 * macs
 }
+
+/// C (m × n) = A (m × k) · B (k × n), all row-major: the GEMM the forward pass is built on,
+/// exposed so benchmarks can measure this machine's peak with the same code.
+pub fn kernels_gemm(m: usize, k: usize, n: usize, a: &[f32], b: &[f32], c: &mut [f32]) {
+    kernels::gemm(
+        m,
+        k,
+        n,
+        kernels::Mat::rows(a, k),
+        kernels::Mat::rows(b, n),
+        0.0,
+        c,
+        n,
+    );
+}
