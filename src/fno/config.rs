@@ -47,10 +47,23 @@ pub struct FnoConfig {
     pub output_norm: Option<OutputNorm>,
 }
 
+/// A model-folder file that is absent gets a message saying what a model folder holds.
+pub(crate) fn missing_or_io(path: &Path, e: std::io::Error) -> Error {
+    if e.kind() == std::io::ErrorKind::NotFound {
+        Error::bad_file(
+            path,
+            "does not exist",
+            "give a model folder holding config.json and weights.safetensors (docs/model-format.md)",
+        )
+    } else {
+        Error::io(path, e)
+    }
+}
+
 impl FnoConfig {
     /// Read and validate `config.json`; `check_features` also demands the crate's feature set.
     pub fn load(path: &Path, check_features: bool) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let text = std::fs::read_to_string(path).map_err(|e| missing_or_io(path, e))?;
         let cfg: FnoConfig = serde_json::from_str(&text).map_err(|e| {
             Error::bad_file(
                 path,

@@ -159,7 +159,7 @@ impl Fno {
     pub fn load(dir: &Path, check_features: bool) -> Result<Fno> {
         let config = FnoConfig::load(&dir.join(CONFIG_FILE), check_features)?;
         let path = dir.join(WEIGHTS_FILE);
-        let bytes = std::fs::read(&path).map_err(|e| Error::io(&path, e))?;
+        let bytes = std::fs::read(&path).map_err(|e| super::config::missing_or_io(&path, e))?;
         let tensors = read_tensors(&path, &bytes, &config)?;
         Ok(Fno::from_tensors(config, tensors))
     }
@@ -334,4 +334,150 @@ pub fn save_model(
         )
     })?;
     Ok(dir.to_path_buf())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::config::{CONFIG_FORMAT, Modes};
+    use super::*;
+
+    fn cfg() -> FnoConfig {
+        FnoConfig {
+            format: CONFIG_FORMAT.into(),
+            features_version: crate::features::FEATURES_VERSION.into(),
+            in_channels: crate::features::N_CHANNELS,
+            out_channels: 3,
+            width: 4,
+            modes: Modes { z: 2, y: 2, x: 2 },
+            n_layers: 2,
+            projection_hidden: 5,
+            patch: [4, 4, 4],
+            output_norm: None,
+        }
+    }
+
+    fn tensors(c: &FnoConfig) -> HashMap<String, Vec<f32>> {
+        random_tensors(c, &mut |s| s * 0.5)
+    }
+
+    /// Write a safetensors file from (name, dtype, shape) with zero data.
+    fn write_raw(dir: &Path, entries: &[(&str, Dtype, Vec<usize>)]) {
+        let bufs: Vec<Vec<u8>> = entries
+            .iter()
+            .map(|(_, d, s)| vec![0u8; s.iter().product::<usize>() * d.size()])
+            .collect();
+        let views: Vec<(String, safetensors::tensor::TensorView)> = entries
+            .iter()
+            .zip(&bufs)
+            .map(|((n, d, s), b)| {
+                (
+                    n.to_string(),
+                    safetensors::tensor::TensorView::new(*d, s.clone(), b).unwrap(),
+                )
+            })
+            .collect();
+        safetensors::serialize_to_file(views, None, &dir.join(WEIGHTS_FILE)).unwrap();
+    }
+
+    fn load_err(dir: &Path) -> String {
+        Fno::load(dir, true).unwrap_err().to_string()
+    }
+
+    #[test]
+    fn save_then_load_roundtrips() {
+        let d = tempfile::tempdir().unwrap();
+        let c = cfg();
+        let t = tensors(&c);
+        save_model(d.path(), &c, &t).unwrap();
+        let m = Fno::load(d.path(), true).unwrap();
+        assert_eq!(m.config, c);
+        assert_eq!(m.lift_w, t["lift.weight"]);
+        assert_eq!(parameter_count(&c), t.values().map(Vec::len).sum::<usize>());
+    }
+
+    #[test]
+    fn loader_names_missing_extra_misshapen_and_mistyped_tensors() {
+        let d = tempfile::tempdir().unwrap();
+        let c = cfg();
+        save_model(d.path(), &c, &tensors(&c)).unwrap();
+        let specs = tensor_specs(&c);
+        let all: Vec<(&str, Dtype, Vec<usize>)> = specs
+            .iter()
+            .map(|s| (s.name.as_str(), Dtype::F32, s.shape.clone()))
+            .collect();
+
+        write_raw(d.path(), &all[1..]);
+        let e = load_err(d.path());
+        assert!(
+            e.contains("\"lift.weight\" is missing") && e.contains("[4, 17]"),
+            "{e}"
+        );
+
+        let mut extra = all.clone();
+        extra.push(("layers.2.pointwise.bias", Dtype::F32, vec![4]));
+        write_raw(d.path(), &extra);
+        let e = load_err(d.path());
+        assert!(
+            e.contains("\"layers.2.pointwise.bias\"") && e.contains("does not use"),
+            "{e}"
+        );
+
+        let mut shaped = all.clone();
+        shaped[2].2 = vec![4, 4, 4, 2, 2, 3, 2];
+        write_raw(d.path(), &shaped);
+        let e = load_err(d.path());
+        assert!(
+            e.contains("layers.0.spectral.weight")
+                && e.contains("[4, 4, 4, 2, 2, 3, 2]")
+                && e.contains("[4, 4, 4, 2, 2, 2, 2]"),
+            "{e}"
+        );
+
+        let mut typed = all.clone();
+        typed[0].1 = Dtype::F16;
+        write_raw(d.path(), &typed);
+        let e = load_err(d.path());
+        assert!(
+            e.contains("\"lift.weight\" is F16; it must be F32") && !e.contains("or F16"),
+            "{e}"
+        );
+
+        // f16 is accepted for spectral weights only.
+        let mut half = all.clone();
+        half[2].1 = Dtype::F16;
+        write_raw(d.path(), &half);
+        Fno::load(d.path(), true).unwrap();
+    }
+
+    #[test]
+    fn loader_refuses_other_features_and_bad_configs() {
+        let d = tempfile::tempdir().unwrap();
+        let mut c = cfg();
+        c.features_version = "gw-features-v0".into();
+        save_model(d.path(), &c, &tensors(&c)).unwrap();
+        let e = load_err(d.path());
+        assert!(
+            e.contains("gw-features-v0")
+                && e.contains(crate::features::FEATURES_VERSION)
+                && e.contains("config.json"),
+            "{e}"
+        );
+        // Architecture-only loading (tests, benchmarks) may skip the feature check.
+        Fno::load(d.path(), false).unwrap();
+
+        std::fs::write(
+            d.path().join(CONFIG_FILE),
+            "{\"format\": \"geowind-fno/1\"}",
+        )
+        .unwrap();
+        assert!(load_err(d.path()).contains("not a valid FNO config"));
+        std::fs::write(d.path().join(WEIGHTS_FILE), b"garbage").unwrap();
+        let c = cfg();
+        std::fs::write(
+            d.path().join(CONFIG_FILE),
+            serde_json::to_string(&c).unwrap(),
+        )
+        .unwrap();
+        assert!(load_err(d.path()).contains("not a readable safetensors file"));
+    }
 }
