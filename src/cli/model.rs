@@ -59,6 +59,9 @@ pub struct BenchArgs {
     /// Timed forward passes (after one warm-up).
     #[arg(long, default_value_t = 5)]
     pub repeats: usize,
+    /// Hold the spectral weights in f16, as a model folder storing them in F16 does.
+    #[arg(long)]
+    pub f16: bool,
     /// Also time a large square SGEMM to give this machine's matrix-multiply peak.
     #[arg(long)]
     pub gemm_peak: bool,
@@ -203,7 +206,12 @@ fn bench(a: BenchArgs) -> Result<()> {
     };
     let shape = cfg.patch;
     let n: usize = shape.iter().product();
-    let model = Fno::random(cfg.clone(), 1);
+    let precision = if a.f16 {
+        fno::SpectralPrecision::F16
+    } else {
+        fno::SpectralPrecision::F32
+    };
+    let model = Fno::random(cfg.clone(), 1, precision);
     let input: Vec<f32> = (0..n * cfg.in_channels)
         .map(|i| ((i * 7919) % 1000) as f32 / 500.0 - 1.0)
         .collect();
@@ -223,19 +231,20 @@ fn bench(a: BenchArgs) -> Result<()> {
     if a.json {
         let v = serde_json::json!({
             "width": a.width, "modes": a.modes, "layers": a.layers, "hidden": a.hidden,
-            "patch": a.patch, "threads": rayon::current_num_threads(),
+            "patch": a.patch, "f16": a.f16, "threads": rayon::current_num_threads(),
             "median_s": median, "min_s": times[0], "gflop": flops / 1e9,
             "gflops": flops / median / 1e9, "gemm_peak_gflops": peak,
         });
         println!("{v}");
     } else {
         println!(
-            "W={} modes={} L={} hidden={} patch={}³ threads={}: median {:.4} s (min {:.4}), {:.2} GFLOP, {:.1} GFLOP/s",
+            "W={} modes={} L={} hidden={} patch={}³ spectral {} threads={}: median {:.4} s (min {:.4}), {:.2} GFLOP, {:.1} GFLOP/s",
             a.width,
             a.modes,
             a.layers,
             a.hidden,
             a.patch,
+            if a.f16 { "f16" } else { "f32" },
             rayon::current_num_threads(),
             median,
             times[0],

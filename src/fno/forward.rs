@@ -4,9 +4,10 @@
 //! features file's (z, y, x, channel) order.
 
 use super::kernels::{Mat, bias_gelu, gemm, gemm_batched, gemm_wide, mix_mode};
-use super::model::{Fno, FourierLayer};
+use super::model::{Fno, FourierLayer, SpectralWeights};
 use super::plan::Plan;
 use crate::error::{Error, Result};
+use half::slice::HalfFloatSliceExt;
 use rayon::prelude::*;
 use std::cell::RefCell;
 
@@ -37,7 +38,14 @@ fn sized(v: &mut Vec<f32>, n: usize) -> &mut [f32] {
 thread_local! {
     /// Projection hidden layer for one x-slice, per worker thread.
     static HIDDEN: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
+    /// One mode's spectral weights widened from f16, per worker thread.
+    static MODE_F32: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
 }
+
+/// Patches run together through each Fourier layer by `forward_batch`: the mixing step then
+/// reads every spectral weight once per group instead of once per patch (at the paper config
+/// the weights are 200 MB per layer, so a lone patch is memory-bound there).
+pub const GROUP: usize = 4;
 
 impl Fno {
     /// Check a patch shape and buffer length against the model.
@@ -76,12 +84,17 @@ impl Fno {
         let n: usize = shape.iter().product();
         let (c_in, c_out) = (self.config.in_channels, self.config.out_channels);
         let mut out = vec![0f32; patches * n * c_out];
-        let mut ws = Workspace::default();
-        for (x, y) in input
-            .chunks_exact(n * c_in)
-            .zip(out.chunks_exact_mut(n * c_out))
+        let mut wss: Vec<Workspace> = (0..GROUP.min(patches))
+            .map(|_| Workspace::default())
+            .collect();
+        for (xs, ys) in input
+            .chunks(GROUP * n * c_in)
+            .zip(out.chunks_mut(GROUP * n * c_out))
         {
-            self.forward_into(x, shape, y, &mut ws)?;
+            let g = xs.len() / (n * c_in);
+            let inputs: Vec<&[f32]> = xs.chunks_exact(n * c_in).collect();
+            let mut outputs: Vec<&mut [f32]> = ys.chunks_exact_mut(n * c_out).collect();
+            self.forward_group(&inputs, shape, &mut outputs, &mut wss[..g]);
         }
         Ok(out)
     }
@@ -96,22 +109,56 @@ impl Fno {
         ws: &mut Workspace,
     ) -> Result<()> {
         self.check_patch(shape, input.len(), 1)?;
-        let [nz, ny, nx] = shape;
-        let n = nz * ny * nx;
-        let cfg = &self.config;
-        let (c_in, w, c_out) = (cfg.in_channels, cfg.width, cfg.out_channels);
-        if out.len() != n * c_out {
+        let n: usize = shape.iter().product();
+        if out.len() != n * self.config.out_channels {
             return Err(Error::bad_arg(
                 "output",
-                format!("buffer holds {} values, needs {}", out.len(), n * c_out),
+                format!(
+                    "buffer holds {} values, needs {}",
+                    out.len(),
+                    n * self.config.out_channels
+                ),
                 "size it (nz·ny·nx·out_channels)",
             ));
         }
-        let plan = self.plan(shape);
-        let slab = nz * ny; // points per x-slice
+        self.forward_group(&[input], shape, &mut [out], std::slice::from_mut(ws));
+        Ok(())
+    }
 
-        // Lifting: per x, the (z, y) rows of the input are strided by nx·C.
-        let h = sized(&mut ws.h, n * w);
+    /// Patches of a checked shape, one workspace each, layer by layer in step.
+    fn forward_group(
+        &self,
+        inputs: &[&[f32]],
+        shape: [usize; 3],
+        outputs: &mut [&mut [f32]],
+        wss: &mut [Workspace],
+    ) {
+        let plan = self.plan(shape);
+        for (input, ws) in inputs.iter().zip(wss.iter_mut()) {
+            self.lift(input, shape, ws);
+        }
+        for (l, layer) in self.layers.iter().enumerate() {
+            let activate = l + 1 < self.layers.len();
+            for ws in wss.iter_mut() {
+                spectral_forward(&plan, self.config.width, ws);
+            }
+            self.mix(layer, &plan, wss);
+            for ws in wss.iter_mut() {
+                spectral_inverse_and_pointwise(layer, &plan, self.config.width, ws, activate);
+                std::mem::swap(&mut ws.h, &mut ws.h_next);
+            }
+        }
+        for (out, ws) in outputs.iter_mut().zip(wss.iter_mut()) {
+            self.project(shape, out, ws);
+        }
+    }
+
+    /// Lifting: per x, the (z, y) rows of the input are strided by nx·C.
+    fn lift(&self, input: &[f32], shape: [usize; 3], ws: &mut Workspace) {
+        let [nz, ny, nx] = shape;
+        let (c_in, w) = (self.config.in_channels, self.config.width);
+        let slab = nz * ny;
+        let h = sized(&mut ws.h, nx * slab * w);
         h.par_chunks_mut(slab * w).enumerate().for_each(|(x, hx)| {
             let a = Mat {
                 data: &input[x * c_in..],
@@ -130,16 +177,17 @@ impl Fno {
             );
         });
         bias_gelu(h, &self.lift_b, false);
+    }
 
-        for (l, layer) in self.layers.iter().enumerate() {
-            let last = l + 1 == self.layers.len();
-            self.fourier_layer(layer, &plan, ws, !last);
-            std::mem::swap(&mut ws.h, &mut ws.h_next);
-        }
-
-        // Projection per x-slice: (slab × W) -> GELU(slab × hidden) -> (slab × out).
+    /// Projection per x-slice: (slab × W) -> GELU(slab × hidden) -> (slab × out), then back
+    /// to (z, y, x, out) order with bias and de-normalization.
+    fn project(&self, shape: [usize; 3], out: &mut [f32], ws: &mut Workspace) {
+        let [nz, ny, nx] = shape;
+        let cfg = &self.config;
+        let (w, hid, c_out) = (cfg.width, cfg.projection_hidden, cfg.out_channels);
+        let slab = nz * ny;
+        let n = slab * nx;
         let h = &ws.h[..n * w];
-        let hid = cfg.projection_hidden;
         let proj = sized(&mut ws.proj, n * c_out);
         proj.par_chunks_mut(slab * c_out)
             .enumerate()
@@ -171,8 +219,6 @@ impl Fno {
                     );
                 })
             });
-
-        // Back to (z, y, x, out) order, with bias and de-normalization.
         let (mean, std) = match &cfg.output_norm {
             Some(nm) => (nm.mean.clone(), nm.std.clone()),
             None => (vec![0.0; c_out], vec![1.0; c_out]),
@@ -191,103 +237,147 @@ impl Fno {
                     }
                 }
             });
-        Ok(())
     }
 
-    /// h_next = act(K(h) + W·h + b): spectral convolution over the kept modes plus the
-    /// pointwise path.
-    fn fourier_layer(&self, layer: &FourierLayer, plan: &Plan, ws: &mut Workspace, activate: bool) {
-        let [nz, ny, nx] = plan.shape;
+    /// Channel mixing, one W×W complex matrix per kept mode, applied to every patch of the
+    /// group while that matrix is in cache.
+    fn mix(&self, layer: &FourierLayer, plan: &Plan, wss: &mut [Workspace]) {
         let w = self.config.width;
-        let n = nz * ny * nx;
         let (mx, kz, ky) = (plan.kept.x, plan.kept.z(), plan.kept.y());
-        let q = ny * w; // one (y, c) plane
-        let p = nz * q; // one x-slice
-        let h = &ws.h[..n * w];
-
-        // Forward: x (real -> complex), then z, then y, each pruned to the kept frequencies.
-        let s1 = sized(&mut ws.s1, 2 * mx * p);
-        gemm_wide(2 * mx, nx, p, &plan.fwd_x, h, 0.0, s1);
-        let s2 = sized(&mut ws.s2, mx * kz * 2 * q);
-        gemm_batched(2 * kz, 2 * nz, q, &plan.fwd_z, &ws.s1[..2 * mx * p], s2);
-        let s3 = sized(&mut ws.s3, mx * kz * ky * 2 * w);
-        gemm_batched(
-            2 * ky,
-            2 * ny,
-            w,
-            &plan.fwd_y,
-            &ws.s2[..mx * kz * 2 * q],
-            s3,
-        );
-
-        // Channel mixing, one W×W complex matrix per kept mode.
+        let len = mx * kz * ky * 2 * w;
         let m = self.config.modes;
         let mode_len = 2 * w * w;
-        let mixed = sized(&mut ws.s3_mixed, mx * kz * ky * 2 * w);
-        let s3 = &ws.s3[..mx * kz * ky * 2 * w];
-        mixed
-            .par_chunks_mut(2 * w)
-            .zip(s3.par_chunks(2 * w))
-            .enumerate()
-            .for_each(|(mode, (o, x))| {
-                let t = mode % ky;
-                let s = (mode / ky) % kz;
-                let kx = mode / (ky * kz);
-                let (zs, ys) = (plan.z_slots[s], plan.y_slots[t]);
-                let corner = zs.negative + 2 * ys.negative;
-                let widx = ((corner * m.x + kx) * m.z + zs.weight_index) * m.y + ys.weight_index;
-                mix_mode(
-                    x,
-                    &layer.spectral[widx * mode_len..(widx + 1) * mode_len],
-                    o,
-                );
-            });
-
-        // Inverse: y, then z, into the reused buffers.
-        let s2 = sized(&mut ws.s2, mx * kz * 2 * q);
-        gemm_batched(
-            2 * ny,
-            2 * ky,
-            w,
-            &plan.inv_y,
-            &ws.s3_mixed[..mx * kz * ky * 2 * w],
-            s2,
-        );
-        let s1 = sized(&mut ws.s1, 2 * mx * p);
-        gemm_batched(
-            2 * nz,
-            2 * kz,
-            q,
-            &plan.inv_z,
-            &ws.s2[..mx * kz * 2 * q],
-            s1,
-        );
-
-        // Pointwise path, then the x inverse (complex -> real) accumulated on top of it.
-        let hn = sized(&mut ws.h_next, n * w);
-        const ROWS: usize = 2048;
-        hn.par_chunks_mut(ROWS * w)
-            .zip(h.par_chunks(ROWS * w))
-            .for_each(|(o, i)| {
-                gemm(
-                    i.len() / w,
-                    w,
-                    w,
-                    Mat::rows(i, w),
-                    Mat::transposed(&layer.point_w, w),
-                    0.0,
-                    o,
-                    w,
-                );
-            });
-        gemm_wide(nx, 2 * mx, p, &plan.inv_x, &ws.s1[..2 * mx * p], 1.0, hn);
-        bias_gelu(hn, &layer.point_b, activate);
+        let (ins, outs): (Vec<&[f32]>, Vec<SharedOut>) = wss
+            .iter_mut()
+            .map(|ws| {
+                let out = SharedOut(sized(&mut ws.s3_mixed, len).as_mut_ptr());
+                (&ws.s3[..len], out)
+            })
+            .unzip();
+        let outs = &outs;
+        (0..mx * kz * ky).into_par_iter().for_each(|mode| {
+            let t = mode % ky;
+            let s = (mode / ky) % kz;
+            let kx = mode / (ky * kz);
+            let (zs, ys) = (plan.z_slots[s], plan.y_slots[t]);
+            let corner = zs.negative + 2 * ys.negative;
+            let widx = ((corner * m.x + kx) * m.z + zs.weight_index) * m.y + ys.weight_index;
+            let range = widx * mode_len..(widx + 1) * mode_len;
+            let io = mode * 2 * w..(mode + 1) * 2 * w;
+            let run = |wts: &[f32]| {
+                for (x, o) in ins.iter().zip(outs) {
+                    // SAFETY: each mode index writes only its own 2W-long range of each
+                    // output buffer, which is `len` long and not otherwise borrowed here.
+                    let o = unsafe { std::slice::from_raw_parts_mut(o.get().add(io.start), 2 * w) };
+                    mix_mode(&x[io.clone()], wts, o);
+                }
+            };
+            match &layer.spectral {
+                SpectralWeights::F32(wts) => run(&wts[range]),
+                SpectralWeights::F16(wts) => MODE_F32.with(|cell| {
+                    // One mode's weights (≤ 29 KB at W = 60) widened in L1 by F16C.
+                    let mut buf = cell.borrow_mut();
+                    let buf = sized(&mut buf, mode_len);
+                    wts[range].convert_to_f32_slice(buf);
+                    run(buf);
+                }),
+            }
+        });
     }
+}
+
+#[derive(Clone, Copy)]
+struct SharedOut(*mut f32);
+// SAFETY: only used by `Fno::mix`, whose tasks write disjoint ranges.
+unsafe impl Send for SharedOut {}
+unsafe impl Sync for SharedOut {}
+impl SharedOut {
+    fn get(self) -> *mut f32 {
+        self.0
+    }
+}
+
+/// Forward transforms of one patch's activations to its kept modes: x (real -> complex), then
+/// z, then y, each pruned to the kept frequencies (layouts in plan.rs).
+fn spectral_forward(plan: &Plan, w: usize, ws: &mut Workspace) {
+    let [nz, ny, nx] = plan.shape;
+    let (mx, kz, ky) = (plan.kept.x, plan.kept.z(), plan.kept.y());
+    let q = ny * w; // one (y, c) plane
+    let p = nz * q; // one x-slice
+    let h = &ws.h[..nx * p];
+    let s1 = sized(&mut ws.s1, 2 * mx * p);
+    gemm_wide(2 * mx, nx, p, &plan.fwd_x, h, 0.0, s1);
+    let s2 = sized(&mut ws.s2, mx * kz * 2 * q);
+    gemm_batched(2 * kz, 2 * nz, q, &plan.fwd_z, &ws.s1[..2 * mx * p], s2);
+    let s3 = sized(&mut ws.s3, mx * kz * ky * 2 * w);
+    gemm_batched(
+        2 * ky,
+        2 * ny,
+        w,
+        &plan.fwd_y,
+        &ws.s2[..mx * kz * 2 * q],
+        s3,
+    );
+}
+
+/// h_next = act(K(h) + W·h + b): inverse y and z transforms of the mixed modes, the pointwise
+/// path, and the x inverse (complex -> real) accumulated on top of it.
+fn spectral_inverse_and_pointwise(
+    layer: &FourierLayer,
+    plan: &Plan,
+    w: usize,
+    ws: &mut Workspace,
+    activate: bool,
+) {
+    let [nz, ny, nx] = plan.shape;
+    let (mx, kz, ky) = (plan.kept.x, plan.kept.z(), plan.kept.y());
+    let q = ny * w;
+    let p = nz * q;
+    let n = nz * ny * nx;
+    let s2 = sized(&mut ws.s2, mx * kz * 2 * q);
+    gemm_batched(
+        2 * ny,
+        2 * ky,
+        w,
+        &plan.inv_y,
+        &ws.s3_mixed[..mx * kz * ky * 2 * w],
+        s2,
+    );
+    let s1 = sized(&mut ws.s1, 2 * mx * p);
+    gemm_batched(
+        2 * nz,
+        2 * kz,
+        q,
+        &plan.inv_z,
+        &ws.s2[..mx * kz * 2 * q],
+        s1,
+    );
+
+    let h = &ws.h[..n * w];
+    let hn = sized(&mut ws.h_next, n * w);
+    const ROWS: usize = 2048;
+    hn.par_chunks_mut(ROWS * w)
+        .zip(h.par_chunks(ROWS * w))
+        .for_each(|(o, i)| {
+            gemm(
+                i.len() / w,
+                w,
+                w,
+                Mat::rows(i, w),
+                Mat::transposed(&layer.point_w, w),
+                0.0,
+                o,
+                w,
+            );
+        });
+    gemm_wide(nx, 2 * mx, p, &plan.inv_x, &ws.s1[..2 * mx * p], 1.0, hn);
+    bias_gelu(hn, &layer.point_b, activate);
 }
 
 #[cfg(test)]
 mod tests {
     use super::super::config::{CONFIG_FORMAT, FnoConfig, Modes};
+    use super::super::model::SpectralPrecision;
     use super::*;
     use std::collections::HashMap;
 
@@ -399,7 +489,7 @@ mod tests {
             .unwrap()
             .fill(0.0);
         let spectral_file = tensors["layers.0.spectral.weight"].clone();
-        let fno = Fno::from_tensors(cfg.clone(), tensors);
+        let fno = Fno::from_tensors(cfg.clone(), tensors, SpectralPrecision::F32);
         let [nz, ny, nx] = shape;
         let hval = |z: usize, y: usize, x: usize, c: usize| {
             ((z * 7 + y * 3 + x * 5 + c * 11) % 13) as f64 / 6.0 - 1.0 + 0.1 * (x as f64).sin()
@@ -417,7 +507,9 @@ mod tests {
             }
         }
         let plan = fno.plan(shape);
-        fno.fourier_layer(&fno.layers[0], &plan, &mut ws, false);
+        spectral_forward(&plan, w, &mut ws);
+        fno.mix(&fno.layers[0], &plan, std::slice::from_mut(&mut ws));
+        spectral_inverse_and_pointwise(&fno.layers[0], &plan, w, &mut ws, false);
         let want = naive_spectral(&cfg, &spectral_file, shape, hval);
         let (mut err, mut norm) = (0f64, 0f64);
         for z in 0..nz {
@@ -464,7 +556,7 @@ mod tests {
     #[test]
     fn batch_equals_single_patches() {
         let cfg = tiny_config(4, Modes { z: 2, y: 2, x: 2 });
-        let fno = Fno::random(cfg, 7);
+        let fno = Fno::random(cfg, 7, SpectralPrecision::F32);
         let shape = [3, 4, 5];
         let n = 60 * 2;
         let input: Vec<f32> = (0..2 * n)

@@ -129,7 +129,7 @@ pub fn gemm_batched(m: usize, k: usize, n: usize, a: &[f32], b: &[f32], c: &mut 
         .for_each(|(cb, bb)| gemm(m, k, n, Mat::rows(a, k), Mat::rows(bb, n), 0.0, cb, n));
 }
 
-/// Run `f` with AVX2+FMA code generation where the CPU has it (the default x86-64 target only
+/// Run `f` with AVX-512 or AVX2+FMA code generation where the CPU has it (the default x86-64 target only
 /// assumes SSE2); the scalar code below is written so LLVM vectorizes it either way.
 macro_rules! multiversion {
     ($name:ident, $generic:ident, ($($arg:ident : $ty:ty),*)) => {
@@ -139,6 +139,14 @@ macro_rules! multiversion {
                 #[target_feature(enable = "avx2,fma")]
                 unsafe fn wide($($arg: $ty),*) {
                     $generic($($arg),*)
+                }
+                #[target_feature(enable = "avx512f,avx2,fma")]
+                unsafe fn widest($($arg: $ty),*) {
+                    $generic($($arg),*)
+                }
+                if std::arch::is_x86_feature_detected!("avx512f") {
+                    // SAFETY: the feature was just detected on this CPU.
+                    return unsafe { widest($($arg),*) };
                 }
                 if std::arch::is_x86_feature_detected!("avx2")
                     && std::arch::is_x86_feature_detected!("fma")
@@ -229,6 +237,34 @@ pub fn bias_gelu(v: &mut [f32], bias: &[f32], activate: bool) {
         .for_each(|chunk| bias_gelu_rows_simd(chunk, bias, activate));
 }
 
+/// Accumulate outputs o0..o0+B of one mode in a B-wide register block across all inputs,
+/// so the accumulators stay in registers instead of round-tripping through memory per input.
+#[inline(always)]
+fn mix_block<const B: usize>(
+    xr: &[f32],
+    xi: &[f32],
+    wr: &[f32],
+    wim: &[f32],
+    wo_n: usize,
+    o0: usize,
+    or: &mut [f32],
+    oi: &mut [f32],
+) {
+    let mut ar = [0f32; B];
+    let mut ai = [0f32; B];
+    for i in 0..xr.len() {
+        let (a, b) = (xr[i], xi[i]);
+        let r: &[f32; B] = wr[i * wo_n + o0..][..B].try_into().unwrap();
+        let m: &[f32; B] = wim[i * wo_n + o0..][..B].try_into().unwrap();
+        for j in 0..B {
+            ar[j] += a * r[j] - b * m[j];
+            ai[j] += a * m[j] + b * r[j];
+        }
+    }
+    or[o0..o0 + B].copy_from_slice(&ar);
+    oi[o0..o0 + B].copy_from_slice(&ai);
+}
+
 /// out = wᵀ·x for one mode: x is (re[W_in], im[W_in]), w is (re[W_in × W_out],
 /// im[W_in × W_out]), out is (re[W_out], im[W_out]).
 #[inline(always)]
@@ -238,16 +274,18 @@ fn mix_mode_generic(x: &[f32], w: &[f32], out: &mut [f32]) {
     let (xr, xi) = x.split_at(wi_n);
     let (wr, wim) = w.split_at(wi_n * wo_n);
     let (or, oi) = out.split_at_mut(wo_n);
-    or.fill(0.0);
-    oi.fill(0.0);
-    for i in 0..wi_n {
-        let (a, b) = (xr[i], xi[i]);
-        let wr_row = &wr[i * wo_n..(i + 1) * wo_n];
-        let wi_row = &wim[i * wo_n..(i + 1) * wo_n];
-        for o in 0..wo_n {
-            or[o] += a * wr_row[o] - b * wi_row[o];
-            oi[o] += a * wi_row[o] + b * wr_row[o];
-        }
+    let mut o0 = 0;
+    while o0 + 32 <= wo_n {
+        mix_block::<32>(xr, xi, wr, wim, wo_n, o0, or, oi);
+        o0 += 32;
+    }
+    while o0 + 8 <= wo_n {
+        mix_block::<8>(xr, xi, wr, wim, wo_n, o0, or, oi);
+        o0 += 8;
+    }
+    while o0 < wo_n {
+        mix_block::<1>(xr, xi, wr, wim, wo_n, o0, or, oi);
+        o0 += 1;
     }
 }
 multiversion!(mix_mode, mix_mode_generic, (x: &[f32], w: &[f32], out: &mut [f32]));

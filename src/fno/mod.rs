@@ -14,7 +14,9 @@ pub mod plan;
 
 pub use config::{FnoConfig, KeptModes, Modes, OutputNorm};
 pub use forward::Workspace;
-pub use model::{Fno, TensorSpec, parameter_count, random_tensors, save_model, tensor_specs};
+pub use model::{
+    Fno, SpectralPrecision, TensorSpec, parameter_count, random_tensors, save_model, tensor_specs,
+};
 
 /// FLOPs of one forward pass on a patch of `shape` as this implementation computes it
 /// (multiply and add counted separately; activations and transposes not counted).

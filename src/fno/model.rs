@@ -67,10 +67,24 @@ pub fn parameter_count(cfg: &FnoConfig) -> usize {
         .sum()
 }
 
+/// Precision the spectral weights are held in. f16 halves the memory traffic of the mixing
+/// step, which streams every spectral weight once per patch and is bandwidth-bound; it is used
+/// when the file stores f16, so it loses nothing relative to the file.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SpectralPrecision {
+    F32,
+    F16,
+}
+
+/// Spectral weights as [corner][kx][wz][wy][part][in][out]: each mode's W×W complex matrix
+/// contiguous, real plane then imaginary plane, ready for the mixing kernel.
+pub(crate) enum SpectralWeights {
+    F32(Vec<f32>),
+    F16(Vec<half::f16>),
+}
+
 pub(crate) struct FourierLayer {
-    /// Spectral weights as [corner][kx][wz][wy][part][in][out]: each mode's W×W complex
-    /// matrix contiguous, real plane then imaginary plane, ready for the mixing kernel.
-    pub spectral: Vec<f32>,
+    pub spectral: SpectralWeights,
     /// PyTorch Linear layout (out × in).
     pub point_w: Vec<f32>,
     pub point_b: Vec<f32>,
@@ -98,7 +112,11 @@ impl std::fmt::Debug for Fno {
 
 impl Fno {
     /// Build from named tensors in file layout (checked against [`tensor_specs`] by the caller).
-    pub fn from_tensors(config: FnoConfig, mut t: HashMap<String, Vec<f32>>) -> Fno {
+    pub fn from_tensors(
+        config: FnoConfig,
+        mut t: HashMap<String, Vec<f32>>,
+        precision: SpectralPrecision,
+    ) -> Fno {
         let mut take = |name: &str| t.remove(name).expect("tensor presence checked by caller");
         let (w, m) = (config.width, config.modes);
         let layers = (0..config.n_layers)
@@ -126,6 +144,12 @@ impl Fno {
                         }
                     }
                 }
+                let spectral = match precision {
+                    SpectralPrecision::F32 => SpectralWeights::F32(spectral),
+                    SpectralPrecision::F16 => SpectralWeights::F16(
+                        spectral.iter().map(|&v| half::f16::from_f32(v)).collect(),
+                    ),
+                };
                 FourierLayer {
                     spectral,
                     point_w: take(&format!("layers.{l}.pointwise.weight")),
@@ -147,11 +171,11 @@ impl Fno {
     }
 
     /// Random weights with PyTorch-like default scales, for benchmarks and tests.
-    pub fn random(config: FnoConfig, seed: u64) -> Fno {
+    pub fn random(config: FnoConfig, seed: u64, precision: SpectralPrecision) -> Fno {
         use rand::{Rng, SeedableRng};
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
         let tensors = random_tensors(&config, &mut |scale| rng.gen_range(-scale..scale));
-        Fno::from_tensors(config, tensors)
+        Fno::from_tensors(config, tensors, precision)
     }
 
     /// Load and validate a model folder. `check_features` demands that the config's feature
@@ -160,8 +184,8 @@ impl Fno {
         let config = FnoConfig::load(&dir.join(CONFIG_FILE), check_features)?;
         let path = dir.join(WEIGHTS_FILE);
         let bytes = std::fs::read(&path).map_err(|e| super::config::missing_or_io(&path, e))?;
-        let tensors = read_tensors(&path, &bytes, &config)?;
-        Ok(Fno::from_tensors(config, tensors))
+        let (tensors, precision) = read_tensors(&path, &bytes, &config)?;
+        Ok(Fno::from_tensors(config, tensors, precision))
     }
 
     /// The shared plan for one patch shape, built on first use.
@@ -203,7 +227,12 @@ fn dtype_name(d: Dtype) -> String {
     format!("{d}")
 }
 
-fn read_tensors(path: &Path, bytes: &[u8], cfg: &FnoConfig) -> Result<HashMap<String, Vec<f32>>> {
+/// The tensors converted to f32, and F16 if every spectral weight was stored as F16.
+fn read_tensors(
+    path: &Path,
+    bytes: &[u8],
+    cfg: &FnoConfig,
+) -> Result<(HashMap<String, Vec<f32>>, SpectralPrecision)> {
     let fix_export = "export the weights again with train/fno.py (save_model) from a model built with this config.json";
     let st = SafeTensors::deserialize(bytes).map_err(|e| {
         Error::bad_file(
@@ -233,6 +262,7 @@ fn read_tensors(path: &Path, bytes: &[u8], cfg: &FnoConfig) -> Result<HashMap<St
         ));
     }
     let mut out = HashMap::new();
+    let mut all_f16 = cfg.n_layers > 0;
     for spec in &specs {
         let view = st.tensor(&spec.name).map_err(|_| {
             Error::bad_file(
@@ -255,6 +285,9 @@ fn read_tensors(path: &Path, bytes: &[u8], cfg: &FnoConfig) -> Result<HashMap<St
                 ),
                 "make sure config.json (width, modes, in/out channels, projection_hidden) matches the weights",
             ));
+        }
+        if spec.f16_ok && view.dtype() != Dtype::F16 {
+            all_f16 = false;
         }
         let data: Vec<f32> = match view.dtype() {
             Dtype::F32 => view
@@ -289,7 +322,12 @@ fn read_tensors(path: &Path, bytes: &[u8], cfg: &FnoConfig) -> Result<HashMap<St
         }
         out.insert(spec.name.clone(), data);
     }
-    Ok(out)
+    let precision = if all_f16 {
+        SpectralPrecision::F16
+    } else {
+        SpectralPrecision::F32
+    };
+    Ok((out, precision))
 }
 
 /// Write a model folder (config.json + f32 safetensors) from tensors in file layout; used by
@@ -364,7 +402,7 @@ mod tests {
     fn write_raw(dir: &Path, entries: &[(&str, Dtype, Vec<usize>)]) {
         let bufs: Vec<Vec<u8>> = entries
             .iter()
-            .map(|(_, d, s)| vec![0u8; s.iter().product::<usize>() * d.size()])
+            .map(|(_, d, s)| vec![0u8; s.iter().product::<usize>() * d.bitsize() / 8])
             .collect();
         let views: Vec<(String, safetensors::tensor::TensorView)> = entries
             .iter()
