@@ -56,6 +56,9 @@ pub struct BenchArgs {
     /// Cubic patch edge in cells.
     #[arg(long, default_value_t = 45)]
     pub patch: usize,
+    /// Patches per forward call; batches run in groups that share the spectral weights.
+    #[arg(long, default_value_t = 1)]
+    pub batch: usize,
     /// Timed forward passes (after one warm-up).
     #[arg(long, default_value_t = 5)]
     pub repeats: usize,
@@ -182,6 +185,7 @@ fn bench(a: BenchArgs) -> Result<()> {
         ("--layers", a.layers),
         ("--hidden", a.hidden),
         ("--patch", a.patch),
+        ("--batch", a.batch),
         ("--repeats", a.repeats),
     ] {
         if v == 0 {
@@ -212,17 +216,18 @@ fn bench(a: BenchArgs) -> Result<()> {
         fno::SpectralPrecision::F32
     };
     let model = Fno::random(cfg.clone(), 1, precision);
-    let input: Vec<f32> = (0..n * cfg.in_channels)
+    let b = a.batch;
+    let input: Vec<f32> = (0..b * n * cfg.in_channels)
         .map(|i| ((i * 7919) % 1000) as f32 / 500.0 - 1.0)
         .collect();
-    let mut out = vec![0f32; n * 3];
-    let mut ws = fno::Workspace::default();
-    model.forward_into(&input, shape, &mut out, &mut ws)?;
+    let mut out = vec![0f32; b * n * 3];
+    let mut wss = Vec::new();
+    model.forward_batch_into(&input, shape, b, &mut out, &mut wss)?;
     let mut times = Vec::with_capacity(a.repeats);
     for _ in 0..a.repeats {
         let t = Instant::now();
-        model.forward_into(&input, shape, &mut out, &mut ws)?;
-        times.push(t.elapsed().as_secs_f64());
+        model.forward_batch_into(&input, shape, b, &mut out, &mut wss)?;
+        times.push(t.elapsed().as_secs_f64() / b as f64);
     }
     times.sort_by(f64::total_cmp);
     let median = times[times.len() / 2];
@@ -231,14 +236,14 @@ fn bench(a: BenchArgs) -> Result<()> {
     if a.json {
         let v = serde_json::json!({
             "width": a.width, "modes": a.modes, "layers": a.layers, "hidden": a.hidden,
-            "patch": a.patch, "f16": a.f16, "threads": rayon::current_num_threads(),
+            "patch": a.patch, "batch": a.batch, "f16": a.f16, "threads": rayon::current_num_threads(),
             "median_s": median, "min_s": times[0], "gflop": flops / 1e9,
             "gflops": flops / median / 1e9, "gemm_peak_gflops": peak,
         });
         println!("{v}");
     } else {
         println!(
-            "W={} modes={} L={} hidden={} patch={}³ spectral {} threads={}: median {:.4} s (min {:.4}), {:.2} GFLOP, {:.1} GFLOP/s",
+            "W={} modes={} L={} hidden={} patch={}³ spectral {} threads={} batch={}: per patch median {:.4} s (min {:.4}), {:.2} GFLOP, {:.1} GFLOP/s",
             a.width,
             a.modes,
             a.layers,
@@ -246,6 +251,7 @@ fn bench(a: BenchArgs) -> Result<()> {
             a.patch,
             if a.f16 { "f16" } else { "f32" },
             rayon::current_num_threads(),
+            a.batch,
             median,
             times[0],
             flops / 1e9,

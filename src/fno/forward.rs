@@ -80,13 +80,40 @@ impl Fno {
         shape: [usize; 3],
         patches: usize,
     ) -> Result<Vec<f32>> {
+        let n: usize = shape.iter().product();
+        let mut out = vec![0f32; patches * n * self.config.out_channels];
+        self.forward_batch_into(input, shape, patches, &mut out, &mut Vec::new())?;
+        Ok(out)
+    }
+
+    /// [`Fno::forward_batch`] into a caller's buffer, reusing the caller's workspaces (grown to
+    /// at most [`GROUP`]) so repeated calls allocate nothing.
+    pub fn forward_batch_into(
+        &self,
+        input: &[f32],
+        shape: [usize; 3],
+        patches: usize,
+        out: &mut [f32],
+        wss: &mut Vec<Workspace>,
+    ) -> Result<()> {
         self.check_patch(shape, input.len(), patches)?;
         let n: usize = shape.iter().product();
         let (c_in, c_out) = (self.config.in_channels, self.config.out_channels);
-        let mut out = vec![0f32; patches * n * c_out];
-        let mut wss: Vec<Workspace> = (0..GROUP.min(patches))
-            .map(|_| Workspace::default())
-            .collect();
+        if out.len() != patches * n * c_out {
+            return Err(Error::bad_arg(
+                "output",
+                format!(
+                    "buffer holds {} values, needs {}",
+                    out.len(),
+                    patches * n * c_out
+                ),
+                "size it (B·nz·ny·nx·out_channels)",
+            ));
+        }
+        let want = GROUP.min(patches);
+        if wss.len() < want {
+            wss.resize_with(want, Workspace::default);
+        }
         for (xs, ys) in input
             .chunks(GROUP * n * c_in)
             .zip(out.chunks_mut(GROUP * n * c_out))
@@ -96,7 +123,7 @@ impl Fno {
             let mut outputs: Vec<&mut [f32]> = ys.chunks_exact_mut(n * c_out).collect();
             self.forward_group(&inputs, shape, &mut outputs, &mut wss[..g]);
         }
-        Ok(out)
+        Ok(())
     }
 
     /// One patch (nz, ny, nx, in_channels) -> (nz, ny, nx, out_channels). Threads are used
