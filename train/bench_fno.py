@@ -23,10 +23,11 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import fno  # noqa: E402
 
-CONFIGS = [  # (label, width, modes, layers, hidden, patch)
-    ("paper: W=60, 12 modes, L=4, 45^3", 60, 12, 4, 128, 45),
-    ("W=32, 8 modes, L=4, 45^3", 32, 8, 4, 128, 45),
-    ("W=32, 8 modes, L=4, 32^3 (ship candidate)", 32, 8, 4, 128, 32),
+CONFIGS = [  # (label, width, modes, layers, hidden, patch, batch)
+    ("paper: W=60, 12 modes, L=4, 45^3", 60, 12, 4, 128, 45, 1),
+    ("paper, batch of 4 (per patch)", 60, 12, 4, 128, 45, 4),
+    ("W=32, 8 modes, L=4, 45^3", 32, 8, 4, 128, 45, 1),
+    ("W=32, 8 modes, L=4, 32^3 (ship candidate)", 32, 8, 4, 128, 32, 1),
 ]
 
 
@@ -40,13 +41,14 @@ def cpu_model() -> str:
     return platform.processor()
 
 
-def torch_time(width, modes, layers, hidden, patch, repeats) -> float:
+def torch_time(width, modes, layers, hidden, patch, batch, repeats) -> float:
+    """Median seconds per patch."""
     version, channels = fno.features_version()
     cfg = fno.FnoConfig(features_version=version, in_channels=channels, width=width,
                         modes={"z": modes, "y": modes, "x": modes}, n_layers=layers,
                         projection_hidden=hidden, patch=[patch] * 3)
     model = fno.FNO(cfg).eval()
-    x = torch.randn(1, patch, patch, patch, channels)
+    x = torch.randn(batch, patch, patch, patch, channels)
     times = []
     with torch.inference_mode():
         model(x)
@@ -54,7 +56,7 @@ def torch_time(width, modes, layers, hidden, patch, repeats) -> float:
             t = time.perf_counter()
             model(x)
             times.append(time.perf_counter() - t)
-    return sorted(times)[len(times) // 2], cfg
+    return sorted(times)[len(times) // 2] / batch, cfg
 
 
 def torch_gemm_peak() -> float:
@@ -79,15 +81,15 @@ def main():
 
     rows = []
     rust_peak = None
-    for label, w, m, l, h, p in CONFIGS:
+    for label, w, m, l, h, p, b in CONFIGS:
         cmd = [args.geowind, "--threads", str(args.threads), "model", "bench", "--width", str(w),
-               "--modes", str(m), "--layers", str(l), "--hidden", str(h), "--patch", str(p),
+               "--modes", str(m), "--layers", str(l), "--hidden", str(h), "--patch", str(p), "--batch", str(b),
                "--repeats", str(args.repeats), "--json"]
         if rust_peak is None:
             cmd.append("--gemm-peak")
         r = json.loads(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout)
         rust_peak = rust_peak or r["gemm_peak_gflops"]
-        t_torch, cfg = torch_time(w, m, l, h, p, args.repeats)
+        t_torch, cfg = torch_time(w, m, l, h, p, b, args.repeats)
         flops = fno.flops_per_patch(cfg, [p] * 3)
         assert abs(flops / 1e9 - r["gflop"]) < 1e-6, "FLOP counts of Rust and Python disagree"
         rows.append((label, flops / 1e9, r["median_s"], t_torch))
