@@ -13,7 +13,11 @@ fn config(width: usize, modes: usize, patch: usize) -> FnoConfig {
         in_channels: geowind::features::N_CHANNELS,
         out_channels: 3,
         width,
-        modes: Modes { z: modes, y: modes, x: modes },
+        modes: Modes {
+            z: modes,
+            y: modes,
+            x: modes,
+        },
         n_layers: 4,
         projection_hidden: 128,
         patch: [patch; 3],
@@ -24,15 +28,24 @@ fn config(width: usize, modes: usize, patch: usize) -> FnoConfig {
 fn bench(c: &mut Criterion) {
     let mut group = c.benchmark_group("fno_forward");
     group.sample_size(10);
-    for (name, w, m, p) in [("paper_w60_m12_45", 60, 12, 45), ("ship_w32_m8_32", 32, 8, 32)] {
+    for (name, w, m, p) in [
+        ("paper_w60_m12_45", 60, 12, 45),
+        ("ship_w32_m8_32", 32, 8, 32),
+    ] {
         let cfg = config(w, m, p);
         let model = Fno::random(cfg.clone(), 1, SpectralPrecision::F32);
         let n = p * p * p;
-        let input: Vec<f32> = (0..n * cfg.in_channels).map(|i| ((i * 7919) % 1000) as f32 / 500.0 - 1.0).collect();
+        let input: Vec<f32> = (0..n * cfg.in_channels)
+            .map(|i| ((i * 7919) % 1000) as f32 / 500.0 - 1.0)
+            .collect();
         let mut out = vec![0f32; n * 3];
         let mut ws = Workspace::default();
         group.bench_function(name, |b| {
-            b.iter(|| model.forward_into(black_box(&input), [p; 3], &mut out, &mut ws).unwrap())
+            b.iter(|| {
+                model
+                    .forward_into(black_box(&input), [p; 3], &mut out, &mut ws)
+                    .unwrap()
+            })
         });
     }
     group.finish();

@@ -3,7 +3,7 @@
 //! are one wide GEMM each (see plan.rs for the spectral layouts). Inputs and outputs keep the
 //! features file's (z, y, x, channel) order.
 
-use super::kernels::{Mat, bias_gelu, gemm, gemm_batched, gemm_wide, mix_mode};
+use super::kernels::{Mat, bias_gelu, gemm, gemm_batched, gemm_wide, mix_mode, mix_mode_f16};
 use super::model::{Fno, FourierLayer, SpectralWeights};
 use super::plan::Plan;
 use crate::error::{Error, Result};
@@ -301,13 +301,25 @@ impl Fno {
             };
             match &layer.spectral {
                 SpectralWeights::F32(wts) => run(&wts[range]),
-                SpectralWeights::F16(wts) => MODE_F32.with(|cell| {
-                    // One mode's weights (≤ 29 KB at W = 60) widened in L1 by F16C.
-                    let mut buf = cell.borrow_mut();
-                    let buf = sized(&mut buf, mode_len);
-                    wts[range].convert_to_f32_slice(buf);
-                    run(buf);
-                }),
+                SpectralWeights::F16(wts) => {
+                    let wts = &wts[range];
+                    let mut all_done = true;
+                    for (x, o) in ins.iter().zip(outs) {
+                        // SAFETY: as in `run`.
+                        let o =
+                            unsafe { std::slice::from_raw_parts_mut(o.get().add(io.start), 2 * w) };
+                        all_done &= mix_mode_f16(&x[io.clone()], wts, o);
+                    }
+                    if !all_done {
+                        // No F16C: widen one mode's weights (≤ 29 KB at W = 60) in L1.
+                        MODE_F32.with(|cell| {
+                            let mut buf = cell.borrow_mut();
+                            let buf = sized(&mut buf, mode_len);
+                            wts.convert_to_f32_slice(buf);
+                            run(buf);
+                        })
+                    }
+                }
             }
         });
     }

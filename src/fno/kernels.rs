@@ -340,3 +340,104 @@ mod tests {
         assert_eq!(c1, c2);
     }
 }
+
+/// [`mix_mode`] with f16 weights, widened in registers. Returns false (doing nothing) on CPUs
+/// without AVX2/FMA/F16C, where the caller widens into a buffer instead.
+pub fn mix_mode_f16(x: &[f32], w: &[half::f16], out: &mut [f32]) -> bool {
+    assert_eq!(
+        w.len(),
+        x.len() * out.len() / 2,
+        "mix_mode_f16: weight size"
+    );
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2")
+            && std::arch::is_x86_feature_detected!("fma")
+            && std::arch::is_x86_feature_detected!("f16c")
+        {
+            use half::slice::HalfFloatSliceExt;
+            // SAFETY: features detected just above; sizes asserted above.
+            unsafe { mix_mode_f16_avx2(x, w.reinterpret_cast(), out) };
+            return true;
+        }
+    }
+    false
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,f16c")]
+unsafe fn mix_mode_f16_avx2(x: &[f32], w: &[u16], out: &mut [f32]) {
+    use std::arch::x86_64::*;
+    let wi_n = x.len() / 2;
+    let wo_n = out.len() / 2;
+    let (xr, xi) = x.split_at(wi_n);
+    let im = wi_n * wo_n;
+    let wp = w.as_ptr();
+    // SAFETY (all loads): i < wi_n and o0 + 8 <= wo_n keep every 8-lane load inside the real
+    // plane w[..im] or the imaginary plane w[im..2·im]; stores stay inside out[..2·wo_n].
+    let load =
+        |off: usize| unsafe { _mm256_cvtph_ps(_mm_loadu_si128(wp.add(off) as *const __m128i)) };
+    let mut o0 = 0;
+    while o0 + 8 <= wo_n {
+        // Two accumulator pairs (even and odd inputs) halve the FMA dependency chains.
+        let (mut ar0, mut ai0) = (_mm256_setzero_ps(), _mm256_setzero_ps());
+        let (mut ar1, mut ai1) = (_mm256_setzero_ps(), _mm256_setzero_ps());
+        let mut i = 0;
+        while i + 2 <= wi_n {
+            let (a0, b0) = (_mm256_set1_ps(xr[i]), _mm256_set1_ps(xi[i]));
+            let (r0, m0) = (load(i * wo_n + o0), load(im + i * wo_n + o0));
+            let (a1, b1) = (_mm256_set1_ps(xr[i + 1]), _mm256_set1_ps(xi[i + 1]));
+            let (r1, m1) = (load((i + 1) * wo_n + o0), load(im + (i + 1) * wo_n + o0));
+            ar0 = _mm256_fnmadd_ps(b0, m0, _mm256_fmadd_ps(a0, r0, ar0));
+            ai0 = _mm256_fmadd_ps(b0, r0, _mm256_fmadd_ps(a0, m0, ai0));
+            ar1 = _mm256_fnmadd_ps(b1, m1, _mm256_fmadd_ps(a1, r1, ar1));
+            ai1 = _mm256_fmadd_ps(b1, r1, _mm256_fmadd_ps(a1, m1, ai1));
+            i += 2;
+        }
+        if i < wi_n {
+            let (a0, b0) = (_mm256_set1_ps(xr[i]), _mm256_set1_ps(xi[i]));
+            let (r0, m0) = (load(i * wo_n + o0), load(im + i * wo_n + o0));
+            ar0 = _mm256_fnmadd_ps(b0, m0, _mm256_fmadd_ps(a0, r0, ar0));
+            ai0 = _mm256_fmadd_ps(b0, r0, _mm256_fmadd_ps(a0, m0, ai0));
+        }
+        unsafe {
+            _mm256_storeu_ps(out.as_mut_ptr().add(o0), _mm256_add_ps(ar0, ar1));
+            _mm256_storeu_ps(out.as_mut_ptr().add(wo_n + o0), _mm256_add_ps(ai0, ai1));
+        }
+        o0 += 8;
+    }
+    for o in o0..wo_n {
+        let (mut sr, mut si) = (0f32, 0f32);
+        for i in 0..wi_n {
+            let r = half::f16::from_bits(w[i * wo_n + o]).to_f32();
+            let m = half::f16::from_bits(w[im + i * wo_n + o]).to_f32();
+            sr += xr[i] * r - xi[i] * m;
+            si += xr[i] * m + xi[i] * r;
+        }
+        out[o] = sr;
+        out[wo_n + o] = si;
+    }
+}
+
+#[cfg(test)]
+mod f16_tests {
+    use super::*;
+
+    #[test]
+    fn f16_mixing_matches_f32_mixing() {
+        let (wi, wo) = (7, 21); // odd sizes exercise the unrolled, remainder and tail paths
+        let x: Vec<f32> = (0..2 * wi).map(|i| (i as f32 * 0.37).sin()).collect();
+        let w16: Vec<half::f16> = (0..2 * wi * wo)
+            .map(|i| half::f16::from_f32((i as f32 * 0.11).cos()))
+            .collect();
+        let w32: Vec<f32> = w16.iter().map(|v| v.to_f32()).collect();
+        let mut want = vec![0f32; 2 * wo];
+        mix_mode(&x, &w32, &mut want);
+        let mut got = vec![0f32; 2 * wo];
+        if mix_mode_f16(&x, &w16, &mut got) {
+            for (g, w) in got.iter().zip(&want) {
+                assert!((g - w).abs() < 1e-5, "{g} vs {w}");
+            }
+        }
+    }
+}
