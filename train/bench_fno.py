@@ -23,11 +23,12 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import fno  # noqa: E402
 
-CONFIGS = [  # (label, width, modes, layers, hidden, patch, batch)
-    ("paper: W=60, 12 modes, L=4, 45^3", 60, 12, 4, 128, 45, 1),
-    ("paper, batch of 4 (per patch)", 60, 12, 4, 128, 45, 4),
-    ("W=32, 8 modes, L=4, 45^3", 32, 8, 4, 128, 45, 1),
-    ("W=32, 8 modes, L=4, 32^3 (ship candidate)", 32, 8, 4, 128, 32, 1),
+CONFIGS = [  # (label, width, modes, layers, hidden, patch, batch, rust f16 spectral weights)
+    ("paper: W=60, 12 modes, L=4, 45^3", 60, 12, 4, 128, 45, 1, False),
+    ("paper, Rust with f16 spectral weights", 60, 12, 4, 128, 45, 1, True),
+    ("paper, batch of 4 (per patch)", 60, 12, 4, 128, 45, 4, False),
+    ("W=32, 8 modes, L=4, 45^3", 32, 8, 4, 128, 45, 1, False),
+    ("W=32, 8 modes, L=4, 32^3 (ship candidate)", 32, 8, 4, 128, 32, 1, False),
 ]
 
 
@@ -41,8 +42,8 @@ def cpu_model() -> str:
     return platform.processor()
 
 
-def torch_time(width, modes, layers, hidden, patch, batch, repeats) -> float:
-    """Median seconds per patch."""
+def torch_time(width, modes, layers, hidden, patch, batch, repeats):
+    """(min, median) seconds per patch, and the config."""
     version, channels = fno.features_version()
     cfg = fno.FnoConfig(features_version=version, in_channels=channels, width=width,
                         modes={"z": modes, "y": modes, "x": modes}, n_layers=layers,
@@ -56,7 +57,8 @@ def torch_time(width, modes, layers, hidden, patch, batch, repeats) -> float:
             t = time.perf_counter()
             model(x)
             times.append(time.perf_counter() - t)
-    return sorted(times)[len(times) // 2] / batch, cfg
+    times = sorted(t / batch for t in times)
+    return (times[0], times[len(times) // 2]), cfg
 
 
 def torch_gemm_peak() -> float:
@@ -79,31 +81,38 @@ def main():
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
 
+    load_before = open("/proc/loadavg").read().split()[0]
     rows = []
     rust_peak = None
-    for label, w, m, l, h, p, b in CONFIGS:
+    for label, w, m, l, h, p, b, f16 in CONFIGS:
         cmd = [args.geowind, "--threads", str(args.threads), "model", "bench", "--width", str(w),
                "--modes", str(m), "--layers", str(l), "--hidden", str(h), "--patch", str(p), "--batch", str(b),
                "--repeats", str(args.repeats), "--json"]
         if rust_peak is None:
             cmd.append("--gemm-peak")
+        if f16:
+            cmd.append("--f16")
         r = json.loads(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout)
         rust_peak = rust_peak or r["gemm_peak_gflops"]
         t_torch, cfg = torch_time(w, m, l, h, p, b, args.repeats)
         flops = fno.flops_per_patch(cfg, [p] * 3)
         assert abs(flops / 1e9 - r["gflop"]) < 1e-6, "FLOP counts of Rust and Python disagree"
-        rows.append((label, flops / 1e9, r["median_s"], t_torch))
+        rows.append((label, flops / 1e9, (r["min_s"], r["median_s"]), t_torch))
     torch_peak = torch_gemm_peak()
 
     print(f"CPU: {cpu_model()}, {args.threads} threads, torch {torch.__version__}")
     print(f"SGEMM 2048^3 peak: matrixmultiply {rust_peak:.1f} GFLOP/s, torch.mm {torch_peak:.1f} GFLOP/s")
     print()
+    print(f"load average before/after: {load_before} / {open('/proc/loadavg').read().split()[0]}")
+    print()
+    print("Times are seconds per patch, min / median of the repeats; ratio and GFLOP/s use min.")
+    print()
     print("| config | GFLOP/patch | Rust s | PyTorch s | Rust/PyTorch | Rust GFLOP/s (% of mm peak) | PyTorch GFLOP/s |")
     print("|---|---:|---:|---:|---:|---:|---:|")
-    for label, gf, tr, tt in rows:
-        print(f"| {label} | {gf:.2f} | {tr:.3f} | {tt:.3f} | {tr / tt:.2f} | "
-              f"{gf / tr:.1f} ({100 * gf / tr / rust_peak:.0f}%) | {gf / tt:.1f} |")
-
+    for label, gf, (rmin, rmed), (tmin, tmed) in rows:
+        print(f"| {label} | {gf:.2f} | {rmin:.3f} / {rmed:.3f} | {tmin:.3f} / {tmed:.3f} | "
+              f"{rmin / tmin:.2f} | {gf / rmin:.1f} ({100 * gf / rmin / rust_peak:.0f}%) | "
+              f"{gf / tmin:.1f} |")
 
 if __name__ == "__main__":
     main()

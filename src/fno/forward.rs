@@ -3,7 +3,9 @@
 //! are one wide GEMM each (see plan.rs for the spectral layouts). Inputs and outputs keep the
 //! features file's (z, y, x, channel) order.
 
-use super::kernels::{Mat, bias_gelu, gemm, gemm_batched, gemm_wide, mix_mode, mix_mode_f16};
+use super::kernels::{
+    Mat, SharedOut, bias_gelu, gemm, gemm_batched, gemm_wide, mix_mode, mix_mode_f16,
+};
 use super::model::{Fno, FourierLayer, SpectralWeights};
 use super::plan::Plan;
 use crate::error::{Error, Result};
@@ -277,7 +279,7 @@ impl Fno {
         let (ins, outs): (Vec<&[f32]>, Vec<SharedOut>) = wss
             .iter_mut()
             .map(|ws| {
-                let out = SharedOut(sized(&mut ws.s3_mixed, len).as_mut_ptr());
+                let out = SharedOut::new(sized(&mut ws.s3_mixed, len));
                 (&ws.s3[..len], out)
             })
             .unzip();
@@ -322,17 +324,6 @@ impl Fno {
                 }
             }
         });
-    }
-}
-
-#[derive(Clone, Copy)]
-struct SharedOut(*mut f32);
-// SAFETY: only used by `Fno::mix`, whose tasks write disjoint ranges.
-unsafe impl Send for SharedOut {}
-unsafe impl Sync for SharedOut {}
-impl SharedOut {
-    fn get(self) -> *mut f32 {
-        self.0
     }
 }
 

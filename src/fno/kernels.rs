@@ -33,6 +33,10 @@ impl<'a> Mat<'a> {
 }
 
 /// C (m × n, row stride `rsc`, unit column stride) = A·B + beta·C.
+#[expect(
+    clippy::too_many_arguments,
+    reason = "BLAS-shaped: sizes, operands, beta, output"
+)]
 pub fn gemm(m: usize, k: usize, n: usize, a: Mat, b: Mat, beta: f32, c: &mut [f32], rsc: usize) {
     assert!(
         fits(a.data.len(), m, k, a.rs, a.cs),
@@ -68,13 +72,18 @@ pub fn gemm(m: usize, k: usize, n: usize, a: Mat, b: Mat, beta: f32, c: &mut [f3
     }
 }
 
+/// A mutable buffer handed to parallel tasks that each write a disjoint part of it (columns of
+/// a GEMM output, one mode's range of a spectrum); every user states why its parts are disjoint.
 #[derive(Clone, Copy)]
-struct SharedOut(*mut f32);
-// SAFETY: only used by `gemm_wide`, whose tasks write disjoint column ranges.
+pub(crate) struct SharedOut(*mut f32);
+// SAFETY: users guarantee that concurrent tasks write disjoint elements.
 unsafe impl Send for SharedOut {}
 unsafe impl Sync for SharedOut {}
 impl SharedOut {
-    fn get(self) -> *mut f32 {
+    pub fn new(buf: &mut [f32]) -> Self {
+        SharedOut(buf.as_mut_ptr())
+    }
+    pub fn get(self) -> *mut f32 {
         self.0
     }
 }
@@ -89,7 +98,7 @@ pub fn gemm_wide(m: usize, k: usize, n: usize, a: &[f32], b: &[f32], beta: f32, 
     // Wide enough per task to amortize packing A, narrow enough to balance two or more cores.
     const CHUNK: usize = 1536;
     let tasks = n.div_ceil(CHUNK);
-    let out = SharedOut(c.as_mut_ptr());
+    let out = SharedOut::new(c);
     (0..tasks).into_par_iter().for_each(|t| {
         let c0 = t * CHUNK;
         let w = CHUNK.min(n - c0);
@@ -193,14 +202,14 @@ pub fn erf(x: f32) -> f32 {
     let t = 1.0 / (1.0 + 0.5 * z);
     let mut p = 0.170_872_77_f32;
     p = p * t - 0.822_152_23;
-    p = p * t + 1.488_515_87;
-    p = p * t - 1.135_203_98;
+    p = p * t + 1.488_515_9;
+    p = p * t - 1.135_204;
     p = p * t + 0.278_868_07;
     p = p * t - 0.186_288_06;
     p = p * t + 0.096_784_18;
     p = p * t + 0.374_091_96;
-    p = p * t + 1.000_023_68;
-    p = p * t - 1.265_512_23;
+    p = p * t + 1.000_023_7;
+    p = p * t - 1.265_512_2;
     let erfc = t * exp_nonpositive(p - z * z);
     (1.0 - erfc).copysign(x)
 }
@@ -240,6 +249,10 @@ pub fn bias_gelu(v: &mut [f32], bias: &[f32], activate: bool) {
 /// Accumulate outputs o0..o0+B of one mode in a B-wide register block across all inputs,
 /// so the accumulators stay in registers instead of round-tripping through memory per input.
 #[inline(always)]
+#[expect(
+    clippy::too_many_arguments,
+    reason = "inlined helper of mix_mode_generic"
+)]
 fn mix_block<const B: usize>(
     xr: &[f32],
     xi: &[f32],
@@ -289,57 +302,6 @@ fn mix_mode_generic(x: &[f32], w: &[f32], out: &mut [f32]) {
     }
 }
 multiversion!(mix_mode, mix_mode_generic, (x: &[f32], w: &[f32], out: &mut [f32]));
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn erf_matches_f64_reference() {
-        // Reference: erf by its Maclaurin series in f64 (converges fast for |x| ≤ 3).
-        fn erf_series(x: f64) -> f64 {
-            let (mut term, mut sum) = (x, x);
-            for n in 1..200 {
-                term *= -x * x / n as f64;
-                sum += term / (2 * n + 1) as f64;
-            }
-            sum * 2.0 / std::f64::consts::PI.sqrt()
-        }
-        let mut worst = 0f64;
-        for i in -3000..=3000 {
-            let x = i as f64 / 1000.0;
-            worst = worst.max((erf(x as f32) as f64 - erf_series(x)).abs());
-        }
-        assert!(worst < 3e-7, "worst abs error {worst}");
-        assert_eq!(erf(10.0), 1.0);
-        assert_eq!(erf(-10.0), -1.0);
-        assert_eq!(gelu(0.0), 0.0);
-        assert!((gelu(-20.0)).abs() < 1e-30);
-    }
-
-    #[test]
-    fn mixing_is_a_complex_matrix_vector_product() {
-        // x = (1+2i, 3-1i), w = [[1, i], [2, -1+i]] (in × out).
-        let x = [1.0, 3.0, 2.0, -1.0];
-        let w = [1.0, 0.0, 2.0, -1.0, 0.0, 1.0, 0.0, 1.0];
-        let mut out = [0f32; 4];
-        mix_mode(&x, &w, &mut out);
-        // out0 = (1+2i)·1 + (3-i)·2 = 7; out1 = (1+2i)·i + (3-i)(-1+i) = -2+i + (-2+4i) = -4+5i
-        assert_eq!(out, [7.0, -4.0, 0.0, 5.0]);
-    }
-
-    #[test]
-    fn wide_gemm_matches_plain() {
-        let (m, k, n) = (3, 5, 4000);
-        let a: Vec<f32> = (0..m * k).map(|i| (i % 7) as f32 - 3.0).collect();
-        let b: Vec<f32> = (0..k * n).map(|i| ((i * 13) % 11) as f32 * 0.25).collect();
-        let mut c1 = vec![1f32; m * n];
-        let mut c2 = c1.clone();
-        gemm_wide(m, k, n, &a, &b, 1.0, &mut c1);
-        gemm(m, k, n, Mat::rows(&a, k), Mat::rows(&b, n), 1.0, &mut c2, n);
-        assert_eq!(c1, c2);
-    }
-}
 
 /// [`mix_mode`] with f16 weights, widened in registers. Returns false (doing nothing) on CPUs
 /// without AVX2/FMA/F16C, where the caller widens into a buffer instead.
@@ -420,8 +382,54 @@ unsafe fn mix_mode_f16_avx2(x: &[f32], w: &[u16], out: &mut [f32]) {
 }
 
 #[cfg(test)]
-mod f16_tests {
+mod tests {
     use super::*;
+
+    #[test]
+    fn erf_matches_f64_reference() {
+        // Reference: erf by its Maclaurin series in f64 (converges fast for |x| ≤ 3).
+        fn erf_series(x: f64) -> f64 {
+            let (mut term, mut sum) = (x, x);
+            for n in 1..200 {
+                term *= -x * x / n as f64;
+                sum += term / (2 * n + 1) as f64;
+            }
+            sum * 2.0 / std::f64::consts::PI.sqrt()
+        }
+        let mut worst = 0f64;
+        for i in -3000..=3000 {
+            let x = i as f64 / 1000.0;
+            worst = worst.max((erf(x as f32) as f64 - erf_series(x)).abs());
+        }
+        assert!(worst < 3e-7, "worst abs error {worst}");
+        assert_eq!(erf(10.0), 1.0);
+        assert_eq!(erf(-10.0), -1.0);
+        assert_eq!(gelu(0.0), 0.0);
+        assert!((gelu(-20.0)).abs() < 1e-30);
+    }
+
+    #[test]
+    fn mixing_is_a_complex_matrix_vector_product() {
+        // x = (1+2i, 3-1i), w = [[1, i], [2, -1+i]] (in × out).
+        let x = [1.0, 3.0, 2.0, -1.0];
+        let w = [1.0, 0.0, 2.0, -1.0, 0.0, 1.0, 0.0, 1.0];
+        let mut out = [0f32; 4];
+        mix_mode(&x, &w, &mut out);
+        // out0 = (1+2i)·1 + (3-i)·2 = 7; out1 = (1+2i)·i + (3-i)(-1+i) = -2+i + (-2+4i) = -4+5i
+        assert_eq!(out, [7.0, -4.0, 0.0, 5.0]);
+    }
+
+    #[test]
+    fn wide_gemm_matches_plain() {
+        let (m, k, n) = (3, 5, 4000);
+        let a: Vec<f32> = (0..m * k).map(|i| (i % 7) as f32 - 3.0).collect();
+        let b: Vec<f32> = (0..k * n).map(|i| ((i * 13) % 11) as f32 * 0.25).collect();
+        let mut c1 = vec![1f32; m * n];
+        let mut c2 = c1.clone();
+        gemm_wide(m, k, n, &a, &b, 1.0, &mut c1);
+        gemm(m, k, n, Mat::rows(&a, k), Mat::rows(&b, n), 1.0, &mut c2, n);
+        assert_eq!(c1, c2);
+    }
 
     #[test]
     fn f16_mixing_matches_f32_mixing() {
