@@ -51,5 +51,29 @@ fn bench(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, bench);
+/// The design choice behind the x stage, on one thread: the paper patch's 45-point rows of
+/// W = 60 channels (121,500 real rows) to 12 kept bins, as a truncated-DFT GEMM versus rustfft
+/// (two real rows packed per complex FFT, all 45 bins computed; the transposes an FFT needs in
+/// this layout are not even counted).
+fn x_stage(c: &mut Criterion) {
+    use rustfft::{FftPlanner, num_complex::Complex32};
+    let (nx, kept, cols) = (45, 12, 45 * 45 * 60);
+    let mut group = c.benchmark_group("x_stage_45_to_12");
+    group.sample_size(10);
+    let dft: Vec<f32> = (0..2 * kept * nx).map(|i| (i as f32 * 0.1).cos()).collect();
+    let data: Vec<f32> = (0..nx * cols).map(|i| (i % 97) as f32 * 0.01).collect();
+    let mut out = vec![0f32; 2 * kept * cols];
+    group.bench_function("truncated_dft_gemm", |b| {
+        b.iter(|| geowind::fno::kernels_gemm(2 * kept, nx, cols, &dft, black_box(&data), &mut out))
+    });
+    let fft = FftPlanner::<f32>::new().plan_fft_forward(nx);
+    let mut rows: Vec<Complex32> = (0..nx * cols / 2).map(|i| Complex32::new(i as f32, 1.0)).collect();
+    let mut scratch = vec![Complex32::new(0.0, 0.0); fft.get_inplace_scratch_len()];
+    group.bench_function("rustfft_full", |b| {
+        b.iter(|| fft.process_with_scratch(black_box(&mut rows), &mut scratch))
+    });
+    group.finish();
+}
+
+criterion_group!(benches, bench, x_stage);
 criterion_main!(benches);
