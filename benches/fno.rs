@@ -67,7 +67,9 @@ fn x_stage(c: &mut Criterion) {
         b.iter(|| geowind::fno::kernels_gemm(2 * kept, nx, cols, &dft, black_box(&data), &mut out))
     });
     let fft = FftPlanner::<f32>::new().plan_fft_forward(nx);
-    let mut rows: Vec<Complex32> = (0..nx * cols / 2).map(|i| Complex32::new(i as f32, 1.0)).collect();
+    let mut rows: Vec<Complex32> = (0..nx * cols / 2)
+        .map(|i| Complex32::new(i as f32, 1.0))
+        .collect();
     let mut scratch = vec![Complex32::new(0.0, 0.0); fft.get_inplace_scratch_len()];
     group.bench_function("rustfft_full", |b| {
         b.iter(|| fft.process_with_scratch(black_box(&mut rows), &mut scratch))

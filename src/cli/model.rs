@@ -122,6 +122,13 @@ fn info(a: InfoArgs) -> Result<()> {
     }
     println!("parameters        {params}");
     println!(
+        "spectral weights  {}",
+        match model.spectral_precision() {
+            fno::SpectralPrecision::F16 => "f16",
+            fno::SpectralPrecision::F32 => "f32",
+        }
+    );
+    println!(
         "size on disk      {:.2} MiB",
         bytes as f64 / (1 << 20) as f64
     );

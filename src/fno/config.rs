@@ -189,3 +189,80 @@ impl KeptModes {
         self.z() * self.y() * self.x
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cfg() -> FnoConfig {
+        FnoConfig {
+            format: CONFIG_FORMAT.into(),
+            features_version: crate::features::FEATURES_VERSION.into(),
+            in_channels: crate::features::N_CHANNELS,
+            out_channels: 3,
+            width: 60,
+            modes: Modes {
+                z: 12,
+                y: 12,
+                x: 12,
+            },
+            n_layers: 4,
+            projection_hidden: 128,
+            patch: [45, 45, 45],
+            output_norm: Some(OutputNorm {
+                mean: vec![0.0; 3],
+                std: vec![1.0; 3],
+            }),
+        }
+    }
+
+    fn err(c: &FnoConfig) -> String {
+        c.validate(Path::new("m/config.json"), true)
+            .unwrap_err()
+            .to_string()
+    }
+
+    #[test]
+    fn validation_names_the_problem() {
+        cfg().validate(Path::new("x"), true).unwrap();
+        let mut c = cfg();
+        c.width = 0;
+        assert!(err(&c).contains("width is 0"));
+        let mut c = cfg();
+        c.in_channels = 16;
+        assert!(err(&c).contains("in_channels is 16"));
+        let mut c = cfg();
+        c.output_norm = Some(OutputNorm {
+            mean: vec![0.0; 3],
+            std: vec![1.0, 0.0, 1.0],
+        });
+        assert!(err(&c).contains("std that is not positive"));
+        let mut c = cfg();
+        c.format = "other".into();
+        assert!(err(&c).contains("m/config.json") && err(&c).contains("fix:"));
+    }
+
+    #[test]
+    fn kept_modes_clip_to_the_patch() {
+        let c = cfg();
+        let k = c.kept_modes([45, 45, 45]);
+        assert_eq!(
+            (k.z_pos, k.z_neg, k.y_pos, k.y_neg, k.x),
+            (12, 12, 12, 12, 12)
+        );
+        assert_eq!(k.count(), 24 * 24 * 12);
+        // Odd 9: 5 + 4 frequencies; even 10: 5 + 5 (Nyquist in the negative corner); rfft of
+        // 7 has 4 bins.
+        let k = c.kept_modes([9, 10, 7]);
+        assert_eq!((k.z_pos, k.z_neg, k.y_pos, k.y_neg, k.x), (5, 4, 5, 5, 4));
+        let k = c.kept_modes([1, 2, 1]);
+        assert_eq!((k.z(), k.y(), k.x), (1, 2, 1));
+    }
+
+    #[test]
+    fn json_rejects_unknown_fields() {
+        let mut v = serde_json::to_value(cfg()).unwrap();
+        v["widht"] = 60.into();
+        assert!(serde_json::from_value::<FnoConfig>(v).is_err());
+    }
+}

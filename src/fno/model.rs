@@ -188,6 +188,14 @@ impl Fno {
         Ok(Fno::from_tensors(config, tensors, precision))
     }
 
+    /// Precision the spectral weights are held in (f16 when the file stores them so).
+    pub fn spectral_precision(&self) -> SpectralPrecision {
+        match self.layers.first().map(|l| &l.spectral) {
+            Some(SpectralWeights::F16(_)) => SpectralPrecision::F16,
+            _ => SpectralPrecision::F32,
+        }
+    }
+
     /// The shared plan for one patch shape, built on first use.
     pub fn plan(&self, shape: [usize; 3]) -> Arc<Plan> {
         let mut plans = self.plans.lock().unwrap_or_else(|p| p.into_inner());
