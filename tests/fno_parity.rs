@@ -91,3 +91,8 @@ fn clipped_modes_match_pytorch() {
 fn paper_patch_f16_spectral_matches_pytorch() {
     assert!(check("patch45") <= 1e-5);
 }
+
+#[test]
+fn wide_model_with_fused_lifting_matches_pytorch() {
+    assert!(check("wide") <= 1e-5);
+}

@@ -85,6 +85,8 @@ def main():
     build("small", (9, 10, 11), 8, (2, 4, 3), 2, 16, seed=11)
     # Modes larger than the patch holds: clipped the same way in both implementations.
     build("clip", (5, 6, 7), 4, (4, 4, 4), 2, 8, seed=12)
+    # Width above the 17 input channels, where Rust fuses the lifting into layer 0.
+    build("wide", (7, 8, 9), 20, (2, 3, 2), 2, 12, seed=14, spectral_dtype=torch.float16)
     # Paper patch and modes at narrow width; f16 spectral weights; input regenerated in Rust
     # and only three z-slices of the output stored, to keep the committed files small.
     build("patch45", (45, 45, 45), 4, (12, 12, 12), 1, 8, seed=13,

@@ -26,6 +26,8 @@ pub struct Workspace {
     /// Kept modes (kx, kz, ky, part, c) before and after mixing.
     s3: Vec<f32>,
     s3_mixed: Vec<f32>,
+    /// The input patch in internal order (x, z, y, C), for layer 0 with the fused lifting.
+    input: Vec<f32>,
     /// Projection output in internal point order (x, z, y, out).
     proj: Vec<f32>,
 }
@@ -166,14 +168,31 @@ impl Fno {
         for (input, ws) in inputs.iter().zip(wss.iter_mut()) {
             self.lift(input, shape, ws);
         }
+        let (c_in, w) = (self.config.in_channels, self.config.width);
         for (l, layer) in self.layers.iter().enumerate() {
             let activate = l + 1 < self.layers.len();
-            for ws in wss.iter_mut() {
-                spectral_forward(&plan, self.config.width, ws);
+            match self
+                .fused_lifting
+                .as_ref()
+                .filter(|_| l == 0 && self.fuse_lifting)
+            {
+                Some(fused) => {
+                    for (input, ws) in inputs.iter().zip(wss.iter_mut()) {
+                        to_internal_order(input, shape, c_in, sized(&mut ws.input, input.len()));
+                        let x = &ws.input[..input.len()];
+                        spectral_forward(&plan, c_in, x, &mut ws.s1, &mut ws.s2, &mut ws.s3);
+                    }
+                    self.mix(&fused.spectral, c_in, &plan, wss, Some(&fused.zero_mode));
+                }
+                None => {
+                    for ws in wss.iter_mut() {
+                        spectral_forward(&plan, w, &ws.h, &mut ws.s1, &mut ws.s2, &mut ws.s3);
+                    }
+                    self.mix(&layer.spectral, w, &plan, wss, None);
+                }
             }
-            self.mix(layer, &plan, wss);
             for ws in wss.iter_mut() {
-                spectral_inverse_and_pointwise(layer, &plan, self.config.width, ws, activate);
+                spectral_inverse_and_pointwise(layer, &plan, w, ws, activate);
                 std::mem::swap(&mut ws.h, &mut ws.h_next);
             }
         }
@@ -270,21 +289,29 @@ impl Fno {
 
     /// Channel mixing, one W×W complex matrix per kept mode, applied to every patch of the
     /// group while that matrix is in cache.
-    fn mix(&self, layer: &FourierLayer, plan: &Plan, wss: &mut [Workspace]) {
+    fn mix(
+        &self,
+        spectral: &SpectralWeights,
+        w_in: usize,
+        plan: &Plan,
+        wss: &mut [Workspace],
+        zero_mode: Option<&[f32]>,
+    ) {
         let w = self.config.width;
-        let (mx, kz, ky) = (plan.kept.x, plan.kept.z(), plan.kept.y());
-        let len = mx * kz * ky * 2 * w;
+        let modes = plan.kept.count();
+        let ky = plan.kept.y();
+        let kz = plan.kept.z();
         let m = self.config.modes;
-        let mode_len = 2 * w * w;
+        let mode_len = 2 * w_in * w;
         let (ins, outs): (Vec<&[f32]>, Vec<SharedOut>) = wss
             .iter_mut()
             .map(|ws| {
-                let out = SharedOut::new(sized(&mut ws.s3_mixed, len));
-                (&ws.s3[..len], out)
+                let out = SharedOut::new(sized(&mut ws.s3_mixed, modes * 2 * w));
+                (&ws.s3[..modes * 2 * w_in], out)
             })
             .unzip();
         let outs = &outs;
-        (0..mx * kz * ky).into_par_iter().for_each(|mode| {
+        (0..modes).into_par_iter().for_each(|mode| {
             let t = mode % ky;
             let s = (mode / ky) % kz;
             let kx = mode / (ky * kz);
@@ -292,24 +319,27 @@ impl Fno {
             let corner = zs.negative + 2 * ys.negative;
             let widx = ((corner * m.x + kx) * m.z + zs.weight_index) * m.y + ys.weight_index;
             let range = widx * mode_len..(widx + 1) * mode_len;
-            let io = mode * 2 * w..(mode + 1) * 2 * w;
+            let io = mode * 2 * w_in..(mode + 1) * 2 * w_in;
+            let out_start = mode * 2 * w;
             let run = |wts: &[f32]| {
                 for (x, o) in ins.iter().zip(outs) {
                     // SAFETY: each mode index writes only its own 2W-long range of each
                     // output buffer, which is `len` long and not otherwise borrowed here.
-                    let o = unsafe { std::slice::from_raw_parts_mut(o.get().add(io.start), 2 * w) };
+                    let o =
+                        unsafe { std::slice::from_raw_parts_mut(o.get().add(out_start), 2 * w) };
                     mix_mode(&x[io.clone()], wts, o);
                 }
             };
-            match &layer.spectral {
+            match spectral {
                 SpectralWeights::F32(wts) => run(&wts[range]),
                 SpectralWeights::F16(wts) => {
                     let wts = &wts[range];
                     let mut all_done = true;
                     for (x, o) in ins.iter().zip(outs) {
                         // SAFETY: as in `run`.
-                        let o =
-                            unsafe { std::slice::from_raw_parts_mut(o.get().add(io.start), 2 * w) };
+                        let o = unsafe {
+                            std::slice::from_raw_parts_mut(o.get().add(out_start), 2 * w)
+                        };
                         all_done &= mix_mode_f16(&x[io.clone()], wts, o);
                     }
                     if !all_done {
@@ -324,30 +354,55 @@ impl Fno {
                 }
             }
         });
+        if let Some(z) = zero_mode {
+            let n = plan.shape.iter().product::<usize>() as f32;
+            for ws in wss.iter_mut() {
+                // Mode 0 is the zero frequency (kx = 0 and the first z and y slots).
+                for (o, b) in ws.s3_mixed[..2 * w].iter_mut().zip(z) {
+                    *o += n * b;
+                }
+            }
+        }
     }
+}
+
+/// The input patch (z, y, x, C) reordered to the internal (x, z, y, C).
+fn to_internal_order(input: &[f32], shape: [usize; 3], c: usize, out: &mut [f32]) {
+    let [nz, ny, nx] = shape;
+    out.par_chunks_mut(nz * ny * c)
+        .enumerate()
+        .for_each(|(x, ox)| {
+            for z in 0..nz {
+                for y in 0..ny {
+                    let src = ((z * ny + y) * nx + x) * c;
+                    let dst = (z * ny + y) * c;
+                    ox[dst..dst + c].copy_from_slice(&input[src..src + c]);
+                }
+            }
+        });
 }
 
 /// Forward transforms of one patch's activations to its kept modes: x (real -> complex), then
 /// z, then y, each pruned to the kept frequencies (layouts in plan.rs).
-fn spectral_forward(plan: &Plan, w: usize, ws: &mut Workspace) {
+fn spectral_forward(
+    plan: &Plan,
+    w: usize,
+    h: &[f32],
+    s1: &mut Vec<f32>,
+    s2: &mut Vec<f32>,
+    s3: &mut Vec<f32>,
+) {
     let [nz, ny, nx] = plan.shape;
     let (mx, kz, ky) = (plan.kept.x, plan.kept.z(), plan.kept.y());
     let q = ny * w; // one (y, c) plane
     let p = nz * q; // one x-slice
-    let h = &ws.h[..nx * p];
-    let s1 = sized(&mut ws.s1, 2 * mx * p);
+    let h = &h[..nx * p];
+    let s1 = sized(s1, 2 * mx * p);
     gemm_wide(2 * mx, nx, p, &plan.fwd_x, h, 0.0, s1);
-    let s2 = sized(&mut ws.s2, mx * kz * 2 * q);
-    gemm_batched(2 * kz, 2 * nz, q, &plan.fwd_z, &ws.s1[..2 * mx * p], s2);
-    let s3 = sized(&mut ws.s3, mx * kz * ky * 2 * w);
-    gemm_batched(
-        2 * ky,
-        2 * ny,
-        w,
-        &plan.fwd_y,
-        &ws.s2[..mx * kz * 2 * q],
-        s3,
-    );
+    let s2 = sized(s2, mx * kz * 2 * q);
+    gemm_batched(2 * kz, 2 * nz, q, &plan.fwd_z, s1, s2);
+    let s3 = sized(s3, mx * kz * ky * 2 * w);
+    gemm_batched(2 * ky, 2 * ny, w, &plan.fwd_y, s2, s3);
 }
 
 /// h_next = act(K(h) + W·h + b): inverse y and z transforms of the mixed modes, the pointwise
@@ -537,8 +592,14 @@ mod tests {
             }
         }
         let plan = fno.plan(shape);
-        spectral_forward(&plan, w, &mut ws);
-        fno.mix(&fno.layers[0], &plan, std::slice::from_mut(&mut ws));
+        spectral_forward(&plan, w, &ws.h, &mut ws.s1, &mut ws.s2, &mut ws.s3);
+        fno.mix(
+            &fno.layers[0].spectral,
+            w,
+            &plan,
+            std::slice::from_mut(&mut ws),
+            None,
+        );
         spectral_inverse_and_pointwise(&fno.layers[0], &plan, w, &mut ws, false);
         let want = naive_spectral(&cfg, &spectral_file, shape, hval);
         let (mut err, mut norm) = (0f64, 0f64);
@@ -596,5 +657,30 @@ mod tests {
         let second = fno.forward_batch(&input[n..], shape, 1).unwrap();
         assert_eq!(&batch[60 * 3..], &second[..]);
         assert!(fno.forward_batch(&input[1..], shape, 2).is_err());
+    }
+
+    #[test]
+    fn fused_lifting_matches_plain_layer_zero() {
+        for precision in [SpectralPrecision::F32, SpectralPrecision::F16] {
+            let mut cfg = tiny_config(20, Modes { z: 2, y: 3, x: 2 });
+            cfg.in_channels = 17;
+            cfg.n_layers = 2;
+            let mut fno = Fno::random(cfg, 3, precision);
+            assert!(fno.fused_lifting.is_some());
+            let shape = [5, 6, 7];
+            let input: Vec<f32> = (0..210 * 17)
+                .map(|i| ((i * 29) % 23) as f32 / 11.0 - 1.0)
+                .collect();
+            let fused = fno.forward_batch(&input, shape, 1).unwrap();
+            fno.fuse_lifting = false;
+            let plain = fno.forward_batch(&input, shape, 1).unwrap();
+            let num: f32 = fused.iter().zip(&plain).map(|(a, b)| (a - b).powi(2)).sum();
+            let den: f32 = plain.iter().map(|b| b * b).sum();
+            assert!(
+                (num / den).sqrt() < 1e-6,
+                "{precision:?}: rel {}",
+                (num / den).sqrt()
+            );
+        }
     }
 }

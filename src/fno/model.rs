@@ -83,6 +83,17 @@ pub(crate) enum SpectralWeights {
     F16(Vec<half::f16>),
 }
 
+/// Layer 0's spectral convolution composed with the (linear) lifting: the DFT commutes with a
+/// per-cell linear map, so layer 0 can transform the C input channels instead of the W lifted
+/// ones and mix with Lᵀ·W_k (C × W per mode). The lifting bias is constant in space and only
+/// reaches the zero mode, as N·Σ_i b_i·W_0[i, o]. Built only when C < W, where it saves work.
+pub(crate) struct FusedLifting {
+    /// [corner][kx][wz][wy][part][c][o], f32 (products of f16 values are not f16-exact).
+    pub spectral: SpectralWeights,
+    /// Σ_i b_i·W_0[i, o] at the zero mode: (re[W], im[W]).
+    pub zero_mode: Vec<f32>,
+}
+
 pub(crate) struct FourierLayer {
     pub spectral: SpectralWeights,
     /// PyTorch Linear layout (out × in).
@@ -99,6 +110,9 @@ pub struct Fno {
     pub(crate) proj1_b: Vec<f32>,
     pub(crate) proj2_w: Vec<f32>,
     pub(crate) proj2_b: Vec<f32>,
+    pub(crate) fused_lifting: Option<FusedLifting>,
+    /// Use `fused_lifting` when present (off only to test it against the plain path).
+    pub(crate) fuse_lifting: bool,
     plans: Mutex<HashMap<[usize; 3], Arc<Plan>>>,
 }
 
@@ -156,10 +170,20 @@ impl Fno {
                     point_b: take(&format!("layers.{l}.pointwise.bias")),
                 }
             })
-            .collect();
+            .collect::<Vec<FourierLayer>>();
+        let (lift_w, lift_b) = (take("lift.weight"), take("lift.bias"));
+        let fused_lifting = (config.in_channels < config.width)
+            .then(|| {
+                layers
+                    .first()
+                    .map(|l0| fuse_lifting(&config, &lift_w, &lift_b, &l0.spectral))
+            })
+            .flatten();
         Fno {
-            lift_w: take("lift.weight"),
-            lift_b: take("lift.bias"),
+            lift_w,
+            lift_b,
+            fused_lifting,
+            fuse_lifting: true,
             layers,
             proj1_w: take("proj1.weight"),
             proj1_b: take("proj1.bias"),
@@ -203,6 +227,53 @@ impl Fno {
             .entry(shape)
             .or_insert_with(|| Arc::new(Plan::new(&self.config, shape)))
             .clone()
+    }
+}
+
+fn fuse_lifting(
+    cfg: &FnoConfig,
+    lift_w: &[f32],
+    lift_b: &[f32],
+    layer0: &SpectralWeights,
+) -> FusedLifting {
+    use super::kernels::{Mat, gemm};
+    let (w, c, m) = (cfg.width, cfg.in_channels, cfg.modes);
+    let modes = 4 * m.x * m.z * m.y;
+    let mut fused = vec![0f32; modes * 2 * c * w];
+    let mut mode_w = vec![0f32; 2 * w * w];
+    for mode in 0..modes {
+        let range = mode * 2 * w * w..(mode + 1) * 2 * w * w;
+        match layer0 {
+            SpectralWeights::F32(v) => mode_w.copy_from_slice(&v[range]),
+            SpectralWeights::F16(v) => {
+                for (d, s) in mode_w.iter_mut().zip(&v[range]) {
+                    *d = s.to_f32();
+                }
+            }
+        }
+        for part in 0..2 {
+            // (C × W) = Lᵀ (C × W_in) · W_k[part] (W_in × W_out); L is stored (W_in × C).
+            let dst = &mut fused[(mode * 2 + part) * c * w..(mode * 2 + part + 1) * c * w];
+            let wk = Mat::rows(&mode_w[part * w * w..(part + 1) * w * w], w);
+            gemm(c, w, w, Mat::transposed(lift_w, c), wk, 0.0, dst, w);
+        }
+    }
+    // Canonical mode 0 is corner (+z, +y) with kx = wz = wy = 0: the zero frequency.
+    let mut zero_mode = vec![0f32; 2 * w];
+    let w0: Vec<f32> = match layer0 {
+        SpectralWeights::F32(v) => v[..2 * w * w].to_vec(),
+        SpectralWeights::F16(v) => v[..2 * w * w].iter().map(|x| x.to_f32()).collect(),
+    };
+    for part in 0..2 {
+        for (i, b) in lift_b.iter().enumerate() {
+            for o in 0..w {
+                zero_mode[part * w + o] += b * w0[(part * w + i) * w + o];
+            }
+        }
+    }
+    FusedLifting {
+        spectral: SpectralWeights::F32(fused),
+        zero_mode,
     }
 }
 
