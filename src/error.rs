@@ -32,9 +32,7 @@ pub enum Error {
     #[error("numerical failure: {0}")]
     Numerical(String),
     /// The request is valid but would not fit in this machine's memory.
-    #[error(
-        "{what} needs about {need_gib:.2} GiB but only {avail_gib:.2} GiB is available\n  fix: {fix}"
-    )]
+    #[error("{what} needs about {need_gib:.2} GiB but only {avail_gib:.2} GiB is available\n  fix: {fix}")]
     TooLarge {
         what: String,
         need_gib: f64,

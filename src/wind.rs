@@ -23,8 +23,7 @@ pub struct Wind {
 impl Wind {
     /// Parse `SPEED,DIR` as given to `--wind`.
     pub fn parse(flag: &str, text: &str) -> Result<Self> {
-        let fix =
-            "give the wind as SPEED,DIR, e.g. --wind 4,270 (4 m/s at 10 m, coming from the west)";
+        let fix = "give the wind as SPEED,DIR, e.g. --wind 4,270 (4 m/s at 10 m, coming from the west)";
         let parts: Vec<&str> = text.split(',').map(str::trim).collect();
         if parts.len() != 2 {
             return Err(Error::bad_arg(
@@ -37,9 +36,7 @@ impl Wind {
             s.parse::<f64>()
                 .ok()
                 .filter(|v| v.is_finite())
-                .ok_or_else(|| {
-                    Error::bad_arg(flag, format!("{what} '{s}' is not a finite number"), fix)
-                })
+                .ok_or_else(|| Error::bad_arg(flag, format!("{what} '{s}' is not a finite number"), fix))
         };
         let speed = num(parts[0], "speed")?;
         let dir = num(parts[1], "direction")?;
@@ -69,11 +66,7 @@ impl Wind {
         let phi = (DIR_REF - self.dir_deg).rem_euclid(360.0);
         let theta = -phi;
         // Wrap into (−180°, 180°] so small turns stay small.
-        let t = if theta <= -180.0 {
-            theta + 360.0
-        } else {
-            theta
-        };
+        let t = if theta <= -180.0 { theta + 360.0 } else { theta };
         t.to_radians()
     }
 
@@ -117,10 +110,7 @@ mod tests {
     #[test]
     fn yaw_maps_toward_onto_e1() {
         for dir in [0.0, 17.0, 90.0, 135.0, 180.0, 269.0, 300.0, 359.5] {
-            let w = Wind {
-                speed: 3.0,
-                dir_deg: dir,
-            };
+            let w = Wind { speed: 3.0, dir_deg: dir };
             let d = w.toward();
             let t = w.yaw_to_reference();
             let (s, c) = t.sin_cos();
@@ -134,38 +124,10 @@ mod tests {
     #[test]
     fn quarter_turns_for_cardinal_directions() {
         // Wind from the south blows north (+y); rotating −90° brings it to +x: 3 CCW quarter turns.
-        assert_eq!(
-            Wind {
-                speed: 1.0,
-                dir_deg: 180.0
-            }
-            .quarter_turns(),
-            Some(3)
-        );
-        assert_eq!(
-            Wind {
-                speed: 1.0,
-                dir_deg: 0.0
-            }
-            .quarter_turns(),
-            Some(1)
-        );
-        assert_eq!(
-            Wind {
-                speed: 1.0,
-                dir_deg: 90.0
-            }
-            .quarter_turns(),
-            Some(2)
-        );
-        assert_eq!(
-            Wind {
-                speed: 1.0,
-                dir_deg: 100.0
-            }
-            .quarter_turns(),
-            None
-        );
+        assert_eq!(Wind { speed: 1.0, dir_deg: 180.0 }.quarter_turns(), Some(3));
+        assert_eq!(Wind { speed: 1.0, dir_deg: 0.0 }.quarter_turns(), Some(1));
+        assert_eq!(Wind { speed: 1.0, dir_deg: 90.0 }.quarter_turns(), Some(2));
+        assert_eq!(Wind { speed: 1.0, dir_deg: 100.0 }.quarter_turns(), None);
     }
 
     #[test]

@@ -45,11 +45,7 @@ impl HeightMap {
     }
 
     /// Write `F.npy` (float32) and its sidecar `F.json`.
-    pub fn save(
-        &self,
-        path: &Path,
-        extra: serde_json::Map<String, serde_json::Value>,
-    ) -> Result<()> {
+    pub fn save(&self, path: &Path, extra: serde_json::Map<String, serde_json::Value>) -> Result<()> {
         npy::write(path, &[self.ny, self.nx], &self.heights)?;
         Sidecar {
             dx: Some(self.dx),
@@ -147,13 +143,7 @@ pub fn load(path: &Path, cell: Option<f64>, dz: f64) -> Result<(City, LoadNotes)
                 dz,
                 origin: [origin[0], origin[1], origin.get(2).copied().unwrap_or(0.0)],
             };
-            Ok((
-                City::Voxels(Voxels {
-                    grid,
-                    solid: arr.data,
-                }),
-                notes,
-            ))
+            Ok((City::Voxels(Voxels { grid, solid: arr.data }), notes))
         }
         _ => Err(Error::bad_file(
             path,

@@ -123,10 +123,7 @@ pub fn to_reference(h: &HeightMap, theta: f64, quarter_turns: Option<i32>) -> Ro
     let nx2 = ((w2 / h.dx) - 1e-9).ceil() as usize;
     let ny2 = ((h2 / h.dy) - 1e-9).ceil() as usize;
     let mut out = HeightMap::new(nx2, ny2, h.dx, h.dy);
-    out.origin = [
-        c[0] - 0.5 * nx2 as f64 * h.dx,
-        c[1] - 0.5 * ny2 as f64 * h.dy,
-    ];
+    out.origin = [c[0] - 0.5 * nx2 as f64 * h.dx, c[1] - 0.5 * ny2 as f64 * h.dy];
     let frame = WindFrame {
         theta,
         centre_city: c,
@@ -186,10 +183,7 @@ mod tests {
         let h = sample();
         let exact = rotate_quarter(&h, 1);
         let general = to_reference(&h, std::f64::consts::FRAC_PI_2, None);
-        assert_eq!(
-            (general.heights.nx, general.heights.ny),
-            (exact.nx, exact.ny)
-        );
+        assert_eq!((general.heights.nx, general.heights.ny), (exact.nx, exact.ny));
         assert_eq!(general.heights.heights, exact.heights);
     }
 

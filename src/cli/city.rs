@@ -41,10 +41,7 @@ fn info(a: InfoArgs) -> Result<()> {
     };
     let s = city::stats::compute(&h);
     if a.json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&s).expect("stats serialize")
-        );
+        println!("{}", serde_json::to_string_pretty(&s).expect("stats serialize"));
     } else {
         println!("city              {}", a.city.display());
         println!("{s}");

@@ -48,15 +48,11 @@ pub fn main() -> i32 {
     };
     if let Some(n) = cli.threads {
         if n == 0 {
-            eprintln!(
-                "error: --threads: 0 is not a thread count\n  fix: give --threads 1 or more, or leave it out to use all cores"
-            );
+            eprintln!("error: --threads: 0 is not a thread count\n  fix: give --threads 1 or more, or leave it out to use all cores");
             return 2;
         }
         // Only fails if a pool already exists, which cannot happen this early.
-        let _ = rayon::ThreadPoolBuilder::new()
-            .num_threads(n)
-            .build_global();
+        let _ = rayon::ThreadPoolBuilder::new().num_threads(n).build_global();
     }
     let result = match cli.command {
         Command::City(c) => city::run(c),

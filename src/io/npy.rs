@@ -154,10 +154,7 @@ pub fn read_float(path: &Path, ranks: &[usize], what: &str) -> Result<Array<f64>
         _ => {
             return Err(Error::bad_file(
                 path,
-                format!(
-                    "has dtype {} but {what} must be float32 or float64",
-                    h.descr
-                ),
+                format!("has dtype {} but {what} must be float32 or float64", h.descr),
                 "convert it with array.astype(numpy.float32) before saving",
             ));
         }
@@ -223,11 +220,7 @@ fn create(path: &Path) -> Result<BufWriter<File>> {
 }
 
 /// Write a C-order array of any npy-serializable element type.
-pub fn write<T: npyz::AutoSerialize + Copy>(
-    path: &Path,
-    shape: &[usize],
-    data: &[T],
-) -> Result<()> {
+pub fn write<T: npyz::AutoSerialize + Copy>(path: &Path, shape: &[usize], data: &[T]) -> Result<()> {
     debug_assert_eq!(shape.iter().product::<usize>(), data.len());
     let shape64: Vec<u64> = shape.iter().map(|&s| s as u64).collect();
     let mut w = npyz::WriteOptions::new()
@@ -236,8 +229,7 @@ pub fn write<T: npyz::AutoSerialize + Copy>(
         .writer(create(path)?)
         .begin_nd()
         .map_err(|e| Error::io(path, e))?;
-    w.extend(data.iter().copied())
-        .map_err(|e| Error::io(path, e))?;
+    w.extend(data.iter().copied()).map_err(|e| Error::io(path, e))?;
     w.finish().map_err(|e| Error::io(path, e))
 }
 
