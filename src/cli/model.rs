@@ -167,8 +167,14 @@ fn run_model(a: RunArgs) -> Result<()> {
         ));
     }
     let shape = [spatial[0], spatial[1], spatial[2]];
-    let input: Vec<f32> = arr.data.iter().map(|&v| v as f32).collect();
     let patches = batch.unwrap_or(1);
+    let cells = (patches * shape.iter().product::<usize>()) as u64;
+    crate::memory::ensure_fits(
+        "FNO input and output",
+        cells * (c + model.config.out_channels) as u64 * 4,
+        "split the batch into smaller files",
+    )?;
+    let input: Vec<f32> = arr.data.iter().map(|&v| v as f32).collect();
     let t = Instant::now();
     let out = model.forward_batch(&input, shape, patches)?;
     let secs = t.elapsed().as_secs_f64();
@@ -222,8 +228,21 @@ fn bench(a: BenchArgs) -> Result<()> {
     } else {
         fno::SpectralPrecision::F32
     };
+    // Random tensors in file layout plus the rearranged copy exist together while building.
+    let weight_bytes = 8 * fno::parameter_count(&cfg) as u64;
+    crate::memory::ensure_fits(
+        "random benchmark weights",
+        weight_bytes,
+        "give a smaller --width or --modes",
+    )?;
     let model = Fno::random(cfg.clone(), 1, precision);
     let b = a.batch;
+    let io_bytes = (b as u64) * (n as u64) * (cfg.in_channels as u64 + 3) * 4;
+    crate::memory::ensure_fits(
+        "benchmark patches",
+        io_bytes,
+        "give a smaller --patch or --batch",
+    )?;
     let input: Vec<f32> = (0..b * n * cfg.in_channels)
         .map(|i| ((i * 7919) % 1000) as f32 / 500.0 - 1.0)
         .collect();

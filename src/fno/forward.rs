@@ -118,6 +118,7 @@ impl Fno {
         if wss.len() < want {
             wss.resize_with(want, Workspace::default);
         }
+        self.check_workspace_fits(shape, &wss[..want])?;
         for (xs, ys) in input
             .chunks(GROUP * n * c_in)
             .zip(out.chunks_mut(GROUP * n * c_out))
@@ -152,8 +153,32 @@ impl Fno {
                 "size it (nz·ny·nx·out_channels)",
             ));
         }
+        self.check_workspace_fits(shape, std::slice::from_ref(ws))?;
         self.forward_group(&[input], shape, &mut [out], std::slice::from_mut(ws));
         Ok(())
+    }
+
+    /// Before workspaces first grow for a shape, check they fit in memory, so an oversized
+    /// patch is an error rather than an allocator abort.
+    fn check_workspace_fits(&self, shape: [usize; 3], wss: &[Workspace]) -> Result<()> {
+        let n: usize = shape.iter().product();
+        let cfg = &self.config;
+        let w = cfg.width.max(cfg.in_channels);
+        if wss.iter().all(|ws| ws.h.len() >= n * cfg.width) {
+            return Ok(());
+        }
+        let k = cfg.kept_modes(shape);
+        // h, h_next, s1 (2·mx·n·W/nx), input and projection, plus the smaller spectra.
+        let floats = 2 * n * w
+            + 2 * k.x * (n / shape[2]) * w
+            + n * (cfg.in_channels + cfg.out_channels)
+            + 4 * k.x * k.z() * (shape[1] + k.y()) * w;
+        let need = (floats * 4 * wss.len()) as u64;
+        crate::memory::ensure_fits(
+            &format!("FNO workspace for {} patch(es) of {shape:?}", wss.len()),
+            need,
+            "use smaller patches (the model's training patch is in config.json)",
+        )
     }
 
     /// Patches of a checked shape, one workspace each, layer by layer in step.
