@@ -501,6 +501,12 @@ mod tests {
     }
 
     #[test]
+    fn a_model_can_be_shared_across_threads() {
+        fn shared<T: Send + Sync>() {}
+        shared::<Fno>();
+    }
+
+    #[test]
     fn save_then_load_roundtrips() {
         let d = tempfile::tempdir().unwrap();
         let c = cfg();
