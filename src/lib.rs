@@ -4,6 +4,7 @@
 //! - [`io`]: `.npy` arrays and JSON sidecars; [`grid`], [`wind`]: the shared conventions.
 //! - [`city`]: building geometry: loading, synthetic cities, voxels, rotation into the wind frame.
 //! - [`features`]: occupancy, SDF and MDDF, the model's input.
+//! - [`fno`]: the Fourier neural operator that predicts wind on patches.
 //! - [`energy`]: the multirotor power model and trapezoidal trajectory energy.
 //! - [`windfield`]: planning wind fields and gridded scalars (SDF) with spatial derivatives.
 //! - [`ipopt`]: a safe wrapper around the Ipopt NLP solver.
@@ -16,6 +17,7 @@ pub mod config;
 pub mod energy;
 pub mod error;
 pub mod features;
+pub mod fno;
 pub mod grid;
 pub mod io;
 pub mod ipopt;

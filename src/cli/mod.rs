@@ -2,6 +2,7 @@
 
 pub mod city;
 pub mod features;
+pub mod model;
 pub mod plan;
 
 use clap::{Parser, Subcommand};
@@ -32,6 +33,9 @@ pub enum Command {
     City(city::CityCmd),
     /// Compute geometry features (occupancy, SDF, MDDF) in the reference-wind frame.
     Features(features::FeaturesArgs),
+    /// Inspect, run and time the wind model (Fourier neural operator).
+    #[command(subcommand)]
+    Model(model::ModelCmd),
     /// Plan a minimum-energy trajectory from start to goal under a planning wind.
     Plan(plan::PlanArgs),
     /// Internal: run some of `plan`'s warm starts (job as JSON on stdin, reply on stdout).
@@ -63,6 +67,7 @@ pub fn main() -> i32 {
     let result = match cli.command {
         Command::City(c) => city::run(c),
         Command::Features(a) => features::run(a),
+        Command::Model(c) => model::run(c),
         Command::Plan(a) => plan::run(a, cli.threads),
         Command::PlanWorker => plan::worker(),
     };
