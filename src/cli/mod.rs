@@ -1,5 +1,6 @@
 //! The `geowind` command line: one subcommand per pipeline stage.
 
+pub mod cfd;
 pub mod city;
 pub mod features;
 
@@ -31,6 +32,8 @@ pub enum Command {
     City(city::CityCmd),
     /// Compute geometry features (occupancy, SDF, MDDF) in the reference-wind frame.
     Features(features::FeaturesArgs),
+    /// Simulate the building-resolved mean wind of a city (LES), the ground truth.
+    Cfd(cfd::CfdArgs),
 }
 
 /// Run the CLI; returns the process exit code.
@@ -57,6 +60,7 @@ pub fn main() -> i32 {
     let result = match cli.command {
         Command::City(c) => city::run(c),
         Command::Features(a) => features::run(a),
+        Command::Cfd(a) => cfd::run(a),
     };
     match result {
         Ok(()) => 0,

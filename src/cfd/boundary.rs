@@ -1,0 +1,274 @@
+//! Boundary conditions for an arbitrary horizontal wind direction d.
+//!
+//! Each lateral side is classified by the sign of d·n_in (n_in its inward normal): the wind
+//! enters (inflow: power-law profile imposed), leaves (outflow: convective value plus a global
+//! mass correction), or runs parallel to it (symmetry: no normal flow, zero normal gradient).
+//! Ground and top have no normal flow; the top is free slip, the ground gets a log-law wall
+//! stress (see `les`). Inflow faces carry small seeded AR(1) perturbations so the flow behind
+//! buildings is not artificially steady.
+
+use super::mac::{Comp, EAST, MacGrid, NORTH, Role, SOUTH, Velocity, WEST};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum SideKind {
+    Inflow,
+    Outflow,
+    Symmetry,
+}
+
+/// Inward unit normals of the west, east, south and north sides.
+const INWARD: [[f64; 2]; 4] = [[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]];
+
+/// A side within this angle of being parallel to the wind is a symmetry plane; otherwise the
+/// sub-degree normal flux would make a near-empty inflow or outflow side.
+pub const PARALLEL_TOLERANCE_DEG: f64 = 0.5;
+
+/// Classify the west, east, south and north sides for the blowing-toward vector `d`.
+pub fn classify(d: [f64; 3]) -> [SideKind; 4] {
+    let eps = PARALLEL_TOLERANCE_DEG.to_radians().sin();
+    INWARD.map(|n| {
+        let s = d[0] * n[0] + d[1] * n[1];
+        if s > eps {
+            SideKind::Inflow
+        } else if s < -eps {
+            SideKind::Outflow
+        } else {
+            SideKind::Symmetry
+        }
+    })
+}
+
+/// The imposed inflow: the power-law profile along d with perturbations.
+#[derive(Clone, Debug)]
+pub struct Inflow {
+    /// Blowing-toward unit vector.
+    pub d: [f64; 3],
+    /// Speed at 10 m, m/s.
+    pub speed: f64,
+    /// Power-law profile speed at each cell-centre height, m/s.
+    pub profile: Vec<f64>,
+    /// Perturbation amplitude relative to the local profile speed.
+    pub amplitude: f64,
+    /// AR(1) correlation time of the perturbations, seconds.
+    pub correlation_s: f64,
+    pub seed: u64,
+    /// Unit-variance perturbation state of every boundary face: west and east sides (nz × ny
+    /// each), then south and north (nz × nx each).
+    pub noise: Vec<f64>,
+}
+
+impl Inflow {
+    pub fn new(g: &MacGrid, wind: &crate::wind::Wind, amplitude: f64, seed: u64) -> Self {
+        let profile = (0..g.nz)
+            .map(|k| wind.profile_speed((k as f64 + 0.5) * g.dz))
+            .collect();
+        let mut inflow = Inflow {
+            d: wind.toward(),
+            speed: wind.speed,
+            profile,
+            amplitude,
+            correlation_s: 2.0,
+            seed,
+            noise: vec![0.0; 2 * g.nz * (g.nx + g.ny)],
+        };
+        // A stationary start: draw the initial state from the AR(1) process's own distribution.
+        let mut rng = inflow.rng(u64::MAX);
+        for n in &mut inflow.noise {
+            *n = gaussian(&mut rng);
+        }
+        inflow
+    }
+
+    /// One random stream per step, so a resumed run draws exactly the numbers an
+    /// uninterrupted one would, without saving generator state.
+    fn rng(&self, stream: u64) -> ChaCha8Rng {
+        let mut r = ChaCha8Rng::seed_from_u64(self.seed);
+        r.set_stream(stream);
+        r
+    }
+
+    /// Advance the perturbations by dt (step number `step` picks the random stream).
+    pub fn advance(&mut self, step: u64, dt: f64) {
+        let a = (-dt / self.correlation_s).exp();
+        let b = (1.0 - a * a).sqrt();
+        let mut rng = self.rng(step);
+        for n in &mut self.noise {
+            *n = a * *n + b * gaussian(&mut rng);
+        }
+    }
+
+    /// Unperturbed inflow value of component `c` at height z (for samples outside the domain).
+    pub fn value_at(&self, c: Comp, z: f64) -> f64 {
+        let u = if z <= 0.0 {
+            0.0
+        } else {
+            self.speed * (z / crate::wind::Z_REF).powf(crate::wind::PROFILE_ALPHA)
+        };
+        match c {
+            Comp::U => u * self.d[0],
+            Comp::V => u * self.d[1],
+            Comp::W => 0.0,
+        }
+    }
+
+    fn noise_at(&self, g: &MacGrid, side: usize, k: usize, along: usize) -> f64 {
+        let (nx, ny, nz) = (g.nx, g.ny, g.nz);
+        let base = match side {
+            WEST => 0,
+            EAST => nz * ny,
+            SOUTH => 2 * nz * ny,
+            _ => 2 * nz * ny + nz * nx,
+        };
+        let width = if side <= EAST { ny } else { nx };
+        self.noise[base + k * width + along]
+    }
+
+    /// Impose the boundary values: zero on fixed faces, the perturbed profile on inflow faces.
+    /// Open and outflow faces are left as they are.
+    pub fn apply(&self, g: &MacGrid, vel: &mut Velocity) {
+        let amp = self.amplitude;
+        for c in Comp::ALL {
+            let [ni, nj, nk] = g.dims(c);
+            let roles = g.roles(c);
+            let data = vel.comp_mut(c);
+            for k in 0..nk {
+                for j in 0..nj {
+                    for i in 0..ni {
+                        let n = (k * nj + j) * ni + i;
+                        match roles[n] {
+                            Role::Fixed => data[n] = 0.0,
+                            Role::Inflow => {
+                                let (side, along) = match c {
+                                    Comp::U => (if i == 0 { WEST } else { EAST }, j),
+                                    _ => (if j == 0 { SOUTH } else { NORTH }, i),
+                                };
+                                let dcomp = if c == Comp::U { self.d[0] } else { self.d[1] };
+                                let pert = 1.0 + amp * self.noise_at(g, side, k, along);
+                                data[n] = self.profile[k] * dcomp * pert;
+                            }
+                            Role::Open | Role::Outflow => {}
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Standard normal deviate by Box–Muller (deterministic given the stream).
+fn gaussian(rng: &mut ChaCha8Rng) -> f64 {
+    let u1: f64 = rng.gen_range(f64::EPSILON..1.0);
+    let u2: f64 = rng.r#gen::<f64>();
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
+
+/// Volume fluxes through the boundary, m³/s.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Fluxes {
+    /// Into the domain through inflow faces.
+    pub inflow: f64,
+    /// Out of the domain through outflow faces (net: backflow counts negative).
+    pub outflow: f64,
+    /// Total outflow face area, m².
+    pub outflow_area: f64,
+}
+
+/// Visit every boundary face on the lateral sides with its outward sign, role and area.
+fn for_each_lateral_face(g: &MacGrid, mut f: impl FnMut(Comp, usize, f64, Role, f64)) {
+    let (ax, ay) = (g.dy * g.dz, g.dx * g.dz);
+    for k in 0..g.nz {
+        for j in 0..g.ny {
+            for (i, sign) in [(0, -1.0), (g.nx, 1.0)] {
+                let n = g.idx(Comp::U, k, j, i);
+                f(Comp::U, n, sign, g.u_role[n], ax);
+            }
+        }
+        for i in 0..g.nx {
+            for (j, sign) in [(0, -1.0), (g.ny, 1.0)] {
+                let n = g.idx(Comp::V, k, j, i);
+                f(Comp::V, n, sign, g.v_role[n], ay);
+            }
+        }
+    }
+}
+
+pub fn fluxes(g: &MacGrid, vel: &Velocity) -> Fluxes {
+    let mut fl = Fluxes::default();
+    for_each_lateral_face(g, |c, n, sign, role, area| {
+        let out = sign * vel.comp(c)[n] * area;
+        match role {
+            Role::Inflow => fl.inflow -= out,
+            Role::Outflow => {
+                fl.outflow += out;
+                fl.outflow_area += area;
+            }
+            _ => {}
+        }
+    });
+    fl
+}
+
+/// Shift every outflow face's outward velocity by one constant so the net outflow equals the
+/// inflow (an additive correction stays well defined where the outflow has backflow or is
+/// near zero, unlike rescaling). Returns the correction, m/s.
+pub fn correct_outflow_mass(g: &MacGrid, vel: &mut Velocity) -> f64 {
+    let fl = fluxes(g, vel);
+    if fl.outflow_area == 0.0 {
+        return 0.0;
+    }
+    let delta = (fl.inflow - fl.outflow) / fl.outflow_area;
+    let mut faces = Vec::new();
+    for_each_lateral_face(g, |c, n, sign, role, _| {
+        if role == Role::Outflow {
+            faces.push((c, n, sign));
+        }
+    });
+    for (c, n, sign) in faces {
+        vel.comp_mut(c)[n] += sign * delta;
+    }
+    delta
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::wind::Wind;
+    use SideKind::*;
+
+    fn sides(dir: f64) -> [SideKind; 4] {
+        classify(
+            Wind {
+                speed: 4.0,
+                dir_deg: dir,
+            }
+            .toward(),
+        )
+    }
+
+    #[test]
+    fn cardinal_winds_enter_through_one_side() {
+        // [west, east, south, north]
+        assert_eq!(sides(270.0), [Inflow, Outflow, Symmetry, Symmetry]);
+        assert_eq!(sides(90.0), [Outflow, Inflow, Symmetry, Symmetry]);
+        assert_eq!(sides(180.0), [Symmetry, Symmetry, Inflow, Outflow]);
+        assert_eq!(sides(0.0), [Symmetry, Symmetry, Outflow, Inflow]);
+    }
+
+    #[test]
+    fn oblique_winds_enter_through_two_sides() {
+        // From the south-west (225°) the wind blows north-east: enters west and south.
+        assert_eq!(sides(225.0), [Inflow, Outflow, Inflow, Outflow]);
+        assert_eq!(sides(45.0), [Outflow, Inflow, Outflow, Inflow]);
+        assert_eq!(sides(300.0), [Inflow, Outflow, Outflow, Inflow]);
+        assert_eq!(sides(100.0), [Outflow, Inflow, Inflow, Outflow]);
+    }
+
+    #[test]
+    fn nearly_parallel_sides_are_symmetry_planes() {
+        assert_eq!(sides(270.3), [Inflow, Outflow, Symmetry, Symmetry]);
+        assert_eq!(sides(271.0), [Inflow, Outflow, Outflow, Inflow]);
+    }
+}

@@ -1,0 +1,162 @@
+//! The advection interpolant: tensor-product monotone cubic Hermite interpolation.
+//!
+//! Along each axis the cubic through the four nearest samples uses centred-difference slopes,
+//! limited after Fritsch & Carlson (1980, SIAM J. Numer. Anal. 17:238): a slope is zero where
+//! the neighbouring secants change sign, and the slope pair is scaled into the circle
+//! α² + β² ≤ 9 that guarantees a monotone piece. The result never leaves the range of the two
+//! bracketing samples (so semi-Lagrangian advection creates no new extrema), and linear data
+//! are reproduced exactly. Much less diffusive than trilinear (Bridson, "Fluid Simulation for
+//! Computer Graphics", 2nd ed., §3.3 on higher-order semi-Lagrangian interpolation).
+
+/// Monotone cubic through f0..f3 at unit spacing, evaluated at t ∈ [0, 1] between f1 and f2.
+#[inline]
+pub fn monotone_cubic(f0: f64, f1: f64, f2: f64, f3: f64, t: f64) -> f64 {
+    let d0 = f1 - f0;
+    let d1 = f2 - f1;
+    let d2 = f3 - f2;
+    if d1 == 0.0 {
+        return f1;
+    }
+    let mut m1 = if d0 * d1 <= 0.0 { 0.0 } else { 0.5 * (d0 + d1) };
+    let mut m2 = if d1 * d2 <= 0.0 { 0.0 } else { 0.5 * (d1 + d2) };
+    let (a, b) = (m1 / d1, m2 / d1);
+    let r2 = a * a + b * b;
+    if r2 > 9.0 {
+        let tau = 3.0 / r2.sqrt();
+        m1 *= tau;
+        m2 *= tau;
+    }
+    let t2 = t * t;
+    let t3 = t2 * t;
+    let h00 = 2.0 * t3 - 3.0 * t2 + 1.0;
+    let h10 = t3 - 2.0 * t2 + t;
+    let h01 = -2.0 * t3 + 3.0 * t2;
+    let h11 = t3 - t2;
+    h00 * f1 + h10 * m1 + h01 * f2 + h11 * m2
+}
+
+/// Split a continuous index into the bracketing base sample and the fraction, for an axis of
+/// n ≥ 1 samples; positions outside are clamped to the end samples.
+#[inline]
+pub fn bracket(f: f64, n: usize) -> (usize, f64) {
+    if n == 1 {
+        return (0, 0.0);
+    }
+    let f = f.clamp(0.0, (n - 1) as f64);
+    let base = (f.floor() as usize).min(n - 2);
+    (base, f - base as f64)
+}
+
+/// Four stencil indices around `base`, clamped into 0..n.
+#[inline]
+fn stencil(base: usize, n: usize) -> [usize; 4] {
+    let last = n - 1;
+    [
+        base.saturating_sub(1),
+        base,
+        (base + 1).min(last),
+        (base + 2).min(last),
+    ]
+}
+
+/// Tensor-product monotone cubic of a C-order array with dims (ni, nj, nk) at continuous index
+/// (fi, fj, fk); `at(k, j, i)` reads one sample.
+#[inline]
+pub fn cubic_3d(dims: [usize; 3], f: [f64; 3], at: impl Fn(usize, usize, usize) -> f64) -> f64 {
+    let (bi, ti) = bracket(f[0], dims[0]);
+    let (bj, tj) = bracket(f[1], dims[1]);
+    let (bk, tk) = bracket(f[2], dims[2]);
+    let si = stencil(bi, dims[0]);
+    let sj = stencil(bj, dims[1]);
+    let sk = stencil(bk, dims[2]);
+    let mut planes = [0.0; 4];
+    for (p, &k) in planes.iter_mut().zip(&sk) {
+        let mut rows = [0.0; 4];
+        for (r, &j) in rows.iter_mut().zip(&sj) {
+            *r = monotone_cubic(
+                at(k, j, si[0]),
+                at(k, j, si[1]),
+                at(k, j, si[2]),
+                at(k, j, si[3]),
+                ti,
+            );
+        }
+        *p = monotone_cubic(rows[0], rows[1], rows[2], rows[3], tj);
+    }
+    monotone_cubic(planes[0], planes[1], planes[2], planes[3], tk)
+}
+
+/// Trilinear interpolation, used for the (smooth) back-tracing velocity.
+#[inline]
+pub fn linear_3d(dims: [usize; 3], f: [f64; 3], at: impl Fn(usize, usize, usize) -> f64) -> f64 {
+    let (bi, ti) = bracket(f[0], dims[0]);
+    let (bj, tj) = bracket(f[1], dims[1]);
+    let (bk, tk) = bracket(f[2], dims[2]);
+    let i1 = (bi + 1).min(dims[0] - 1);
+    let j1 = (bj + 1).min(dims[1] - 1);
+    let k1 = (bk + 1).min(dims[2] - 1);
+    let lerp = |a: f64, b: f64, t: f64| a + (b - a) * t;
+    let plane = |k: usize| {
+        lerp(
+            lerp(at(k, bj, bi), at(k, bj, i1), ti),
+            lerp(at(k, j1, bi), at(k, j1, i1), ti),
+            tj,
+        )
+    };
+    lerp(plane(bk), plane(k1), tk)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn exact_for_linear_data() {
+        for t in [0.0, 0.1, 0.37, 0.5, 0.99, 1.0] {
+            let v = monotone_cubic(1.0, 3.0, 5.0, 7.0, t);
+            assert!((v - (3.0 + 2.0 * t)).abs() < 1e-12, "t={t}: {v}");
+        }
+        // A linear 3D field a + b·i + c·j + d·k away from the clamped ends.
+        let dims = [6, 5, 7];
+        let field =
+            |k: usize, j: usize, i: usize| 0.5 + 1.25 * i as f64 - 0.75 * j as f64 + 2.0 * k as f64;
+        for f in [[2.3, 1.6, 3.9], [1.0, 2.0, 2.0], [2.99, 1.01, 4.5]] {
+            let want = 0.5 + 1.25 * f[0] - 0.75 * f[1] + 2.0 * f[2];
+            assert!((cubic_3d(dims, f, field) - want).abs() < 1e-12);
+            assert!((linear_3d(dims, f, field) - want).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn stays_within_bracketing_samples() {
+        // A step next to a spike: unlimited Catmull–Rom would overshoot both ways.
+        let cases: [[f64; 4]; 5] = [
+            [0.0, 0.0, 1.0, 1.0],
+            [0.0, 1.0, 1.0, 0.0],
+            [5.0, 0.0, 1.0, 10.0],
+            [-3.0, 2.0, -1.0, 4.0],
+            [0.0, 0.01, 1.0, 1.0],
+        ];
+        for c in cases {
+            let (lo, hi) = (c[1].min(c[2]), c[1].max(c[2]));
+            for n in 0..=100 {
+                let v = monotone_cubic(c[0], c[1], c[2], c[3], n as f64 / 100.0);
+                assert!(v >= lo - 1e-12 && v <= hi + 1e-12, "{c:?}: {v}");
+            }
+        }
+    }
+
+    #[test]
+    fn monotone_data_give_a_monotone_interpolant() {
+        let data = [0.0, 0.05, 0.1, 2.0, 2.05, 9.0, 9.0, 9.5];
+        let mut last = f64::NEG_INFINITY;
+        for s in 0..=700 {
+            let x = s as f64 / 100.0;
+            let (b, t) = bracket(x, data.len());
+            let st = stencil(b, data.len());
+            let v = monotone_cubic(data[st[0]], data[st[1]], data[st[2]], data[st[3]], t);
+            assert!(v >= last - 1e-12, "not monotone at x={x}: {v} < {last}");
+            last = v;
+        }
+    }
+}

@@ -1,0 +1,26 @@
+//! Building-resolved urban wind: a large-eddy simulation of incompressible flow on a staggered
+//! grid with buildings as solid voxels. It produces the ground-truth fields and the neural
+//! operator's training labels. Method, parameters and sources: docs/cfd.md.
+//!
+//! - [`mac`]: the staggered grid, face roles and velocity storage.
+//! - [`boundary`]: inflow/outflow/symmetry sides for any wind direction, perturbations, mass balance.
+//! - [`interp`], [`advection`]: monotone cubic semi-Lagrangian advection.
+//! - [`les`]: Smagorinsky eddy viscosity, diffusion and the log-law wall stress.
+//! - [`poisson`], [`projection`]: multigrid-preconditioned CG pressure projection.
+//! - [`solver`]: one time step; [`averaging`]: the converged time mean.
+//! - [`checkpoint`]: resumable state; [`run`]: spin-up, averaging, output.
+
+pub mod advection;
+pub mod averaging;
+pub mod boundary;
+pub mod checkpoint;
+pub mod interp;
+pub mod les;
+pub mod mac;
+pub mod poisson;
+pub mod projection;
+pub mod run;
+pub mod solver;
+
+#[cfg(test)]
+mod tests;

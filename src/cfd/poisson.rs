@@ -1,0 +1,600 @@
+//! Pressure Poisson solver: conjugate gradients preconditioned by one geometric multigrid
+//! V-cycle (MGCG; Tatebe 1993, "The multigrid preconditioned conjugate gradient method";
+//! for fluid solvers with solids see McAdams, Sifakis & Teran 2010, "A parallel multigrid
+//! Poisson solver for fluids simulation on large grids").
+//!
+//! The operator is the MAC pressure Laplacian with solids entering only through face
+//! coefficients: a face between two fluid cells has conductance 1/h², every other face 0,
+//! and a fluid cell on an outflow side gains 2/h² on its diagonal for the p = 0 condition at
+//! that face. Written as A = −∇² (symmetric positive definite: every fluid cell connects to an
+//! outflow face through the open sky).
+//!
+//! Coarse levels agglomerate 2 cells along each axis whose spacing is within √2 of the finest
+//! one (semi-coarsening first undoes the 4 m × 1.5 m anisotropy, which point smoothers handle
+//! badly). A coarse face's conductance is the sum of the fine conductances crossing it divided
+//! by the coarsening factor along its normal: the rediscretized Laplacian with the open-area
+//! fraction of the coarse face, which keeps solids and courtyards represented on every level.
+//! Restriction sums children, prolongation injects (its transpose), smoothing is red–black
+//! Gauss–Seidel in mirrored order before and after the coarse correction, so the V-cycle is a
+//! symmetric preconditioner as CG requires.
+//!
+//! Dot products are summed in fixed chunks in a fixed order, so results do not depend on the
+//! number of threads.
+
+use super::mac::{Comp, MacGrid, Role};
+use crate::error::{Error, Result};
+use rayon::prelude::*;
+
+const PRE_SWEEPS: usize = 2;
+const POST_SWEEPS: usize = 2;
+const COARSEST_SWEEPS: usize = 40;
+const COARSEST_CELLS: usize = 512;
+const CHUNK: usize = 4096;
+
+struct Level {
+    n: [usize; 3],
+    /// Conductance to the +x, +y, +z neighbour of each cell (0 on the last layer).
+    c: [Vec<f64>; 3],
+    /// Dirichlet (outflow) diagonal contributions from x and y sides.
+    ex: Vec<f64>,
+    ey: Vec<f64>,
+    diag: Vec<f64>,
+    spacing: [f64; 3],
+    /// Agglomeration factors to the next coarser level.
+    factor: [usize; 3],
+    x: Vec<f64>,
+    b: Vec<f64>,
+    r: Vec<f64>,
+}
+
+impl Level {
+    fn len(&self) -> usize {
+        self.n[0] * self.n[1] * self.n[2]
+    }
+
+    fn finish(&mut self) {
+        let [nx, ny, nz] = self.n;
+        let len = self.len();
+        let mut diag = vec![0.0; len];
+        for k in 0..nz {
+            for j in 0..ny {
+                for i in 0..nx {
+                    let c = (k * ny + j) * nx + i;
+                    let mut d =
+                        self.c[0][c] + self.c[1][c] + self.c[2][c] + self.ex[c] + self.ey[c];
+                    if i > 0 {
+                        d += self.c[0][c - 1];
+                    }
+                    if j > 0 {
+                        d += self.c[1][c - nx];
+                    }
+                    if k > 0 {
+                        d += self.c[2][c - nx * ny];
+                    }
+                    diag[c] = d;
+                }
+            }
+        }
+        self.diag = diag;
+        self.x = vec![0.0; len];
+        self.b = vec![0.0; len];
+        self.r = vec![0.0; len];
+    }
+
+    /// Σ_neighbours conductance · value, at cell (k, j, i).
+    #[inline]
+    fn neighbour_sum(&self, x: &[f64], k: usize, j: usize, i: usize) -> f64 {
+        let [nx, ny, nz] = self.n;
+        let c = (k * ny + j) * nx + i;
+        let layer = nx * ny;
+        let mut s = 0.0;
+        if i + 1 < nx {
+            s += self.c[0][c] * x[c + 1];
+        }
+        if i > 0 {
+            s += self.c[0][c - 1] * x[c - 1];
+        }
+        if j + 1 < ny {
+            s += self.c[1][c] * x[c + nx];
+        }
+        if j > 0 {
+            s += self.c[1][c - nx] * x[c - nx];
+        }
+        if k + 1 < nz {
+            s += self.c[2][c] * x[c + layer];
+        }
+        if k > 0 {
+            s += self.c[2][c - layer] * x[c - layer];
+        }
+        s
+    }
+
+    /// out = A x.
+    fn apply(&self, x: &[f64], out: &mut [f64]) {
+        let [nx, ny, _] = self.n;
+        out.par_chunks_mut(nx * ny)
+            .enumerate()
+            .for_each(|(k, plane)| {
+                for j in 0..ny {
+                    for i in 0..nx {
+                        let c = (k * ny + j) * nx + i;
+                        plane[j * nx + i] = if self.diag[c] > 0.0 {
+                            self.diag[c] * x[c] - self.neighbour_sum(x, k, j, i)
+                        } else {
+                            0.0
+                        };
+                    }
+                }
+            });
+    }
+
+    /// One Gauss–Seidel half sweep over the cells of colour (i + j + k) mod 2 = `colour`.
+    fn relax_colour(&mut self, colour: usize) {
+        let [nx, ny, _] = self.n;
+        // Move x out so no shared reference to it coexists with the raw writes below.
+        let mut x = std::mem::take(&mut self.x);
+        let shared = SharedSlice::new(&mut x);
+        let this = &*self;
+        (0..this.n[2]).into_par_iter().for_each(|k| {
+            for j in 0..ny {
+                let start = (colour + j + k) % 2;
+                for i in (start..nx).step_by(2) {
+                    let c = (k * ny + j) * nx + i;
+                    if this.diag[c] > 0.0 {
+                        // SAFETY: cells of one colour only read cells of the other colour, and
+                        // each cell of this colour is written by exactly one task.
+                        let s = unsafe { this.neighbour_sum(shared.as_slice(), k, j, i) };
+                        unsafe { shared.write(c, (this.b[c] + s) / this.diag[c]) };
+                    }
+                }
+            }
+        });
+        self.x = x;
+    }
+
+    fn residual(&mut self) {
+        let mut r = std::mem::take(&mut self.r);
+        self.apply(&self.x, &mut r);
+        r.par_iter_mut()
+            .zip(self.b.par_iter())
+            .for_each(|(r, b)| *r = b - *r);
+        self.r = r;
+    }
+}
+
+/// Shared mutable access for red–black relaxation, where the colouring makes writes disjoint
+/// from each other and from every concurrent read.
+struct SharedSlice {
+    ptr: *mut f64,
+    len: usize,
+}
+
+unsafe impl Sync for SharedSlice {}
+
+impl SharedSlice {
+    fn new(v: &mut [f64]) -> Self {
+        SharedSlice {
+            ptr: v.as_mut_ptr(),
+            len: v.len(),
+        }
+    }
+
+    /// # Safety
+    /// No concurrent write may touch an element the caller reads.
+    unsafe fn as_slice(&self) -> &[f64] {
+        unsafe { std::slice::from_raw_parts(self.ptr, self.len) }
+    }
+
+    /// # Safety
+    /// Element `i` must not be read or written concurrently.
+    unsafe fn write(&self, i: usize, v: f64) {
+        assert!(i < self.len);
+        unsafe { *self.ptr.add(i) = v }
+    }
+}
+
+fn coarsen(f: &Level) -> Option<Level> {
+    let hmin = f.spacing.iter().copied().fold(f64::INFINITY, f64::min);
+    let mut factor = [1usize; 3];
+    for a in 0..3 {
+        if f.n[a] >= 2 && f.spacing[a] <= std::f64::consts::SQRT_2 * hmin {
+            factor[a] = 2;
+        }
+    }
+    if factor == [1, 1, 1] {
+        return None;
+    }
+    let n = [0, 1, 2].map(|a| f.n[a].div_ceil(factor[a]));
+    let len = n[0] * n[1] * n[2];
+    let mut c = [vec![0.0; len], vec![0.0; len], vec![0.0; len]];
+    let mut ex = vec![0.0; len];
+    let mut ey = vec![0.0; len];
+    let [fnx, fny, fnz] = f.n;
+    for k in 0..fnz {
+        let kc = k / factor[2];
+        for j in 0..fny {
+            let jc = j / factor[1];
+            for i in 0..fnx {
+                let ic = i / factor[0];
+                let fc = (k * fny + j) * fnx + i;
+                let cc = (kc * n[1] + jc) * n[0] + ic;
+                // A fine face belongs to a coarse face only where it crosses between two
+                // different coarse cells; faces inside one coarse cell vanish.
+                if i + 1 < fnx && (i + 1) / factor[0] != ic {
+                    c[0][cc] += f.c[0][fc] / factor[0] as f64;
+                }
+                if j + 1 < fny && (j + 1) / factor[1] != jc {
+                    c[1][cc] += f.c[1][fc] / factor[1] as f64;
+                }
+                if k + 1 < fnz && (k + 1) / factor[2] != kc {
+                    c[2][cc] += f.c[2][fc] / factor[2] as f64;
+                }
+                ex[cc] += f.ex[fc] / factor[0] as f64;
+                ey[cc] += f.ey[fc] / factor[1] as f64;
+            }
+        }
+    }
+    let mut l = Level {
+        n,
+        c,
+        ex,
+        ey,
+        diag: Vec::new(),
+        spacing: [0, 1, 2].map(|a| f.spacing[a] * factor[a] as f64),
+        factor: [1, 1, 1],
+        x: Vec::new(),
+        b: Vec::new(),
+        r: Vec::new(),
+    };
+    l.finish();
+    Some(l)
+}
+
+/// Coarse b = sum of the fine residuals of its children.
+fn restrict(f: &Level, coarse: &mut Level) {
+    let [cnx, cny, _] = coarse.n;
+    let [fnx, fny, fnz] = f.n;
+    let fac = f.factor;
+    coarse
+        .b
+        .par_chunks_mut(cnx * cny)
+        .enumerate()
+        .for_each(|(kc, plane)| {
+            plane.iter_mut().for_each(|v| *v = 0.0);
+            for k in kc * fac[2]..((kc + 1) * fac[2]).min(fnz) {
+                for j in 0..fny {
+                    let jc = j / fac[1];
+                    for i in 0..fnx {
+                        plane[jc * cnx + i / fac[0]] += f.r[(k * fny + j) * fnx + i];
+                    }
+                }
+            }
+        });
+}
+
+/// Fine x += coarse x (injection), on active fine cells only.
+fn prolong_add(coarse: &Level, f: &mut Level) {
+    let [cnx, cny, _] = coarse.n;
+    let [fnx, fny, _] = f.n;
+    let fac = f.factor;
+    let diag = &f.diag;
+    f.x.par_chunks_mut(fnx * fny)
+        .enumerate()
+        .for_each(|(k, plane)| {
+            let kc = k / fac[2];
+            for j in 0..fny {
+                for i in 0..fnx {
+                    if diag[(k * fny + j) * fnx + i] > 0.0 {
+                        plane[j * fnx + i] += coarse.x[(kc * cny + j / fac[1]) * cnx + i / fac[0]];
+                    }
+                }
+            }
+        });
+}
+
+/// Outcome of one pressure solve.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SolveStats {
+    pub iterations: usize,
+    /// max |b − A x| at exit.
+    pub residual_max: f64,
+}
+
+pub struct Poisson {
+    levels: Vec<Level>,
+    r: Vec<f64>,
+    z: Vec<f64>,
+    p: Vec<f64>,
+    q: Vec<f64>,
+    pub max_iterations: usize,
+}
+
+impl Poisson {
+    /// The pressure operator of `g` and its multigrid hierarchy.
+    pub fn new(g: &MacGrid) -> Self {
+        let (nx, ny, nz) = (g.nx, g.ny, g.nz);
+        let len = g.n_cells();
+        let mut c = [vec![0.0; len], vec![0.0; len], vec![0.0; len]];
+        let mut ex = vec![0.0; len];
+        let mut ey = vec![0.0; len];
+        let (ix2, iy2, iz2) = (
+            1.0 / (g.dx * g.dx),
+            1.0 / (g.dy * g.dy),
+            1.0 / (g.dz * g.dz),
+        );
+        for k in 0..nz {
+            for j in 0..ny {
+                for i in 0..nx {
+                    let cell = g.cell(k, j, i);
+                    if !g.fluid[cell] {
+                        continue;
+                    }
+                    if g.u_role[g.idx(Comp::U, k, j, i + 1)] == Role::Open {
+                        c[0][cell] = ix2;
+                    }
+                    if g.v_role[g.idx(Comp::V, k, j + 1, i)] == Role::Open {
+                        c[1][cell] = iy2;
+                    }
+                    if g.w_role[g.idx(Comp::W, k + 1, j, i)] == Role::Open {
+                        c[2][cell] = iz2;
+                    }
+                    for ii in [i, i + 1] {
+                        if g.u_role[g.idx(Comp::U, k, j, ii)] == Role::Outflow {
+                            ex[cell] += 2.0 * ix2;
+                        }
+                    }
+                    for jj in [j, j + 1] {
+                        if g.v_role[g.idx(Comp::V, k, jj, i)] == Role::Outflow {
+                            ey[cell] += 2.0 * iy2;
+                        }
+                    }
+                }
+            }
+        }
+        let mut fine = Level {
+            n: [nx, ny, nz],
+            c,
+            ex,
+            ey,
+            diag: Vec::new(),
+            spacing: [g.dx, g.dy, g.dz],
+            factor: [1, 1, 1],
+            x: Vec::new(),
+            b: Vec::new(),
+            r: Vec::new(),
+        };
+        fine.finish();
+        let mut levels = vec![fine];
+        while levels.last().unwrap().len() > COARSEST_CELLS && levels.len() < 16 {
+            let last = levels.last_mut().unwrap();
+            match coarsen(last) {
+                Some(coarse) => {
+                    let fac = [0, 1, 2].map(|a| last.n[a].div_ceil(coarse.n[a]).max(1));
+                    last.factor = fac;
+                    levels.push(coarse);
+                }
+                None => break,
+            }
+        }
+        Poisson {
+            levels,
+            r: vec![0.0; len],
+            z: vec![0.0; len],
+            p: vec![0.0; len],
+            q: vec![0.0; len],
+            max_iterations: 300,
+        }
+    }
+
+    pub fn n_levels(&self) -> usize {
+        self.levels.len()
+    }
+
+    /// Bytes this solver holds, for memory estimates: about 11 f64 per cell on the fine
+    /// level plus the coarse levels.
+    pub fn bytes_per_cell() -> u64 {
+        8 * 16
+    }
+
+    /// out = A x.
+    pub fn apply(&self, x: &[f64], out: &mut [f64]) {
+        self.levels[0].apply(x, out);
+    }
+
+    fn vcycle(&mut self, l: usize) {
+        let (head, tail) = self.levels.split_at_mut(l + 1);
+        let level = &mut head[l];
+        level.x.iter_mut().for_each(|v| *v = 0.0);
+        if tail.is_empty() {
+            for _ in 0..COARSEST_SWEEPS {
+                level.relax_colour(0);
+                level.relax_colour(1);
+            }
+            for _ in 0..COARSEST_SWEEPS {
+                level.relax_colour(1);
+                level.relax_colour(0);
+            }
+            return;
+        }
+        for _ in 0..PRE_SWEEPS {
+            level.relax_colour(0);
+            level.relax_colour(1);
+        }
+        level.residual();
+        restrict(level, &mut tail[0]);
+        self.vcycle(l + 1);
+        let (head, tail) = self.levels.split_at_mut(l + 1);
+        let level = &mut head[l];
+        prolong_add(&tail[0], level);
+        for _ in 0..POST_SWEEPS {
+            level.relax_colour(1);
+            level.relax_colour(0);
+        }
+    }
+
+    /// z = M⁻¹ r (one V-cycle from zero).
+    fn precondition(&mut self) {
+        self.levels[0].b.copy_from_slice(&self.r);
+        self.vcycle(0);
+        self.z.copy_from_slice(&self.levels[0].x);
+    }
+
+    /// Solve A x = b from the initial guess in `x` until max |b − A x| ≤ `tol`.
+    pub fn solve(&mut self, b: &[f64], x: &mut [f64], tol: f64) -> Result<SolveStats> {
+        let mut r = std::mem::take(&mut self.r);
+        self.apply(x, &mut r);
+        r.par_iter_mut()
+            .zip(b.par_iter())
+            .for_each(|(r, b)| *r = b - *r);
+        self.r = r;
+        let mut res = max_abs(&self.r);
+        if res <= tol {
+            return Ok(SolveStats {
+                iterations: 0,
+                residual_max: res,
+            });
+        }
+        self.precondition();
+        self.p.copy_from_slice(&self.z);
+        let mut rz = dot(&self.r, &self.z);
+        for it in 1..=self.max_iterations {
+            let mut q = std::mem::take(&mut self.q);
+            self.apply(&self.p, &mut q);
+            self.q = q;
+            let pq = dot(&self.p, &self.q);
+            if !(pq > 0.0 && pq.is_finite()) {
+                return Err(Error::Numerical(format!(
+                    "pressure solve broke down at iteration {it} (pᵀAp = {pq:e})"
+                )));
+            }
+            let alpha = rz / pq;
+            x.par_iter_mut()
+                .zip(self.p.par_iter())
+                .for_each(|(x, p)| *x += alpha * p);
+            self.r
+                .par_iter_mut()
+                .zip(self.q.par_iter())
+                .for_each(|(r, q)| *r -= alpha * q);
+            res = max_abs(&self.r);
+            if res <= tol {
+                return Ok(SolveStats {
+                    iterations: it,
+                    residual_max: res,
+                });
+            }
+            self.precondition();
+            let rz_new = dot(&self.r, &self.z);
+            let beta = rz_new / rz;
+            rz = rz_new;
+            self.p
+                .par_iter_mut()
+                .zip(self.z.par_iter())
+                .for_each(|(p, z)| *p = z + beta * *p);
+        }
+        Err(Error::Numerical(format!(
+            "pressure solve did not reach max residual {tol:e} in {} iterations (at {res:e})",
+            self.max_iterations
+        )))
+    }
+}
+
+/// Deterministic parallel dot product: fixed chunks, summed in chunk order.
+pub fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.par_chunks(CHUNK)
+        .zip(b.par_chunks(CHUNK))
+        .map(|(a, b)| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>())
+        .collect::<Vec<f64>>()
+        .iter()
+        .sum()
+}
+
+pub fn max_abs(a: &[f64]) -> f64 {
+    a.par_chunks(CHUNK)
+        .map(|c| c.iter().fold(0.0f64, |m, v| m.max(v.abs())))
+        .reduce(|| 0.0, f64::max)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::cfd::boundary::SideKind;
+    use rand::{Rng, SeedableRng};
+
+    fn city_grid() -> MacGrid {
+        let (nx, ny, nz) = (20, 16, 24);
+        let mut solid = vec![0u8; nx * ny * nz];
+        // Two blocks, one with a courtyard open to the sky.
+        for k in 0..10 {
+            for j in 4..12 {
+                for i in 5..13 {
+                    let court = (7..11).contains(&i) && (6..10).contains(&j);
+                    if !court {
+                        solid[(k * ny + j) * nx + i] = 1;
+                    }
+                }
+            }
+            for j in 2..5 {
+                for i in 15..18 {
+                    solid[(k * ny + j) * nx + i] = 1;
+                }
+            }
+        }
+        use SideKind::*;
+        MacGrid::new(
+            nx,
+            ny,
+            nz,
+            4.0,
+            4.0,
+            1.5,
+            &solid,
+            [Inflow, Outflow, Inflow, Outflow],
+        )
+    }
+
+    #[test]
+    fn multigrid_builds_several_levels() {
+        let p = Poisson::new(&city_grid());
+        assert!(p.n_levels() >= 3, "{} levels", p.n_levels());
+        // First step only halves the 1.5 m axis.
+        assert_eq!(p.levels[0].factor, [1, 1, 2]);
+    }
+
+    #[test]
+    fn recovers_a_manufactured_solution() {
+        let g = city_grid();
+        let mut poisson = Poisson::new(&g);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let exact: Vec<f64> = g
+            .fluid
+            .iter()
+            .enumerate()
+            .map(|(n, &f)| {
+                if f {
+                    let (i, k) = (n % g.nx, n / (g.nx * g.ny));
+                    (i as f64 * 0.3).sin() * (k as f64 * 0.2).cos() + 0.1 * rng.r#gen::<f64>()
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        let mut b = vec![0.0; exact.len()];
+        poisson.apply(&exact, &mut b);
+        let scale = max_abs(&b);
+        let mut x = vec![0.0; exact.len()];
+        let stats = poisson.solve(&b, &mut x, 1e-10 * scale).unwrap();
+        let err = exact
+            .iter()
+            .zip(&x)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(err < 1e-6, "max error {err}, {stats:?}");
+        assert!(stats.iterations < 60, "{stats:?}");
+        // Solid cells stay untouched.
+        for (n, &f) in g.fluid.iter().enumerate() {
+            if !f {
+                assert_eq!(x[n], 0.0);
+            }
+        }
+    }
+}

@@ -1,0 +1,205 @@
+//! One time step of the fractional-step scheme: impose boundary values, advect
+//! (semi-Lagrangian), diffuse (Smagorinsky LES + wall stress), balance the outflow mass, project.
+//! The time step is fixed from a CFL number on the fastest expected speed.
+
+use super::advection::advect;
+use super::boundary::{self, Inflow};
+use super::les::{self, LesParams};
+use super::mac::{Comp, MacGrid, Role, Velocity};
+use super::poisson::SolveStats;
+use super::projection::{self, Projection};
+use crate::error::{Error, Result};
+use crate::wind::Wind;
+use rand::{Rng, SeedableRng};
+
+/// Numerical settings of the solver (CLI defaults in `cli::cfd`).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SolverSettings {
+    /// CFL number Δt·U_max/Δx on the horizontal spacing.
+    pub cfl: f64,
+    /// Smagorinsky constant C_s.
+    pub smagorinsky: f64,
+    /// Roughness length of ground and roofs, m.
+    pub z0: f64,
+    /// Inflow perturbation amplitude relative to the local profile speed.
+    pub perturbation: f64,
+    /// Pressure solve tolerance: max |∇·u|·Δx/U after projection.
+    pub divergence_tol: f64,
+    pub seed: u64,
+}
+
+/// Speed-up over the inflow top speed the time step allows for (flow over roofs).
+pub const SPEED_UP_ALLOWANCE: f64 = 1.5;
+/// A field faster than this many times the inflow top speed has diverged.
+const DIVERGED_FACTOR: f64 = 10.0;
+
+#[derive(Clone, Copy, Debug, Default)]
+pub struct StepReport {
+    pub poisson: SolveStats,
+    /// max |∇·u| after projection, 1/s.
+    pub max_divergence: f64,
+    /// Outflow mass correction applied before projection, m/s.
+    pub outflow_correction: f64,
+    /// Cells whose eddy viscosity hit the diffusion stability cap.
+    pub viscosity_capped: usize,
+    pub max_speed: f64,
+}
+
+fn divergence_tol_abs(s: &SolverSettings, wind: &Wind, g: &MacGrid) -> f64 {
+    s.divergence_tol * wind.speed / g.dx.min(g.dy)
+}
+
+pub struct Simulation {
+    pub grid: MacGrid,
+    pub inflow: Inflow,
+    pub vel: Velocity,
+    scratch: Velocity,
+    nu: Vec<f64>,
+    pub projection: Projection,
+    pub les: LesParams,
+    pub settings: SolverSettings,
+    pub dt: f64,
+    pub step: u64,
+    pub time: f64,
+    /// Inflow speed at the domain top, m/s.
+    pub top_speed: f64,
+    pub wind: Wind,
+}
+
+impl Simulation {
+    /// Set up the flow over `solid` (C-order [nz][ny][nx], 1 = building) on the given grid,
+    /// starting from the inflow profile everywhere, made divergence-free.
+    pub fn new(
+        dims: [usize; 3],
+        spacing: [f64; 3],
+        solid: &[u8],
+        wind: Wind,
+        settings: SolverSettings,
+    ) -> Result<Self> {
+        let [nx, ny, nz] = dims;
+        let [dx, dy, dz] = spacing;
+        if !(wind.speed.is_finite() && wind.speed > 0.0) {
+            return Err(Error::bad_arg(
+                "--wind",
+                format!(
+                    "speed {} m/s: the CFD needs a positive inflow speed",
+                    wind.speed
+                ),
+                "give a speed above 0, e.g. --wind 4,270",
+            ));
+        }
+        let sides = boundary::classify(wind.toward());
+        let grid = MacGrid::new(nx, ny, nz, dx, dy, dz, solid, sides);
+        let inflow = Inflow::new(&grid, &wind, settings.perturbation, settings.seed);
+        let top_speed = wind.profile_speed(nz as f64 * dz);
+        let dt = settings.cfl * dx.min(dy) / (SPEED_UP_ALLOWANCE * top_speed);
+        let mut vel = Velocity::zeros(&grid);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(settings.seed ^ 0x5eed_0f_1e1d);
+        for c in Comp::ALL {
+            let [ni, nj, nk] = grid.dims(c);
+            let roles = grid.roles(c).to_vec();
+            let data = vel.comp_mut(c);
+            for k in 0..nk {
+                for j in 0..nj {
+                    for i in 0..ni {
+                        let n = (k * nj + j) * ni + i;
+                        if matches!(roles[n], Role::Open | Role::Outflow) {
+                            let z = (k as f64 + c.offset()[2]) * dz;
+                            let base = inflow.value_at(c, z);
+                            let scale = inflow
+                                .value_at(Comp::U, z)
+                                .hypot(inflow.value_at(Comp::V, z));
+                            data[n] = base
+                                + settings.perturbation * scale * (2.0 * rng.r#gen::<f64>() - 1.0);
+                        }
+                    }
+                }
+            }
+        }
+        inflow.apply(&grid, &mut vel);
+        boundary::correct_outflow_mass(&grid, &mut vel);
+        let mut projection = Projection::new(&grid);
+        let scratch = vel.clone();
+        let nu = vec![0.0; grid.n_cells()];
+        let les = LesParams {
+            smagorinsky: settings.smagorinsky,
+            z0: settings.z0,
+        };
+        let tol = divergence_tol_abs(&settings, &wind, &grid);
+        projection.project(&grid, &mut vel, tol)?;
+        Ok(Simulation {
+            grid,
+            inflow,
+            vel,
+            scratch,
+            nu,
+            projection,
+            les,
+            settings,
+            dt,
+            step: 0,
+            time: 0.0,
+            top_speed,
+            wind,
+        })
+    }
+
+    /// The absolute divergence tolerance, 1/s.
+    pub fn divergence_tol_abs(&self) -> f64 {
+        divergence_tol_abs(&self.settings, &self.wind, &self.grid)
+    }
+
+    pub fn step(&mut self) -> Result<StepReport> {
+        let g = &self.grid;
+        self.inflow.advance(self.step, self.dt);
+        self.inflow.apply(g, &mut self.vel);
+        advect(g, &self.vel, &self.inflow, self.dt, &mut self.scratch);
+        let capped = les::eddy_viscosity(g, &self.scratch, &self.les, self.dt, &mut self.nu);
+        les::diffuse(
+            g,
+            &self.scratch,
+            &self.nu,
+            &self.les,
+            self.dt,
+            &mut self.vel,
+        );
+        let outflow_correction = boundary::correct_outflow_mass(g, &mut self.vel);
+        let tol = self.divergence_tol_abs();
+        let poisson = self
+            .projection
+            .project(g, &mut self.vel, tol)
+            .map_err(|e| {
+                Error::Numerical(format!("step {} (t = {:.1} s): {e}", self.step, self.time))
+            })?;
+        let max_speed = self.max_speed();
+        if !max_speed.is_finite() || max_speed > DIVERGED_FACTOR * self.top_speed {
+            return Err(Error::Numerical(format!(
+                "the flow diverged at step {} (t = {:.1} s): max speed {max_speed:.3e} m/s against \
+                 an inflow of {:.2} m/s at the top; lower --cfl",
+                self.step, self.time, self.top_speed
+            )));
+        }
+        self.step += 1;
+        self.time += self.dt;
+        Ok(StepReport {
+            poisson,
+            max_divergence: poisson.residual_max,
+            outflow_correction,
+            viscosity_capped: capped,
+            max_speed,
+        })
+    }
+
+    /// max |u| over all faces of every component (NaN if any value is NaN).
+    pub fn max_speed(&self) -> f64 {
+        let m = |v: &[f64]| super::poisson::max_abs(v);
+        if !self.vel.all_finite() {
+            return f64::NAN;
+        }
+        m(&self.vel.u).max(m(&self.vel.v)).max(m(&self.vel.w))
+    }
+
+    pub fn max_divergence(&self) -> f64 {
+        projection::max_divergence(&self.grid, &self.vel)
+    }
+}

@@ -1,0 +1,93 @@
+//! Whole-solver tests: projection, mass balance, the empty-domain profile, determinism.
+
+use super::boundary;
+use super::solver::{Simulation, SolverSettings};
+use crate::wind::Wind;
+
+pub(crate) fn settings(seed: u64) -> SolverSettings {
+    SolverSettings {
+        cfl: 1.5,
+        smagorinsky: 0.1,
+        z0: super::run::Z0_M,
+        perturbation: 0.05,
+        divergence_tol: 1e-6,
+        seed,
+    }
+}
+
+/// A 96 m × 80 m × 60 m domain at 4 m × 4 m × 2 m with an L-shaped building and a tower.
+fn small_city() -> ([usize; 3], [f64; 3], Vec<u8>) {
+    let (nx, ny, nz) = (24, 20, 30);
+    let mut solid = vec![0u8; nx * ny * nz];
+    for k in 0..nz {
+        for j in 0..ny {
+            for i in 0..nx {
+                let l_shape =
+                    k < 8 && (6..12).contains(&i) && (5..15).contains(&j) && !(i >= 9 && j >= 9);
+                let tower = k < 14 && (15..18).contains(&i) && (8..11).contains(&j);
+                if l_shape || tower {
+                    solid[(k * ny + j) * nx + i] = 1;
+                }
+            }
+        }
+    }
+    ([nx, ny, nz], [4.0, 4.0, 2.0], solid)
+}
+
+#[test]
+fn projection_is_divergence_free_and_mass_conserving() {
+    let (dims, spacing, solid) = small_city();
+    for dir in [270.0, 225.0, 110.0] {
+        let wind = Wind {
+            speed: 4.0,
+            dir_deg: dir,
+        };
+        let mut sim = Simulation::new(dims, spacing, &solid, wind, settings(1)).unwrap();
+        for _ in 0..5 {
+            sim.step().unwrap();
+        }
+        let div_rel = sim.max_divergence() * spacing[0] / wind.speed;
+        assert!(div_rel < 1e-5, "dir {dir}: max |div| dx/U = {div_rel:e}");
+        let fl = boundary::fluxes(&sim.grid, &sim.vel);
+        let imbalance = (fl.outflow - fl.inflow).abs() / fl.inflow;
+        assert!(
+            imbalance < 1e-3,
+            "dir {dir}: outflow {} vs inflow {}",
+            fl.outflow,
+            fl.inflow
+        );
+        // Solid faces carry no flow.
+        for (n, r) in sim.grid.u_role.iter().enumerate() {
+            if *r == super::mac::Role::Fixed {
+                assert_eq!(sim.vel.u[n], 0.0);
+            }
+        }
+    }
+}
+
+#[test]
+fn same_seed_gives_bit_identical_fields() {
+    let (dims, spacing, solid) = small_city();
+    let wind = Wind {
+        speed: 3.0,
+        dir_deg: 240.0,
+    };
+    let run = |threads: usize, seed: u64| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let mut sim = Simulation::new(dims, spacing, &solid, wind, settings(seed)).unwrap();
+            for _ in 0..4 {
+                sim.step().unwrap();
+            }
+            sim.vel
+        })
+    };
+    let a = run(2, 9);
+    assert!(a == run(2, 9), "same seed and threads differ");
+    // Reductions run in fixed chunk order, so the thread count does not matter either.
+    assert!(a == run(1, 9), "thread count changed the result");
+    assert!(a != run(2, 10), "the seed has no effect");
+}
