@@ -55,9 +55,7 @@ impl Sampler<'_> {
         }
         let dims = self.grid.dims(c);
         let data = self.vel.comp(c);
-        linear_3d(dims, self.index_of(c, p), |k, j, i| {
-            data[(k * dims[1] + j) * dims[0] + i]
-        })
+        linear_3d(data, dims, self.index_of(c, p))
     }
 
     #[inline]
@@ -67,9 +65,7 @@ impl Sampler<'_> {
         }
         let dims = self.grid.dims(c);
         let data = self.vel.comp(c);
-        cubic_3d(dims, self.index_of(c, p), |k, j, i| {
-            data[(k * dims[1] + j) * dims[0] + i]
-        })
+        cubic_3d(data, dims, self.index_of(c, p))
     }
 
     #[inline]

@@ -19,10 +19,11 @@ pub fn monotone_cubic(f0: f64, f1: f64, f2: f64, f3: f64, t: f64) -> f64 {
     }
     let mut m1 = if d0 * d1 <= 0.0 { 0.0 } else { 0.5 * (d0 + d1) };
     let mut m2 = if d1 * d2 <= 0.0 { 0.0 } else { 0.5 * (d1 + d2) };
-    let (a, b) = (m1 / d1, m2 / d1);
-    let r2 = a * a + b * b;
-    if r2 > 9.0 {
-        let tau = 3.0 / r2.sqrt();
+    // α² + β² > 9 with α = m1/d1, β = m2/d1, tested without dividing (this runs 21 times per
+    // advected value).
+    let r2 = m1 * m1 + m2 * m2;
+    if r2 > 9.0 * d1 * d1 {
+        let tau = 3.0 * d1.abs() / r2.sqrt();
         m1 *= tau;
         m2 *= tau;
     }
@@ -59,51 +60,52 @@ fn stencil(base: usize, n: usize) -> [usize; 4] {
     ]
 }
 
-/// Tensor-product monotone cubic of a C-order array with dims (ni, nj, nk) at continuous index
-/// (fi, fj, fk); `at(k, j, i)` reads one sample.
+/// Tensor-product monotone cubic of a C-order array `data` with dims (ni, nj, nk) at
+/// continuous index (fi, fj, fk).
 #[inline]
-pub fn cubic_3d(dims: [usize; 3], f: [f64; 3], at: impl Fn(usize, usize, usize) -> f64) -> f64 {
+pub fn cubic_3d(data: &[f64], dims: [usize; 3], f: [f64; 3]) -> f64 {
     let (bi, ti) = bracket(f[0], dims[0]);
     let (bj, tj) = bracket(f[1], dims[1]);
     let (bk, tk) = bracket(f[2], dims[2]);
     let si = stencil(bi, dims[0]);
-    let sj = stencil(bj, dims[1]);
-    let sk = stencil(bk, dims[2]);
+    let sj = stencil(bj, dims[1]).map(|j| j * dims[0]);
+    let sk = stencil(bk, dims[2]).map(|k| k * dims[0] * dims[1]);
     let mut planes = [0.0; 4];
     for (p, &k) in planes.iter_mut().zip(&sk) {
         let mut rows = [0.0; 4];
         for (r, &j) in rows.iter_mut().zip(&sj) {
-            *r = monotone_cubic(
-                at(k, j, si[0]),
-                at(k, j, si[1]),
-                at(k, j, si[2]),
-                at(k, j, si[3]),
-                ti,
-            );
+            let row = &data[k + j..];
+            *r = monotone_cubic(row[si[0]], row[si[1]], row[si[2]], row[si[3]], ti);
         }
         *p = monotone_cubic(rows[0], rows[1], rows[2], rows[3], tj);
     }
     monotone_cubic(planes[0], planes[1], planes[2], planes[3], tk)
 }
 
-/// Trilinear interpolation, used for the (smooth) back-tracing velocity.
+/// Trilinear interpolation of `data` (dims (ni, nj, nk)), used for the smooth back-tracing
+/// velocity.
 #[inline]
-pub fn linear_3d(dims: [usize; 3], f: [f64; 3], at: impl Fn(usize, usize, usize) -> f64) -> f64 {
+pub fn linear_3d(data: &[f64], dims: [usize; 3], f: [f64; 3]) -> f64 {
     let (bi, ti) = bracket(f[0], dims[0]);
     let (bj, tj) = bracket(f[1], dims[1]);
     let (bk, tk) = bracket(f[2], dims[2]);
-    let i1 = (bi + 1).min(dims[0] - 1);
-    let j1 = (bj + 1).min(dims[1] - 1);
-    let k1 = (bk + 1).min(dims[2] - 1);
+    let di = usize::from(bi + 1 < dims[0]);
+    let dj = if bj + 1 < dims[1] { dims[0] } else { 0 };
+    let dk = if bk + 1 < dims[2] {
+        dims[0] * dims[1]
+    } else {
+        0
+    };
+    let base = (bk * dims[1] + bj) * dims[0] + bi;
     let lerp = |a: f64, b: f64, t: f64| a + (b - a) * t;
-    let plane = |k: usize| {
+    let plane = |o: usize| {
         lerp(
-            lerp(at(k, bj, bi), at(k, bj, i1), ti),
-            lerp(at(k, j1, bi), at(k, j1, i1), ti),
+            lerp(data[o], data[o + di], ti),
+            lerp(data[o + dj], data[o + dj + di], ti),
             tj,
         )
     };
-    lerp(plane(bk), plane(k1), tk)
+    lerp(plane(base), plane(base + dk), tk)
 }
 
 #[cfg(test)]
@@ -118,12 +120,18 @@ mod tests {
         }
         // A linear 3D field a + b·i + c·j + d·k away from the clamped ends.
         let dims = [6, 5, 7];
-        let field =
-            |k: usize, j: usize, i: usize| 0.5 + 1.25 * i as f64 - 0.75 * j as f64 + 2.0 * k as f64;
+        let mut field = Vec::new();
+        for k in 0..dims[2] {
+            for j in 0..dims[1] {
+                for i in 0..dims[0] {
+                    field.push(0.5 + 1.25 * i as f64 - 0.75 * j as f64 + 2.0 * k as f64);
+                }
+            }
+        }
         for f in [[2.3, 1.6, 3.9], [1.0, 2.0, 2.0], [2.99, 1.01, 4.5]] {
             let want = 0.5 + 1.25 * f[0] - 0.75 * f[1] + 2.0 * f[2];
-            assert!((cubic_3d(dims, f, field) - want).abs() < 1e-12);
-            assert!((linear_3d(dims, f, field) - want).abs() < 1e-12);
+            assert!((cubic_3d(&field, dims, f) - want).abs() < 1e-12);
+            assert!((linear_3d(&field, dims, f) - want).abs() < 1e-12);
         }
     }
 

@@ -308,7 +308,7 @@ pub fn execute(domain: &Domain, wind: Wind, cfg: &RunConfig) -> Result<Summary> 
         }
         writeln!(
             log,
-            "{},{:.4},{},{},{:.3e},{:.3e},{:.4},{}",
+            "{},{:.4},{},{},{:.3e},{:.3e},{:.4},{},{:.3},{:.3},{:.3}",
             ctr.step,
             ctr.time,
             if averaging { "average" } else { "spinup" },
@@ -317,7 +317,11 @@ pub fn execute(domain: &Domain, wind: Wind, cfg: &RunConfig) -> Result<Summary> 
             rep.outflow_correction,
             rep.max_speed,
             window_change.map_or(String::new(), |c| format!("{c:.3e}")),
+            rep.seconds[0],
+            rep.seconds[1],
+            rep.seconds[2],
         )
+        .and_then(|_| log.flush())
         .map_err(|e| Error::io(&log_path, e))?;
         bar.set_position(ctr.step);
         bar.set_message(format!(
@@ -443,7 +447,7 @@ fn open_log(path: &Path, append: bool) -> Result<std::io::BufWriter<std::fs::Fil
     if !append {
         writeln!(
             w,
-            "step,time_s,phase,poisson_iterations,max_div_dx_over_U,outflow_correction_m_s,max_speed_m_s,window_mean_change"
+            "step,time_s,phase,poisson_iterations,max_div_dx_over_U,outflow_correction_m_s,max_speed_m_s,window_mean_change,advect_s,les_s,project_s"
         )
         .map_err(|e| Error::io(path, e))?;
     }

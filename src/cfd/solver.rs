@@ -11,6 +11,7 @@ use super::projection::{self, Projection};
 use crate::error::{Error, Result};
 use crate::wind::Wind;
 use rand::{Rng, SeedableRng};
+use std::time::Instant;
 
 /// Numerical settings of the solver (CLI defaults in `cli::cfd`).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -43,6 +44,8 @@ pub struct StepReport {
     /// Cells whose eddy viscosity hit the diffusion stability cap.
     pub viscosity_capped: usize,
     pub max_speed: f64,
+    /// Wall seconds in advection, LES + diffusion, and projection.
+    pub seconds: [f64; 3],
 }
 
 fn divergence_tol_abs(s: &SolverSettings, wind: &Wind, g: &MacGrid) -> f64 {
@@ -151,9 +154,11 @@ impl Simulation {
 
     pub fn step(&mut self) -> Result<StepReport> {
         let g = &self.grid;
+        let t0 = Instant::now();
         self.inflow.advance(self.step, self.dt);
         self.inflow.apply(g, &mut self.vel);
         advect(g, &self.vel, &self.inflow, self.dt, &mut self.scratch);
+        let t1 = Instant::now();
         let capped = les::eddy_viscosity(g, &self.scratch, &self.les, self.dt, &mut self.nu);
         les::diffuse(
             g,
@@ -164,6 +169,7 @@ impl Simulation {
             &mut self.vel,
         );
         let outflow_correction = boundary::correct_outflow_mass(g, &mut self.vel);
+        let t2 = Instant::now();
         let tol = self.divergence_tol_abs();
         let poisson = self
             .projection
@@ -171,6 +177,7 @@ impl Simulation {
             .map_err(|e| {
                 Error::Numerical(format!("step {} (t = {:.1} s): {e}", self.step, self.time))
             })?;
+        let t3 = Instant::now();
         let max_speed = self.max_speed();
         if !max_speed.is_finite() || max_speed > DIVERGED_FACTOR * self.top_speed {
             return Err(Error::Numerical(format!(
@@ -187,6 +194,11 @@ impl Simulation {
             outflow_correction,
             viscosity_capped: capped,
             max_speed,
+            seconds: [
+                (t1 - t0).as_secs_f64(),
+                (t2 - t1).as_secs_f64(),
+                (t3 - t2).as_secs_f64(),
+            ],
         })
     }
 

@@ -91,3 +91,41 @@ fn same_seed_gives_bit_identical_fields() {
     assert!(a == run(1, 9), "thread count changed the result");
     assert!(a != run(2, 10), "the seed has no effect");
 }
+
+/// Empty domain: far from the inflow the mean streamwise profile keeps the power law (the
+/// log-law ground stress with the matching z₀ neither accelerates nor stalls the flow).
+#[test]
+#[cfg_attr(debug_assertions, ignore = "slow in debug builds; run with --release")]
+fn empty_domain_keeps_the_inflow_profile() {
+    let (nx, ny, nz) = (24, 12, 50);
+    let spacing = [8.0, 8.0, 3.0];
+    let solid = vec![0u8; nx * ny * nz];
+    let wind = Wind {
+        speed: 4.0,
+        dir_deg: 270.0,
+    };
+    let mut sim = Simulation::new([nx, ny, nz], spacing, &solid, wind, settings(3)).unwrap();
+    let mut avg = super::averaging::Averager::new(&sim.grid);
+    let flow_through = nx as f64 * spacing[0] / wind.speed;
+    while sim.time < flow_through {
+        sim.step().unwrap();
+    }
+    while sim.time < 1.5 * flow_through {
+        sim.step().unwrap();
+        avg.add(&sim.grid, &sim.vel);
+    }
+    let mean = avg.mean();
+    let (i, j) = (nx / 2, ny / 2);
+    for k in 0..nz {
+        let z = (k as f64 + 0.5) * spacing[2];
+        if !(10.0..=150.0).contains(&z) {
+            continue;
+        }
+        let u = mean[3 * sim.grid.cell(k, j, i)];
+        let want = wind.profile_speed(z);
+        assert!(
+            (u - want).abs() < 0.1 * want,
+            "z = {z} m: u = {u:.3}, power law {want:.3}"
+        );
+    }
+}
