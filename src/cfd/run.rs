@@ -62,14 +62,8 @@ impl Domain {
             ));
         }
         let delivered_nz = crate::city::voxel::layers_for(top, g.dz);
-        let domain_top = top.max(TOP_OVER_HMAX * h_max);
-        let nz = crate::city::voxel::layers_for(domain_top, g.dz).max(g.nz.min(delivered_nz));
-        let cells = (g.nx as u64) * (g.ny as u64) * (nz as u64);
-        crate::memory::ensure_fits(
-            &format!("the CFD of a {}×{}×{} grid", g.nx, g.ny, nz),
-            cells.saturating_mul(bytes_per_cell()),
-            "crop the city, or use coarser cells (--cell, --dz)",
-        )?;
+        let nz = domain_layers(top, h_max, g.dz).max(g.nz.min(delivered_nz));
+        ensure_fits(g.nx, g.ny, nz)?;
         let mut solid = vec![0u8; g.nx * g.ny * nz];
         let keep = g.nz.min(nz) * layer;
         solid[..keep].copy_from_slice(&v.solid[..keep]);
@@ -94,6 +88,22 @@ impl Domain {
             + d[1].abs() * self.dims[1] as f64 * self.spacing[1];
         len / wind.speed
     }
+}
+
+/// Fail with a clear error if the solver's arrays for an nx × ny × nz grid would not fit in
+/// memory (checked before anything that size is allocated).
+pub fn ensure_fits(nx: usize, ny: usize, nz: usize) -> Result<()> {
+    let cells = (nx as u64) * (ny as u64) * (nz as u64);
+    crate::memory::ensure_fits(
+        &format!("the CFD of a {nx}×{ny}×{nz} grid"),
+        cells.saturating_mul(bytes_per_cell()),
+        "crop the city, or use coarser cells (--cell, --dz)",
+    )
+}
+
+/// Layers of the simulated domain for a city of tallest building `h_max` and delivered `top`.
+pub fn domain_layers(top: f64, h_max: f64, dz: f64) -> usize {
+    crate::city::voxel::layers_for(top.max(TOP_OVER_HMAX * h_max), dz)
 }
 
 /// Working memory of the solver per cell: velocity, scratch and mean (about 12 f64), pressure,

@@ -129,3 +129,55 @@ fn empty_domain_keeps_the_inflow_profile() {
         );
     }
 }
+
+/// An interrupted run resumed from its checkpoint writes exactly the field an uninterrupted
+/// run writes.
+#[test]
+fn resumed_run_is_bit_identical() {
+    use super::run::{Domain, RunConfig, Schedule, execute};
+    let (dims, spacing, solid) = small_city();
+    let domain = Domain {
+        dims,
+        spacing,
+        origin: [0.0; 3],
+        solid,
+        delivered_nz: dims[2],
+        h_max: 28.0,
+    };
+    let wind = Wind {
+        speed: 4.0,
+        dir_deg: 200.0,
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let config = |name: &str, windows: f64, max_windows: f64, tol: f64, resume: bool| RunConfig {
+        out: dir.path().join(name),
+        solver: settings(5),
+        schedule: Schedule {
+            spinup_s: 2.0,
+            average_s: windows * 1.5,
+            max_average_s: max_windows * 1.5,
+            window_s: 1.5,
+            mean_tol: tol,
+        },
+        resume,
+        progress: false,
+        checkpoint_every_s: 1e9,
+        source_city: "test".into(),
+    };
+    // Reference: three windows, any change accepted.
+    execute(&domain, wind, &config("ref.npy", 3.0, 3.0, 1.0, false)).unwrap();
+    // Interrupted: an unreachable tolerance stops it after two windows with a checkpoint.
+    let err = execute(&domain, wind, &config("b.npy", 2.0, 2.0, 1e-30, false)).unwrap_err();
+    assert!(err.to_string().contains("--resume"), "{err}");
+    assert!(dir.path().join("b.ckpt").exists());
+    assert!(!dir.path().join("b.npy").exists());
+    execute(&domain, wind, &config("b.npy", 3.0, 3.0, 1.0, true)).unwrap();
+    let read = |n: &str| std::fs::read(dir.path().join(n)).unwrap();
+    assert!(read("ref.npy") == read("b.npy"), "resumed field differs");
+    assert!(!dir.path().join("b.ckpt").exists());
+    // A resume against different settings is refused.
+    execute(&domain, wind, &config("c.npy", 2.0, 2.0, 1e-30, false)).unwrap_err();
+    let other = Wind { speed: 5.0, ..wind };
+    let e = execute(&domain, other, &config("c.npy", 3.0, 3.0, 1.0, true)).unwrap_err();
+    assert!(e.to_string().contains("different"), "{e}");
+}

@@ -136,6 +136,11 @@ pub fn run(a: CfdArgs) -> Result<()> {
     for n in notes {
         eprintln!("note: {n}");
     }
+    if let city::City::Heights(h) = &c {
+        // Check the whole solver's memory before voxelizing, which allocates a grid itself.
+        let nz = run::domain_layers(a.top, h.max_height() as f64, a.dz);
+        run::ensure_fits(h.nx, h.ny, nz)?;
+    }
     let vox = city::to_voxels(&c, a.dz, a.top)?;
     let domain = Domain::from_voxels(&vox, a.top)?;
     let mut schedule = Schedule::defaults(&domain, &wind);

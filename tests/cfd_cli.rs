@@ -1,0 +1,136 @@
+//! `geowind cfd` end to end: a tiny successful run, and every bad input a clear error with a
+//! non-zero exit and nothing written under the output name.
+
+use geowind::city::HeightMap;
+use std::path::Path;
+use std::process::Command;
+
+fn tiny_city(dir: &Path) -> std::path::PathBuf {
+    let mut h = HeightMap::new(10, 8, 8.0, 8.0);
+    for j in 3..5 {
+        for i in 3..5 {
+            h.heights[j * 10 + i] = 12.0;
+        }
+    }
+    let p = dir.join("city.npy");
+    h.save(&p, serde_json::Map::new()).unwrap();
+    p
+}
+
+fn cfd(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_geowind"))
+        .args(["--threads", "2", "cfd", "--quiet"])
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+const FAST: [&str; 10] = [
+    "--top",
+    "60",
+    "--dz",
+    "3",
+    "--spinup",
+    "8",
+    "--average",
+    "8",
+    "--mean-tol",
+    "0.5",
+];
+
+#[test]
+fn tiny_run_writes_field_sidecar_and_log() {
+    let dir = tempfile::tempdir().unwrap();
+    let city = tiny_city(dir.path());
+    let out = dir.path().join("f.npy");
+    let o = cfd(&[
+        &[
+            "--city",
+            city.to_str().unwrap(),
+            "--wind",
+            "3,250",
+            "--out",
+            out.to_str().unwrap(),
+        ][..],
+        &FAST[..],
+    ]
+    .concat());
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let a = geowind::io::npy::read_float(&out, &[4], "field").unwrap();
+    assert_eq!(a.shape, vec![20, 8, 10, 3]);
+    // Solid cells are zero; high up the air moves downwind (from 250°: toward +x and +y).
+    let at = |k: usize, j: usize, i: usize| 3 * ((k * 8 + j) * 10 + i);
+    assert_eq!(&a.data[at(0, 3, 3)..at(0, 3, 3) + 3], &[0.0, 0.0, 0.0]);
+    let top = at(19, 4, 5);
+    assert!(
+        a.data[top] > 2.0 && a.data[top + 1] > 0.5,
+        "{:?}",
+        &a.data[top..top + 3]
+    );
+    let side = std::fs::read_to_string(dir.path().join("f.json")).unwrap();
+    let sc: serde_json::Value = serde_json::from_str(&side).unwrap();
+    assert_eq!(sc["source"], "cfd");
+    assert!(
+        sc["cfd"]["convergence"]["poisson_iterations_mean"]
+            .as_f64()
+            .unwrap()
+            >= 0.0
+    );
+    assert!(
+        sc["cfd"]["convergence"]["max_div_dx_over_U_final"]
+            .as_f64()
+            .unwrap()
+            < 1e-5
+    );
+    assert!(dir.path().join("f.log.csv").exists());
+    assert!(
+        !dir.path().join("f.ckpt").exists(),
+        "checkpoint left after success"
+    );
+    assert!(!dir.path().join("f.partial.npy").exists());
+}
+
+fn assert_fails(args: &[&str], needle: &str, out: &Path) {
+    let o = cfd(args);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains(needle), "expected '{needle}' in: {err}");
+    assert!(!out.exists(), "{} written despite the error", out.display());
+}
+
+#[test]
+fn bad_inputs_are_clear_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let city = tiny_city(dir.path());
+    let c = city.to_str().unwrap();
+    let out = dir.path().join("f.npy");
+    let o = out.to_str().unwrap();
+    for wind in ["0,270", "-2,270", "nan,270", "inf,270"] {
+        assert_fails(&["--city", c, "--wind", wind, "--out", o], "--wind", &out);
+    }
+    // The 12 m building does not fit under a 10 m domain.
+    assert_fails(
+        &["--city", c, "--wind", "4,270", "--out", o, "--top", "10"],
+        "--top",
+        &out,
+    );
+    let nowhere = dir.path().join("missing-dir/f.npy");
+    assert_fails(
+        &[
+            "--city",
+            c,
+            "--wind",
+            "4,270",
+            "--out",
+            nowhere.to_str().unwrap(),
+        ],
+        "--out",
+        &nowhere,
+    );
+    // 0.1 mm layers: far beyond any machine's memory, refused before allocating.
+    assert_fails(
+        &["--city", c, "--wind", "4,270", "--out", o, "--dz", "0.0001"],
+        "GiB",
+        &out,
+    );
+}
