@@ -89,9 +89,9 @@ pub fn eddy_viscosity(
                         - vel.w[g.idx(Comp::W, k, j, i)])
                         / g.dz;
                     let mut ss = 0.0;
-                    for a in 0..3 {
-                        for b in 0..3 {
-                            let s = 0.5 * (g3[a][b] + g3[b][a]);
+                    for (a, row) in g3.iter().enumerate() {
+                        for (b, col) in g3.iter().enumerate() {
+                            let s = 0.5 * (row[b] + col[a]);
                             ss += s * s;
                         }
                     }

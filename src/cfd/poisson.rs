@@ -196,9 +196,9 @@ impl SharedSlice {
 fn coarsen(f: &Level) -> Option<Level> {
     let hmin = f.spacing.iter().copied().fold(f64::INFINITY, f64::min);
     let mut factor = [1usize; 3];
-    for a in 0..3 {
+    for (a, fac) in factor.iter_mut().enumerate() {
         if f.n[a] >= 2 && f.spacing[a] <= std::f64::consts::SQRT_2 * hmin {
-            factor[a] = 2;
+            *fac = 2;
         }
     }
     if factor == [1, 1, 1] {

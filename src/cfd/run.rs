@@ -308,7 +308,7 @@ pub fn execute(domain: &Domain, wind: Wind, cfg: &RunConfig) -> Result<Summary> 
         let mut window_change = None;
         if averaging {
             avg.add(&sim.grid, &sim.vel);
-            if (ctr.step - steps.spinup) % steps.window == 0 {
+            if (ctr.step - steps.spinup).is_multiple_of(steps.window) {
                 ctr.windows += 1;
                 window_change = avg.close_window();
                 if let Some(c) = window_change {
