@@ -181,3 +181,42 @@ fn resumed_run_is_bit_identical() {
     let e = execute(&domain, other, &config("c.npy", 3.0, 3.0, 1.0, true)).unwrap_err();
     assert!(e.to_string().contains("different"), "{e}");
 }
+
+/// The wake behind a building is unsteady: its velocity fluctuates far more than the
+/// undisturbed stream, which only carries the small inflow perturbations.
+#[test]
+#[cfg_attr(debug_assertions, ignore = "slow in debug builds; run with --release")]
+fn wake_behind_a_tower_fluctuates() {
+    let (dims, spacing, solid) = small_city();
+    let wind = Wind {
+        speed: 4.0,
+        dir_deg: 270.0,
+    };
+    let mut sim = Simulation::new(dims, spacing, &solid, wind, settings(2)).unwrap();
+    let g = sim.grid.clone();
+    // Two cells behind the tower (i 15..18, j 8..11, 28 m tall) at 10 m; the undisturbed
+    // stream at 55 m near the inflow and over the middle of the domain (not in any wake).
+    let probes = [g.cell(5, 9, 19), g.cell(27, 9, 2), g.cell(27, 9, 10)];
+    let mut samples = vec![Vec::new(); probes.len()];
+    for step in 0..90 {
+        sim.step().unwrap();
+        if step >= 30 {
+            for (s, &c) in samples.iter_mut().zip(&probes) {
+                let (k, rest) = (c / (g.nx * g.ny), c % (g.nx * g.ny));
+                s.push(sim.vel.at_centre(&g, k, rest / g.nx, rest % g.nx)[0]);
+            }
+        }
+    }
+    let std = |v: &[f64]| {
+        let m = v.iter().sum::<f64>() / v.len() as f64;
+        (v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / v.len() as f64).sqrt()
+    };
+    let wake = std(&samples[0]);
+    let free = std(&samples[1]).max(std(&samples[2]));
+    eprintln!("u std: wake {wake:.3} m/s, free stream {free:.3} m/s");
+    assert!(wake > 0.1 * wind.speed, "wake std {wake:.3} m/s");
+    assert!(
+        wake > 4.0 * free,
+        "wake {wake:.3} vs free stream {free:.3} m/s"
+    );
+}
