@@ -97,7 +97,7 @@ impl Simulation {
         let top_speed = wind.profile_speed(nz as f64 * dz);
         let dt = settings.cfl * dx.min(dy) / (SPEED_UP_ALLOWANCE * top_speed);
         let mut vel = Velocity::zeros(&grid);
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(settings.seed ^ 0x5eed_0f1e_1d00);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(settings.seed ^ 0x005e_ed0f_1e1d);
         for c in Comp::ALL {
             let [ni, nj, nk] = grid.dims(c);
             let roles = grid.roles(c).to_vec();
