@@ -4,6 +4,7 @@
 //! - [`io`]: `.npy` arrays and JSON sidecars; [`grid`], [`wind`]: the shared conventions.
 //! - [`city`]: building geometry: loading, synthetic cities, voxels, rotation into the wind frame.
 //! - [`features`]: occupancy, SDF and MDDF, the model's input.
+//! - [`cfd`]: the LES that makes ground-truth wind fields and training labels.
 //! - [`fno`]: the Fourier neural operator that predicts wind on patches.
 //! - [`energy`]: the multirotor power model and trapezoidal trajectory energy.
 //! - [`windfield`]: planning wind fields and gridded scalars (SDF) with spatial derivatives.
@@ -11,6 +12,7 @@
 //! - [`planner`]: trapezoidal-collocation trajectory optimization of energy under wind.
 //! - [`cli`]: the `geowind` command line.
 
+pub mod cfd;
 pub mod city;
 pub mod cli;
 pub mod config;

@@ -1,5 +1,6 @@
 //! The `geowind` command line: one subcommand per pipeline stage.
 
+pub mod cfd;
 pub mod city;
 pub mod features;
 pub mod model;
@@ -41,6 +42,8 @@ pub enum Command {
     /// Internal: run some of `plan`'s warm starts (job as JSON on stdin, reply on stdout).
     #[command(hide = true)]
     PlanWorker,
+    /// Simulate the building-resolved mean wind of a city (LES), the ground truth.
+    Cfd(cfd::CfdArgs),
 }
 
 /// Run the CLI; returns the process exit code.
@@ -70,6 +73,7 @@ pub fn main() -> i32 {
         Command::Model(c) => model::run(c),
         Command::Plan(a) => plan::run(a, cli.threads),
         Command::PlanWorker => plan::worker(),
+        Command::Cfd(a) => cfd::run(a),
     };
     match result {
         Ok(()) => 0,

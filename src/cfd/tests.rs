@@ -1,0 +1,222 @@
+//! Whole-solver tests: projection, mass balance, the empty-domain profile, determinism.
+
+use super::boundary;
+use super::solver::{Simulation, SolverSettings};
+use crate::wind::Wind;
+
+pub(crate) fn settings(seed: u64) -> SolverSettings {
+    SolverSettings {
+        cfl: 1.5,
+        smagorinsky: 0.1,
+        z0: super::run::Z0_M,
+        perturbation: 0.05,
+        divergence_tol: 1e-6,
+        seed,
+    }
+}
+
+/// A 96 m × 80 m × 60 m domain at 4 m × 4 m × 2 m with an L-shaped building and a tower.
+fn small_city() -> ([usize; 3], [f64; 3], Vec<u8>) {
+    let (nx, ny, nz) = (24, 20, 30);
+    let mut solid = vec![0u8; nx * ny * nz];
+    for k in 0..nz {
+        for j in 0..ny {
+            for i in 0..nx {
+                let l_shape =
+                    k < 8 && (6..12).contains(&i) && (5..15).contains(&j) && !(i >= 9 && j >= 9);
+                let tower = k < 14 && (15..18).contains(&i) && (8..11).contains(&j);
+                if l_shape || tower {
+                    solid[(k * ny + j) * nx + i] = 1;
+                }
+            }
+        }
+    }
+    ([nx, ny, nz], [4.0, 4.0, 2.0], solid)
+}
+
+#[test]
+fn projection_is_divergence_free_and_mass_conserving() {
+    let (dims, spacing, solid) = small_city();
+    for dir in [270.0, 225.0, 110.0] {
+        let wind = Wind {
+            speed: 4.0,
+            dir_deg: dir,
+        };
+        let mut sim = Simulation::new(dims, spacing, &solid, wind, settings(1)).unwrap();
+        for _ in 0..5 {
+            sim.step().unwrap();
+        }
+        let div_rel = sim.max_divergence() * spacing[0] / wind.speed;
+        assert!(div_rel < 1e-5, "dir {dir}: max |div| dx/U = {div_rel:e}");
+        let fl = boundary::fluxes(&sim.grid, &sim.vel);
+        let imbalance = (fl.outflow - fl.inflow).abs() / fl.inflow;
+        assert!(
+            imbalance < 1e-3,
+            "dir {dir}: outflow {} vs inflow {}",
+            fl.outflow,
+            fl.inflow
+        );
+        // Solid faces carry no flow.
+        for (n, r) in sim.grid.u_role.iter().enumerate() {
+            if *r == super::mac::Role::Fixed {
+                assert_eq!(sim.vel.u[n], 0.0);
+            }
+        }
+    }
+}
+
+#[test]
+fn same_seed_gives_bit_identical_fields() {
+    let (dims, spacing, solid) = small_city();
+    let wind = Wind {
+        speed: 3.0,
+        dir_deg: 240.0,
+    };
+    let run = |threads: usize, seed: u64| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let mut sim = Simulation::new(dims, spacing, &solid, wind, settings(seed)).unwrap();
+            for _ in 0..4 {
+                sim.step().unwrap();
+            }
+            sim.vel
+        })
+    };
+    let a = run(2, 9);
+    assert!(a == run(2, 9), "same seed and threads differ");
+    // Reductions run in fixed chunk order, so the thread count does not matter either.
+    assert!(a == run(1, 9), "thread count changed the result");
+    assert!(a != run(2, 10), "the seed has no effect");
+}
+
+/// Empty domain: far from the inflow the mean streamwise profile keeps the power law (the
+/// log-law ground stress with the matching z₀ neither accelerates nor stalls the flow).
+#[test]
+#[cfg_attr(debug_assertions, ignore = "slow in debug builds; run with --release")]
+fn empty_domain_keeps_the_inflow_profile() {
+    let (nx, ny, nz) = (24, 12, 50);
+    let spacing = [8.0, 8.0, 3.0];
+    let solid = vec![0u8; nx * ny * nz];
+    let wind = Wind {
+        speed: 4.0,
+        dir_deg: 270.0,
+    };
+    let mut sim = Simulation::new([nx, ny, nz], spacing, &solid, wind, settings(3)).unwrap();
+    let mut avg = super::averaging::Averager::new(&sim.grid);
+    let flow_through = nx as f64 * spacing[0] / wind.speed;
+    while sim.time < flow_through {
+        sim.step().unwrap();
+    }
+    while sim.time < 1.5 * flow_through {
+        sim.step().unwrap();
+        avg.add(&sim.grid, &sim.vel);
+    }
+    let mean = avg.mean();
+    let (i, j) = (nx / 2, ny / 2);
+    for k in 0..nz {
+        let z = (k as f64 + 0.5) * spacing[2];
+        if !(10.0..=150.0).contains(&z) {
+            continue;
+        }
+        let u = mean[3 * sim.grid.cell(k, j, i)];
+        let want = wind.profile_speed(z);
+        assert!(
+            (u - want).abs() < 0.1 * want,
+            "z = {z} m: u = {u:.3}, power law {want:.3}"
+        );
+    }
+}
+
+/// An interrupted run resumed from its checkpoint writes exactly the field an uninterrupted
+/// run writes.
+#[test]
+fn resumed_run_is_bit_identical() {
+    use super::run::{Domain, RunConfig, Schedule, execute};
+    let (dims, spacing, solid) = small_city();
+    let domain = Domain {
+        dims,
+        spacing,
+        origin: [0.0; 3],
+        solid,
+        delivered_nz: dims[2],
+        h_max: 28.0,
+    };
+    let wind = Wind {
+        speed: 4.0,
+        dir_deg: 200.0,
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let config = |name: &str, windows: f64, max_windows: f64, tol: f64, resume: bool| RunConfig {
+        out: dir.path().join(name),
+        solver: settings(5),
+        schedule: Schedule {
+            spinup_s: 2.0,
+            average_s: windows * 1.5,
+            max_average_s: max_windows * 1.5,
+            window_s: 1.5,
+            mean_tol: tol,
+        },
+        resume,
+        progress: false,
+        checkpoint_every_s: 1e9,
+        source_city: "test".into(),
+    };
+    // Reference: three windows, any change accepted.
+    execute(&domain, wind, &config("ref.npy", 3.0, 3.0, 1.0, false)).unwrap();
+    // Interrupted: an unreachable tolerance stops it after two windows with a checkpoint.
+    let err = execute(&domain, wind, &config("b.npy", 2.0, 2.0, 1e-30, false)).unwrap_err();
+    assert!(err.to_string().contains("--resume"), "{err}");
+    assert!(dir.path().join("b.ckpt").exists());
+    assert!(!dir.path().join("b.npy").exists());
+    execute(&domain, wind, &config("b.npy", 3.0, 3.0, 1.0, true)).unwrap();
+    let read = |n: &str| std::fs::read(dir.path().join(n)).unwrap();
+    assert!(read("ref.npy") == read("b.npy"), "resumed field differs");
+    assert!(!dir.path().join("b.ckpt").exists());
+    // A resume against different settings is refused.
+    execute(&domain, wind, &config("c.npy", 2.0, 2.0, 1e-30, false)).unwrap_err();
+    let other = Wind { speed: 5.0, ..wind };
+    let e = execute(&domain, other, &config("c.npy", 3.0, 3.0, 1.0, true)).unwrap_err();
+    assert!(e.to_string().contains("different"), "{e}");
+}
+
+/// The wake behind a building is unsteady: its velocity fluctuates far more than the
+/// undisturbed stream, which only carries the small inflow perturbations.
+#[test]
+#[cfg_attr(debug_assertions, ignore = "slow in debug builds; run with --release")]
+fn wake_behind_a_tower_fluctuates() {
+    let (dims, spacing, solid) = small_city();
+    let wind = Wind {
+        speed: 4.0,
+        dir_deg: 270.0,
+    };
+    let mut sim = Simulation::new(dims, spacing, &solid, wind, settings(2)).unwrap();
+    let g = sim.grid.clone();
+    // Two cells behind the tower (i 15..18, j 8..11, 28 m tall) at 10 m; the undisturbed
+    // stream at 55 m near the inflow and over the middle of the domain (not in any wake).
+    let probes = [g.cell(5, 9, 19), g.cell(27, 9, 2), g.cell(27, 9, 10)];
+    let mut samples = vec![Vec::new(); probes.len()];
+    for step in 0..90 {
+        sim.step().unwrap();
+        if step >= 30 {
+            for (s, &c) in samples.iter_mut().zip(&probes) {
+                let (k, rest) = (c / (g.nx * g.ny), c % (g.nx * g.ny));
+                s.push(sim.vel.at_centre(&g, k, rest / g.nx, rest % g.nx)[0]);
+            }
+        }
+    }
+    let std = |v: &[f64]| {
+        let m = v.iter().sum::<f64>() / v.len() as f64;
+        (v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / v.len() as f64).sqrt()
+    };
+    let wake = std(&samples[0]);
+    let free = std(&samples[1]).max(std(&samples[2]));
+    eprintln!("u std: wake {wake:.3} m/s, free stream {free:.3} m/s");
+    assert!(wake > 0.1 * wind.speed, "wake std {wake:.3} m/s");
+    assert!(
+        wake > 4.0 * free,
+        "wake {wake:.3} vs free stream {free:.3} m/s"
+    );
+}
