@@ -10,6 +10,7 @@
 //! - [`windfield`]: planning wind fields and gridded scalars (SDF) with spatial derivatives.
 //! - [`ipopt`]: a safe wrapper around the Ipopt NLP solver.
 //! - [`planner`]: trapezoidal-collocation trajectory optimization of energy under wind.
+//! - [`export`]: VTK files for ParaView (wind, buildings, trajectories).
 //! - [`cli`]: the `geowind` command line.
 
 pub mod cfd;
@@ -18,6 +19,7 @@ pub mod cli;
 pub mod config;
 pub mod energy;
 pub mod error;
+pub mod export;
 pub mod features;
 pub mod fno;
 pub mod grid;

@@ -2,6 +2,7 @@
 
 pub mod cfd;
 pub mod city;
+pub mod export;
 pub mod features;
 pub mod model;
 pub mod plan;
@@ -44,6 +45,9 @@ pub enum Command {
     PlanWorker,
     /// Simulate the building-resolved mean wind of a city (LES), the ground truth.
     Cfd(cfd::CfdArgs),
+    /// Export fields, buildings and plans for other tools (VTK for ParaView).
+    #[command(subcommand)]
+    Export(export::ExportCmd),
 }
 
 /// Run the CLI; returns the process exit code.
@@ -74,6 +78,7 @@ pub fn main() -> i32 {
         Command::Plan(a) => plan::run(a, cli.threads),
         Command::PlanWorker => plan::worker(),
         Command::Cfd(a) => cfd::run(a),
+        Command::Export(c) => export::run(c),
     };
     match result {
         Ok(()) => 0,

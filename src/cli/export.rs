@@ -1,0 +1,161 @@
+//! `geowind export vtk`: wind fields, buildings and plans as VTK XML files for ParaView.
+
+use crate::city;
+use crate::error::{Error, Result};
+use crate::export::vtk;
+use clap::{ArgGroup, Args, Subcommand};
+use std::path::{Path, PathBuf};
+
+#[derive(Subcommand, Debug)]
+pub enum ExportCmd {
+    /// Write a wind field, a city's buildings, or planned trajectories as VTK XML for ParaView.
+    #[command(long_about = "Write one input as a VTK XML file (docs/export.md):\n\n\
+    --wind F.npy --out F.vti: ImageData, point data at the cell centres (Origin = grid origin + \
+    half a cell): \"velocity\" (Float32 × 3, m/s) and \"speed\" (Float32); NaN cells stay NaN.\n\n\
+    --city F.npy --out F_buildings.vti: ImageData cell data \"occupancy\" (UInt8, 1 = building) \
+    on the voxel grid (--dz, up to --top); --surfaces F.vtp also writes the exposed voxel faces.\n\n\
+    --plan plan.json [--plan other.json ...] --out plan.vtp: PolyData, one polyline per plan, \
+    point data time, speed, airspeed, power, velocity.\n\n\
+    Files use raw appended binary data (header_type UInt64, little endian).\n\n\
+    Example: geowind export vtk --wind out/wind.npy --out out/wind.vti")]
+    #[command(group(ArgGroup::new("input").required(true).args(["wind", "city", "plan"])))]
+    Vtk(VtkArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct VtkArgs {
+    /// Wind field (.npy float32/float64, (nz, ny, nx, 3)); spacing and origin from its sidecar.
+    #[arg(long, value_name = "F.npy")]
+    pub wind: Option<PathBuf>,
+    /// City height map (.npy, (ny, nx)) or 3D occupancy (.npy bool/uint8, (nz, ny, nx)).
+    #[arg(long, value_name = "F.npy")]
+    pub city: Option<PathBuf>,
+    /// Plan written by `geowind plan --out`; repeat for several trajectories in one file.
+    #[arg(long, value_name = "plan.json")]
+    pub plan: Vec<PathBuf>,
+    /// Output file: .vti for --wind and --city, .vtp for --plan.
+    #[arg(long, value_name = "FILE")]
+    pub out: PathBuf,
+    /// With --city: also write the buildings' exposed voxel faces as PolyData (.vtp).
+    #[arg(long, value_name = "F.vtp", requires = "city")]
+    pub surfaces: Option<PathBuf>,
+    /// With --city: horizontal cell size in metres, overriding the sidecar.
+    #[arg(
+        long,
+        value_name = "METRES",
+        allow_hyphen_values = true,
+        requires = "city"
+    )]
+    pub cell: Option<f64>,
+    /// With --city: vertical voxel size in metres.
+    #[arg(
+        long,
+        value_name = "METRES",
+        default_value_t = 1.5,
+        allow_hyphen_values = true
+    )]
+    pub dz: f64,
+    /// With --city: top of the voxel grid in metres above ground.
+    #[arg(
+        long,
+        value_name = "METRES",
+        default_value_t = 150.0,
+        allow_hyphen_values = true
+    )]
+    pub top: f64,
+}
+
+pub fn run(c: ExportCmd) -> Result<()> {
+    match c {
+        ExportCmd::Vtk(a) => run_vtk(a),
+    }
+}
+
+/// Check the extension before any work, so a typo does not produce a file ParaView would open
+/// with the wrong reader.
+fn want_ext(flag: &str, p: &Path, ext: &str, what: &str) -> Result<()> {
+    let ok = p
+        .extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| e.eq_ignore_ascii_case(ext));
+    if ok {
+        Ok(())
+    } else {
+        Err(Error::bad_arg(
+            flag,
+            format!("{} must end in .{ext} ({what})", p.display()),
+            format!("name the output e.g. out.{ext}"),
+        ))
+    }
+}
+
+fn run_vtk(a: VtkArgs) -> Result<()> {
+    if let Some(w) = &a.wind {
+        want_ext("--out", &a.out, "vti", "VTK ImageData")?;
+        let f = vtk::load_wind(w)?;
+        for n in &f.notes {
+            eprintln!("note: {n}");
+        }
+        vtk::write_wind(&a.out, &f.grid, &f.data)?;
+        let g = f.grid;
+        eprintln!(
+            "export: wind {} × {} × {} points (nx × ny × nz) → {}",
+            g.nx,
+            g.ny,
+            g.nz,
+            a.out.display()
+        );
+    } else if let Some(c) = &a.city {
+        want_ext("--out", &a.out, "vti", "VTK ImageData")?;
+        if let Some(s) = &a.surfaces {
+            want_ext("--surfaces", s, "vtp", "VTK PolyData")?;
+        }
+        if !(a.dz.is_finite() && a.dz > 0.0) {
+            return Err(Error::bad_arg(
+                "--dz",
+                format!("{} is not a positive cell height", a.dz),
+                "give the vertical voxel size in metres, e.g. --dz 1.5",
+            ));
+        }
+        if !(a.top.is_finite() && a.top > 0.0) {
+            return Err(Error::bad_arg(
+                "--top",
+                format!("{} is not a positive height", a.top),
+                "give the top of the voxel grid in metres, e.g. --top 150",
+            ));
+        }
+        let (city, notes) = city::load(c, a.cell, a.dz)?;
+        for n in notes {
+            eprintln!("note: {n}");
+        }
+        let v = city::to_voxels(&city, a.dz, a.top)?;
+        vtk::write_occupancy(&a.out, &v)?;
+        let g = v.grid;
+        eprintln!(
+            "export: occupancy {} × {} × {} cells (nx × ny × nz) → {}",
+            g.nx,
+            g.ny,
+            g.nz,
+            a.out.display()
+        );
+        if let Some(s) = &a.surfaces {
+            vtk::write_surfaces(s, &v)?;
+            eprintln!("export: building surfaces → {}", s.display());
+        }
+    } else {
+        want_ext("--out", &a.out, "vtp", "VTK PolyData")?;
+        let plans = a
+            .plan
+            .iter()
+            .map(|p| vtk::load_plan(p))
+            .collect::<Result<Vec<_>>>()?;
+        vtk::write_plans(&a.out, &plans)?;
+        eprintln!(
+            "export: {} trajectory line(s), {} points → {}",
+            plans.len(),
+            plans.iter().map(|p| p.len()).sum::<usize>(),
+            a.out.display()
+        );
+    }
+    Ok(())
+}
