@@ -398,7 +398,10 @@ fn bad_city_inputs_are_clear_errors() {
     assert!(!out.exists());
 }
 
-fn write_plan(p: &Path, nodes: &[(f64, [f64; 3], [f64; 3], f64, f64)]) {
+/// (t, pos, vel, airspeed, power_w) of one node.
+type Node = (f64, [f64; 3], [f64; 3], f64, f64);
+
+fn write_plan(p: &Path, nodes: &[Node]) {
     let nodes: Vec<_> = nodes
         .iter()
         .map(|(t, pos, vel, air, pw)| {
