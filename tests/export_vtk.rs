@@ -262,6 +262,20 @@ fn bad_wind_inputs_are_clear_errors() {
         ],
         "cannot be used with",
     );
+    // City-only options are refused with a wind field rather than silently ignored.
+    fails(
+        &[
+            "export",
+            "vtk",
+            "--wind",
+            s(&p),
+            "--out",
+            s(&out),
+            "--dz",
+            "2",
+        ],
+        "applies only to --city",
+    );
     assert!(!out.exists());
     assert!(partials(d).is_empty());
 }

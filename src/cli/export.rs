@@ -6,6 +6,9 @@ use crate::export::vtk;
 use clap::{ArgGroup, Args, Subcommand};
 use std::path::{Path, PathBuf};
 
+/// Top of the exported voxel grid, metres: the feature grid's height (configs/features.toml).
+const DEFAULT_TOP: f64 = 150.0;
+
 #[derive(Subcommand, Debug)]
 pub enum ExportCmd {
     /// Write a wind field, a city's buildings, or planned trajectories as VTK XML for ParaView.
@@ -37,32 +40,17 @@ pub struct VtkArgs {
     #[arg(long, value_name = "FILE")]
     pub out: PathBuf,
     /// With --city: also write the buildings' exposed voxel faces as PolyData (.vtp).
-    #[arg(long, value_name = "F.vtp", requires = "city")]
+    #[arg(long, value_name = "F.vtp")]
     pub surfaces: Option<PathBuf>,
     /// With --city: horizontal cell size in metres, overriding the sidecar.
-    #[arg(
-        long,
-        value_name = "METRES",
-        allow_hyphen_values = true,
-        requires = "city"
-    )]
+    #[arg(long, value_name = "METRES", allow_hyphen_values = true)]
     pub cell: Option<f64>,
-    /// With --city: vertical voxel size in metres.
-    #[arg(
-        long,
-        value_name = "METRES",
-        default_value_t = 1.5,
-        allow_hyphen_values = true
-    )]
-    pub dz: f64,
-    /// With --city: top of the voxel grid in metres above ground.
-    #[arg(
-        long,
-        value_name = "METRES",
-        default_value_t = 150.0,
-        allow_hyphen_values = true
-    )]
-    pub top: f64,
+    /// With --city: vertical voxel size in metres [default: 1.5].
+    #[arg(long, value_name = "METRES", allow_hyphen_values = true)]
+    pub dz: Option<f64>,
+    /// With --city: top of the voxel grid in metres above ground [default: 150].
+    #[arg(long, value_name = "METRES", allow_hyphen_values = true)]
+    pub top: Option<f64>,
 }
 
 pub fn run(c: ExportCmd) -> Result<()> {
@@ -90,6 +78,24 @@ fn want_ext(flag: &str, p: &Path, ext: &str, what: &str) -> Result<()> {
 }
 
 fn run_vtk(a: VtkArgs) -> Result<()> {
+    // Refuse city-only options elsewhere rather than ignore them: a user who passes --dz with a
+    // wind field expects it to do something. Checked here, not with clap's `requires`, which
+    // did not reject `--wind F --dz 2` (clap 4.6) and would not print a fix line anyway.
+    if a.city.is_none() {
+        let given = [
+            ("--surfaces", a.surfaces.is_some()),
+            ("--cell", a.cell.is_some()),
+            ("--dz", a.dz.is_some()),
+            ("--top", a.top.is_some()),
+        ];
+        if let Some((flag, _)) = given.iter().find(|(_, g)| *g) {
+            return Err(Error::bad_arg(
+                flag,
+                "applies only to --city",
+                format!("leave {flag} out, or export a city with --city F.npy"),
+            ));
+        }
+    }
     if let Some(w) = &a.wind {
         want_ext("--out", &a.out, "vti", "VTK ImageData")?;
         let f = vtk::load_wind(w)?;
@@ -110,25 +116,27 @@ fn run_vtk(a: VtkArgs) -> Result<()> {
         if let Some(s) = &a.surfaces {
             want_ext("--surfaces", s, "vtp", "VTK PolyData")?;
         }
-        if !(a.dz.is_finite() && a.dz > 0.0) {
+        let dz = a.dz.unwrap_or(crate::grid::DEFAULT_DZ);
+        let top = a.top.unwrap_or(DEFAULT_TOP);
+        if !(dz.is_finite() && dz > 0.0) {
             return Err(Error::bad_arg(
                 "--dz",
-                format!("{} is not a positive cell height", a.dz),
+                format!("{dz} is not a positive cell height"),
                 "give the vertical voxel size in metres, e.g. --dz 1.5",
             ));
         }
-        if !(a.top.is_finite() && a.top > 0.0) {
+        if !(top.is_finite() && top > 0.0) {
             return Err(Error::bad_arg(
                 "--top",
-                format!("{} is not a positive height", a.top),
+                format!("{top} is not a positive height"),
                 "give the top of the voxel grid in metres, e.g. --top 150",
             ));
         }
-        let (city, notes) = city::load(c, a.cell, a.dz)?;
+        let (city, notes) = city::load(c, a.cell, dz)?;
         for n in notes {
             eprintln!("note: {n}");
         }
-        let v = city::to_voxels(&city, a.dz, a.top)?;
+        let v = city::to_voxels(&city, dz, top)?;
         vtk::write_occupancy(&a.out, &v)?;
         let g = v.grid;
         eprintln!(

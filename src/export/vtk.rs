@@ -12,18 +12,20 @@ use crate::error::{Error, Result};
 use crate::grid::{DEFAULT_DX, DEFAULT_DZ, Grid3};
 use crate::io::{npy, sidecar::Sidecar};
 use serde::Deserialize;
+use std::borrow::Cow;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-/// The values of one VTK DataArray, in the element type VTK will see.
-enum Values {
-    F32(Vec<f32>),
+/// The values of one VTK DataArray, in the element type VTK will see. Float32 may borrow, so a
+/// large wind field is written from the caller's buffer instead of a copy.
+enum Values<'a> {
+    F32(Cow<'a, [f32]>),
     F64(Vec<f64>),
     U8(Vec<u8>),
     I64(Vec<i64>),
 }
 
-impl Values {
+impl Values<'_> {
     fn vtk_type(&self) -> &'static str {
         match self {
             Values::F32(_) => "Float32",
@@ -55,13 +57,13 @@ impl Values {
 
 /// Builds the XML header while collecting the arrays for the appended block, so each
 /// DataArray's `offset` is known when its element is written.
-struct Doc {
+struct Doc<'a> {
     xml: String,
-    arrays: Vec<Values>,
+    arrays: Vec<Values<'a>>,
     offset: u64,
 }
 
-impl Doc {
+impl<'a> Doc<'a> {
     fn new(kind: &str) -> Self {
         let mut xml = String::from("<?xml version=\"1.0\"?>\n");
         xml.push_str(&format!(
@@ -81,7 +83,7 @@ impl Doc {
 
     /// A DataArray element pointing into the appended block. `name` is ours (never user
     /// input), so it needs no XML escaping.
-    fn array(&mut self, name: &str, components: usize, v: Values) {
+    fn array(&mut self, name: &str, components: usize, v: Values<'a>) {
         let name_attr = if name.is_empty() {
             String::new()
         } else {
@@ -172,6 +174,17 @@ pub struct WindVolume {
 /// NaN: a field predicted only on part of the city marks the rest NaN, and showing where that is
 /// is part of the point of looking at it.
 pub fn load_wind(path: &Path) -> Result<WindVolume> {
+    // Estimate before reading: 8 bytes a value while converting from f64, then 4 for the f32
+    // copy and 4 a cell for `speed` when writing.
+    let header = npy::read_header(path)?;
+    let values: u64 = header.shape.iter().map(|&s| s as u64).product();
+    crate::memory::ensure_fits(
+        &format!("exporting {}", path.display()),
+        values
+            .saturating_mul(12)
+            .saturating_add(values.saturating_mul(4) / 3),
+        "crop the field (fewer layers or a smaller area) before exporting",
+    )?;
     let arr = npy::read_float(path, &[4], "a wind field (nz, ny, nx, 3)")?;
     let s = &arr.shape;
     if s[3] != 3 {
@@ -257,8 +270,8 @@ pub fn write_wind(out: &Path, grid: &Grid3, data: &[f32]) -> Result<()> {
         [grid.dx, grid.dy, grid.dz],
     );
     doc.line("<PointData Scalars=\"speed\" Vectors=\"velocity\">");
-    doc.array("velocity", 3, Values::F32(data.to_vec()));
-    doc.array("speed", 1, Values::F32(speed));
+    doc.array("velocity", 3, Values::F32(Cow::Borrowed(data)));
+    doc.array("speed", 1, Values::F32(Cow::Owned(speed)));
     doc.line("</PointData>\n</Piece>\n</ImageData>");
     doc.write(out)
 }
