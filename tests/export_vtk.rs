@@ -262,6 +262,13 @@ fn bad_wind_inputs_are_clear_errors() {
         ],
         "cannot be used with",
     );
+    let nodx = d.join("nodx.npy");
+    npy::write(&nodx, &[1, 1, 1, 3], &[0f32; 3]).unwrap();
+    std::fs::write(d.join("nodx.json"), r#"{"dz": 1.5}"#).unwrap();
+    fails(
+        &["export", "vtk", "--wind", s(&nodx), "--out", s(&out)],
+        "nodx.json: has no \"dx\"",
+    );
     // City-only options are refused with a wind field rather than silently ignored.
     fails(
         &[

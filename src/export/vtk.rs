@@ -205,7 +205,15 @@ pub fn load_wind(path: &Path) -> Result<WindVolume> {
     let sc = Sidecar::read_for(path)?;
     let (dx, dy, dz, origin) = match &sc {
         Some(sc) => {
-            let (dx, dy) = sc.require_horizontal(path)?;
+            // Not `require_horizontal`: its fix suggests --cell, which `export --wind` lacks.
+            let Some(dx) = sc.dx else {
+                return Err(Error::bad_file(
+                    &crate::io::sidecar::path_for(path),
+                    "has no \"dx\" (horizontal cell size)",
+                    "add \"dx\" (and \"dy\" if different) in metres, e.g. \"dx\": 4",
+                ));
+            };
+            let dy = sc.dy.unwrap_or(dx);
             let dz = sc.dz.unwrap_or_else(|| {
                 notes.push(format!(
                     "{}: sidecar has no \"dz\"; assuming {DEFAULT_DZ} m",
