@@ -9,6 +9,7 @@
 //! - [`poisson`], [`projection`]: multigrid-preconditioned CG pressure projection.
 //! - [`solver`]: one time step; [`averaging`]: the converged time mean.
 //! - [`checkpoint`]: resumable state; [`run`]: spin-up, averaging, output.
+//! - [`validate`]: yaw-symmetry and speed-similarity comparisons of finished fields.
 
 pub mod advection;
 pub mod averaging;
@@ -21,6 +22,7 @@ pub mod poisson;
 pub mod projection;
 pub mod run;
 pub mod solver;
+pub mod validate;
 
 #[cfg(test)]
 mod tests;

@@ -1,6 +1,7 @@
 //! The `geowind` command line: one subcommand per pipeline stage.
 
 pub mod cfd;
+pub mod cfd_validate;
 pub mod city;
 pub mod features;
 pub mod model;
@@ -44,6 +45,9 @@ pub enum Command {
     PlanWorker,
     /// Simulate the building-resolved mean wind of a city (LES), the ground truth.
     Cfd(cfd::CfdArgs),
+    /// Check CFD fields against each other: yaw symmetry, seed noise, speed similarity.
+    #[command(subcommand)]
+    CfdValidate(cfd_validate::CfdValidateCmd),
 }
 
 /// Run the CLI; returns the process exit code.
@@ -74,6 +78,7 @@ pub fn main() -> i32 {
         Command::Plan(a) => plan::run(a, cli.threads),
         Command::PlanWorker => plan::worker(),
         Command::Cfd(a) => cfd::run(a),
+        Command::CfdValidate(c) => cfd_validate::run(c),
     };
     match result {
         Ok(()) => 0,
