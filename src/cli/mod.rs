@@ -1,6 +1,7 @@
 //! The `geowind` command line: one subcommand per pipeline stage.
 
 pub mod cfd;
+pub mod cfd_validate;
 pub mod city;
 pub mod export;
 pub mod features;
@@ -48,6 +49,9 @@ pub enum Command {
     /// Export fields, buildings and plans for other tools (VTK for ParaView).
     #[command(subcommand)]
     Export(export::ExportCmd),
+    /// Check CFD fields against each other: yaw symmetry, seed noise, speed similarity.
+    #[command(subcommand)]
+    CfdValidate(cfd_validate::CfdValidateCmd),
 }
 
 /// Run the CLI; returns the process exit code.
@@ -79,6 +83,7 @@ pub fn main() -> i32 {
         Command::PlanWorker => plan::worker(),
         Command::Cfd(a) => cfd::run(a),
         Command::Export(c) => export::run(c),
+        Command::CfdValidate(c) => cfd_validate::run(c),
     };
     match result {
         Ok(()) => 0,
