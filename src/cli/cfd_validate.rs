@@ -75,14 +75,7 @@ pub fn run(cmd: CfdValidateCmd) -> Result<()> {
 }
 
 fn read_field(path: &Path) -> Result<(Field, f64)> {
-    let arr = npy::read_float(path, &[4], "a CFD field")?;
-    if arr.shape[3] != 3 {
-        return Err(Error::bad_file(
-            path,
-            format!("has shape {:?}; a field is (nz, ny, nx, 3)", arr.shape),
-            "give a field written by geowind cfd",
-        ));
-    }
+    let arr = npy::read_vector_field(path, "a CFD field")?;
     let sc = Sidecar::read_for(path)?.ok_or_else(|| {
         Error::bad_file(
             path,

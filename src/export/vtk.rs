@@ -185,22 +185,9 @@ pub fn load_wind(path: &Path) -> Result<WindVolume> {
             .saturating_add(values.saturating_mul(4) / 3),
         "crop the field (fewer layers or a smaller area) before exporting",
     )?;
-    let arr = npy::read_float(path, &[4], "a wind field (nz, ny, nx, 3)")?;
+    // Empty shapes are refused by the reader.
+    let arr = npy::read_vector_field(path, "a wind field")?;
     let s = &arr.shape;
-    if s[3] != 3 {
-        return Err(Error::bad_file(
-            path,
-            format!("has shape {s:?}; a wind field needs 3 components in the last axis"),
-            "save the field as an (nz, ny, nx, 3) array of (u east, v north, w up)",
-        ));
-    }
-    if s[..3].contains(&0) {
-        return Err(Error::bad_file(
-            path,
-            format!("has shape {s:?}, which holds no cells"),
-            "export a field with at least one cell in each direction",
-        ));
-    }
     let mut notes = Vec::new();
     let sc = Sidecar::read_for(path)?;
     let (dx, dy, dz, origin) = match &sc {

@@ -173,6 +173,23 @@ pub fn read_float(path: &Path, ranks: &[usize], what: &str) -> Result<Array<f64>
     })
 }
 
+/// Read a vector field `(nz, ny, nx, 3)` of (u east, v north, w up), converted to f64.
+/// `what` names the field in messages, e.g. "a wind field".
+pub fn read_vector_field(path: &Path, what: &str) -> Result<Array<f64>> {
+    let arr = read_float(path, &[4], &format!("{what} (nz, ny, nx, 3)"))?;
+    if arr.shape[3] != 3 {
+        return Err(Error::bad_file(
+            path,
+            format!(
+                "has shape {:?}; {what} needs 3 components in the last axis",
+                arr.shape
+            ),
+            "save the field as an (nz, ny, nx, 3) array of (u east, v north, w up)",
+        ));
+    }
+    Ok(arr)
+}
+
 /// Read a boolean or uint8 mask array of one of the given ranks (nonzero = true).
 pub fn read_mask(path: &Path, ranks: &[usize], what: &str) -> Result<Array<u8>> {
     let npy = open_npy(path)?;

@@ -458,15 +458,8 @@ impl GridWind {
     /// must give the city's spacing and origin; without one the array is taken to lie on the
     /// city grid, so only its shape is checked.
     pub fn from_npy(path: &Path, city: &Grid3, interp: Interpolation) -> Result<Self> {
-        let arr = npy::read_float(path, &[4], "a wind field (nz, ny, nx, 3)")?;
+        let arr = npy::read_vector_field(path, "a wind field")?;
         let s = &arr.shape;
-        if s[3] != 3 {
-            return Err(Error::bad_file(
-                path,
-                format!("has shape {s:?}; a wind field needs 3 components in the last axis"),
-                "save the field as an (nz, ny, nx, 3) array of (u east, v north, w up)",
-            ));
-        }
         let mut grid = Grid3 {
             nz: s[0],
             ny: s[1],
