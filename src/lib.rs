@@ -17,6 +17,7 @@ pub mod cfd;
 pub mod city;
 pub mod cli;
 pub mod config;
+pub mod dataset;
 pub mod energy;
 pub mod error;
 pub mod export;

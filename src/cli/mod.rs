@@ -3,6 +3,7 @@
 pub mod cfd;
 pub mod cfd_validate;
 pub mod city;
+pub mod dataset;
 pub mod export;
 pub mod features;
 pub mod model;
@@ -46,6 +47,9 @@ pub enum Command {
     PlanWorker,
     /// Simulate the building-resolved mean wind of a city (LES), the ground truth.
     Cfd(cfd::CfdArgs),
+    /// Build the wind model's training set (synthetic cities, CFD labels, features).
+    #[command(subcommand)]
+    Dataset(dataset::DatasetCmd),
     /// Export fields, buildings and plans for other tools (VTK for ParaView).
     #[command(subcommand)]
     Export(export::ExportCmd),
@@ -82,6 +86,7 @@ pub fn main() -> i32 {
         Command::Plan(a) => plan::run(a, cli.threads),
         Command::PlanWorker => plan::worker(),
         Command::Cfd(a) => cfd::run(a),
+        Command::Dataset(c) => dataset::run(c),
         Command::Export(c) => export::run(c),
         Command::CfdValidate(c) => cfd_validate::run(c),
     };

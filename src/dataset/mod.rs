@@ -1,0 +1,417 @@
+//! The training set of the wind model (docs/dataset.md): synthetic cities, their CFD at the
+//! reference wind, their features, and the arrays the trainer reads, built city by city so an
+//! interrupted build continues where it stopped.
+
+pub mod config;
+pub mod profile;
+
+use crate::cfd::run::{self as cfd_run, Domain, RunConfig, Schedule};
+use crate::cfd::solver::SolverSettings;
+use crate::city::{self, synth};
+use crate::error::{Error, Result};
+use crate::features::{self, CHANNELS, FEATURES_VERSION, FeatureParams, N_CHANNELS};
+use crate::io::{npy, write_atomic};
+use crate::wind::{DIR_REF, U_REF, Wind};
+use config::{CitySpec, DatasetConfig};
+use serde::{Deserialize, Serialize};
+use serde_json::{Value, json};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+pub const DATASET_FORMAT: &str = "geowind-dataset/1";
+/// Flight band the trainer's validation metrics use, m (configs/planner.toml default).
+pub const FLIGHT_BAND_M: [f64; 2] = [30.0, 120.0];
+/// Cell-updates per second assumed for the first ETA, before any city of this build has
+/// finished (docs/cfd.md, quiet 2-core machine).
+const PRIOR_CELL_UPDATES_PER_S: f64 = 8.9e5;
+
+/// What a finished city left behind (`cities/NAME/done.json`).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct CityRecord {
+    pub name: String,
+    pub spec: CitySpec,
+    /// The settings that made the labels; a rebuild with other settings refuses to mix them.
+    pub settings: Value,
+    pub shape: [usize; 3],
+    pub dx: f64,
+    pub dy: f64,
+    pub dz: f64,
+    pub interior: [usize; 4],
+    /// Cells that are air in the voxels but carry no CFD velocity (air pockets the solver
+    /// treats as solid); they are marked solid in fluid.npy.
+    pub enclosed_air_cells: usize,
+    pub fluid_cells: usize,
+    pub profile: profile::CityProfile,
+    pub cfd: Value,
+    /// Estimated work of the CFD (cells × steps) and its wall time, for the ETA.
+    pub cfd_work: f64,
+    pub cfd_wall_s: f64,
+    pub wall_s: f64,
+}
+
+/// Everything that determines the labels besides the city itself.
+fn settings(cfg: &DatasetConfig, params: &FeatureParams) -> Value {
+    json!({
+        "cell_m": cfg.cell_m,
+        "cfd_seed": cfg.cfd_seed,
+        "cfl": cfg.cfl,
+        "spinup_flow_throughs": cfg.spinup_flow_throughs,
+        "average_flow_throughs": cfg.average_flow_throughs,
+        "max_average_flow_throughs": cfg.max_average_flow_throughs,
+        "mean_tol": cfg.mean_tol,
+        "interior_edge_fraction": cfg.interior_edge_fraction,
+        "features_version": FEATURES_VERSION,
+        "features": params,
+        "synth_generator_version": synth::GENERATOR_VERSION,
+        "wind": {"speed": U_REF, "dir_deg": DIR_REF},
+    })
+}
+
+pub struct BuildOptions {
+    pub out: PathBuf,
+    /// Show the CFD progress bars.
+    pub progress: bool,
+    /// Build only the first N cities of the list (the manifest lists what is done).
+    pub limit: Option<usize>,
+    /// Also write the profile baseline here (e.g. data/models/default/profile.json).
+    pub profile_out: Option<PathBuf>,
+}
+
+fn city_dir(out: &Path, name: &str) -> PathBuf {
+    out.join("cities").join(name)
+}
+
+fn read_record(path: &Path) -> Result<Option<CityRecord>> {
+    if !path.exists() {
+        return Ok(None);
+    }
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    serde_json::from_str(&text).map(Some).map_err(|e| {
+        Error::bad_file(
+            path,
+            format!("is not a dataset city record ({e})"),
+            "delete the city's folder so the build makes it again",
+        )
+    })
+}
+
+fn reference_wind() -> Wind {
+    Wind {
+        speed: U_REF,
+        dir_deg: DIR_REF,
+    }
+}
+
+/// The simulated domain and the solver settings of one city.
+fn cfd_setup(
+    cfg: &DatasetConfig,
+    hm: &city::HeightMap,
+    params: &FeatureParams,
+) -> Result<(Domain, Schedule, SolverSettings)> {
+    let vox = city::to_voxels(&city::City::Heights(hm.clone()), params.dz_m, params.top_m)?;
+    let domain = Domain::from_voxels(&vox, params.top_m)?;
+    let wind = reference_wind();
+    let t = domain.flow_through_s(&wind);
+    let mut schedule = Schedule::defaults(&domain, &wind);
+    schedule.spinup_s = cfg.spinup_flow_throughs * t;
+    schedule.average_s = cfg.average_flow_throughs * t;
+    schedule.max_average_s = cfg.max_average_flow_throughs.max(cfg.average_flow_throughs) * t;
+    schedule.mean_tol = cfg.mean_tol;
+    let solver = SolverSettings {
+        cfl: cfg.cfl,
+        smagorinsky: 0.1,
+        z0: cfd_run::Z0_M,
+        perturbation: 0.05,
+        divergence_tol: 1e-6,
+        seed: cfg.cfd_seed,
+    };
+    Ok((domain, schedule, solver))
+}
+
+/// Cells × steps of the minimum schedule: the CFD's cost, for the ETA.
+fn cfd_work(domain: &Domain, schedule: &Schedule, cfl: f64) -> f64 {
+    let wind = reference_wind();
+    let top = domain.dims[2] as f64 * domain.spacing[2];
+    // Same Δt rule as the solver (docs/cfd.md): CFL·min(Δx, Δy) / (1.5·U(z_top)).
+    let dt = cfl * domain.spacing[0].min(domain.spacing[1]) / (1.5 * wind.profile_speed(top));
+    domain.n_cells() as f64 * (schedule.spinup_s + schedule.average_s) / dt
+}
+
+/// The city of a spec, with the sidecar metadata `city synth` would write.
+fn generate_city(
+    spec: &CitySpec,
+    cell: f64,
+) -> Result<(city::HeightMap, serde_json::Map<String, Value>)> {
+    let style = synth::Style::from_name(&spec.style)?;
+    let (p, _notes) = synth::SynthParams::new(style, &spec.size_arg(), cell, spec.seed)?;
+    let (hm, buildings) = synth::generate(&p)?;
+    Ok((hm, synth::sidecar_extra(&p, buildings)))
+}
+
+/// Build (or continue) the dataset.
+pub fn build(cfg: &DatasetConfig, opts: &BuildOptions) -> Result<Vec<CityRecord>> {
+    let params = FeatureParams::default();
+    let want = settings(cfg, &params);
+    std::fs::create_dir_all(opts.out.join("cities")).map_err(|e| Error::io(&opts.out, e))?;
+    let n = opts.limit.unwrap_or(cfg.cities.len()).min(cfg.cities.len());
+    let started = Instant::now();
+    // Work of every city in the list, for the overall ETA (generating a city takes well under
+    // a second, its voxel domain less).
+    let mut plans = Vec::with_capacity(n);
+    for spec in &cfg.cities[..n] {
+        let (hm, meta) = generate_city(spec, cfg.cell_m)?;
+        let (domain, schedule, solver) = cfd_setup(cfg, &hm, &params)?;
+        let work = cfd_work(&domain, &schedule, cfg.cfl);
+        plans.push((hm, meta, domain, schedule, solver, work));
+    }
+    let mut records: Vec<Option<CityRecord>> = Vec::with_capacity(n);
+    for (idx, spec) in cfg.cities[..n].iter().enumerate() {
+        let name = spec.name(idx);
+        let path = city_dir(&opts.out, &name).join("done.json");
+        let rec = read_record(&path)?;
+        if let Some(r) = &rec
+            && r.settings != want
+        {
+            return Err(Error::bad_file(
+                &path,
+                "was built with other dataset settings than this config",
+                "build into a new --out folder, or delete the city's folder to rebuild it",
+            ));
+        }
+        records.push(rec);
+    }
+    let total_work: f64 = plans.iter().map(|p| p.5).sum();
+    for idx in 0..n {
+        if records[idx].is_some() {
+            continue;
+        }
+        let spec = &cfg.cities[idx];
+        let name = spec.name(idx);
+        let (done_work, done_wall) = records
+            .iter()
+            .flatten()
+            .fold((0.0, 0.0), |(w, s), r| (w + r.cfd_work, s + r.cfd_wall_s));
+        let rate = if done_wall > 0.0 {
+            done_work / done_wall
+        } else {
+            PRIOR_CELL_UPDATES_PER_S * rayon::current_num_threads() as f64 / 2.0
+        };
+        let left: f64 = (idx..n)
+            .filter(|&i| records[i].is_none())
+            .map(|i| plans[i].5)
+            .sum();
+        let [nx, ny, nz] = plans[idx].2.dims;
+        eprintln!(
+            "dataset: [{}/{n}] {name}: CFD {nx} × {ny} × {nz} cells, about {} for this city; \
+             {:.0}% of the work done, about {} left in all",
+            idx + 1,
+            human_duration(plans[idx].5 / rate),
+            100.0 * (1.0 - left / total_work),
+            human_duration(left / rate),
+        );
+        let (hm, meta, domain, schedule, solver, work) = &plans[idx];
+        let plan = (hm, meta.clone(), domain, schedule, solver, *work);
+        let rec = build_city(cfg, opts, &params, &want, spec, &name, plan)?;
+        eprintln!(
+            "dataset: [{}/{n}] {name} done in {} (CFD {})",
+            idx + 1,
+            human_duration(rec.wall_s),
+            human_duration(rec.cfd_wall_s)
+        );
+        records[idx] = Some(rec);
+        write_manifest(&opts.out, cfg, &records)?;
+    }
+    write_manifest(&opts.out, cfg, &records)?;
+    let done: Vec<CityRecord> = records.into_iter().flatten().collect();
+    let prof = baseline_profile(cfg, &done, params.dz_m)?;
+    prof.save(&opts.out.join("profile.json"))?;
+    if let Some(p) = &opts.profile_out {
+        if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+        }
+        prof.save(p)?;
+    }
+    eprintln!(
+        "dataset: {} cities in {} ({} this session)",
+        done.len(),
+        opts.out.display(),
+        human_duration(started.elapsed().as_secs_f64())
+    );
+    Ok(done)
+}
+
+fn baseline_profile(cfg: &DatasetConfig, done: &[CityRecord], dz: f64) -> Result<profile::Profile> {
+    let train: Vec<(String, profile::CityProfile)> = done
+        .iter()
+        .filter(|r| r.spec.split == "train")
+        .map(|r| (r.name.clone(), r.profile.clone()))
+        .collect();
+    profile::combine(&train, dz, U_REF, DIR_REF, cfg.interior_edge_fraction)
+}
+
+type CityPlan<'a> = (
+    &'a city::HeightMap,
+    serde_json::Map<String, Value>,
+    &'a Domain,
+    &'a Schedule,
+    &'a SolverSettings,
+    f64,
+);
+
+fn build_city(
+    cfg: &DatasetConfig,
+    opts: &BuildOptions,
+    params: &FeatureParams,
+    want: &Value,
+    spec: &CitySpec,
+    name: &str,
+    plan: CityPlan,
+) -> Result<CityRecord> {
+    let (hm, meta, domain, schedule, solver, work) = plan;
+    let t0 = Instant::now();
+    let dir = city_dir(&opts.out, name);
+    std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
+    let city_path = dir.join("city.npy");
+    hm.save(&city_path, meta)?;
+
+    // CFD at the reference wind; an interrupted run resumes from its checkpoint.
+    let cfd_path = dir.join("cfd.npy");
+    let wind = reference_wind();
+    let t_cfd = Instant::now();
+    let cfd_sidecar = if cfd_path.exists() {
+        crate::io::sidecar::Sidecar::read_for(&cfd_path)?
+            .and_then(|s| s.extra.get("cfd").cloned())
+            .unwrap_or(Value::Null)
+    } else {
+        let cfg_run = RunConfig {
+            out: cfd_path.clone(),
+            solver: *solver,
+            schedule: schedule.clone(),
+            resume: crate::cfd::checkpoint::path_for(&cfd_path).exists(),
+            progress: opts.progress,
+            checkpoint_every_s: 60.0,
+            source_city: city_path.display().to_string(),
+        };
+        cfd_run::execute(domain, wind, &cfg_run)?.sidecar
+    };
+    let cfd_wall_s = t_cfd.elapsed().as_secs_f64();
+
+    // Features at the reference wind (no rotation) on the same grid as the delivered field.
+    let (f, _) = features::for_city(&city::City::Heights(hm.clone()), &wind, params)?;
+    let g = f.grid;
+    let field = npy::read_vector_field(&cfd_path, "the dataset's CFD field")?;
+    if field.shape[..3] != [g.nz, g.ny, g.nx] {
+        return Err(Error::Numerical(format!(
+            "{}: CFD field {:?} and features {:?} are on different grids",
+            cfd_path.display(),
+            &field.shape[..3],
+            [g.nz, g.ny, g.nx]
+        )));
+    }
+    let cells = g.nx * g.ny * g.nz;
+    let target: Vec<f32> = field.data.iter().map(|&v| (v / U_REF) as f32).collect();
+    let mut fluid = vec![0u8; cells];
+    let mut enclosed = 0usize;
+    for c in 0..cells {
+        let air = f.data[c * N_CHANNELS] == 0.0;
+        let moving = target[3 * c..3 * c + 3].iter().any(|&v| v != 0.0);
+        if air && moving {
+            fluid[c] = 1;
+        } else if air {
+            enclosed += 1;
+        }
+    }
+    npy::write(
+        &dir.join("features.npy"),
+        &[g.nz, g.ny, g.nx, N_CHANNELS],
+        &f.data,
+    )?;
+    npy::write(&dir.join("target.npy"), &[g.nz, g.ny, g.nx, 3], &target)?;
+    npy::write(&dir.join("fluid.npy"), &[g.nz, g.ny, g.nx], &fluid)?;
+    let interior = profile::interior(g.nx, g.ny, cfg.interior_edge_fraction);
+    let prof = profile::city_profile(&target, &fluid, [g.nz, g.ny, g.nx], interior);
+    let rec = CityRecord {
+        name: name.to_string(),
+        spec: spec.clone(),
+        settings: want.clone(),
+        shape: [g.nz, g.ny, g.nx],
+        dx: g.dx,
+        dy: g.dy,
+        dz: g.dz,
+        interior,
+        enclosed_air_cells: enclosed,
+        fluid_cells: fluid.iter().map(|&v| v as usize).sum(),
+        profile: prof,
+        cfd: cfd_sidecar,
+        cfd_work: work,
+        cfd_wall_s,
+        wall_s: t0.elapsed().as_secs_f64(),
+    };
+    let text = serde_json::to_string_pretty(&rec).expect("record serializes");
+    write_atomic(&dir.join("done.json"), text.as_bytes())?;
+    Ok(rec)
+}
+
+fn write_manifest(out: &Path, cfg: &DatasetConfig, records: &[Option<CityRecord>]) -> Result<()> {
+    let cities: Vec<Value> = records
+        .iter()
+        .flatten()
+        .map(|r| {
+            let rel = |f: &str| format!("cities/{}/{f}", r.name);
+            let cfd = &r.cfd;
+            json!({
+                "name": r.name,
+                "split": r.spec.split,
+                "style": r.spec.style,
+                "seed": r.spec.seed,
+                "size_m": [r.shape[2] as f64 * r.dx, r.shape[1] as f64 * r.dy],
+                "shape": r.shape,
+                "dx": r.dx, "dy": r.dy, "dz": r.dz,
+                "features": rel("features.npy"),
+                "target": rel("target.npy"),
+                "fluid": rel("fluid.npy"),
+                "city": rel("city.npy"),
+                "interior": r.interior,
+                "fluid_cells": r.fluid_cells,
+                "enclosed_air_cells": r.enclosed_air_cells,
+                "cfd": {
+                    "steps": cfd.pointer("/simulated/steps"),
+                    "dt_s": cfd.pointer("/simulated/dt_s"),
+                    "averaged_s": cfd.pointer("/simulated/averaged_s"),
+                    "final_mean_change": cfd.pointer("/convergence/mean_change_final"),
+                    "domain_dims_xyz": cfd.pointer("/domain/dims_xyz"),
+                    "wall_s": r.cfd_wall_s,
+                },
+            })
+        })
+        .collect();
+    let manifest = json!({
+        "format": DATASET_FORMAT,
+        "features_version": FEATURES_VERSION,
+        "channels": CHANNELS,
+        "u_ref": U_REF,
+        "dir_ref": DIR_REF,
+        "target": "time-mean CFD velocity (u, v, w) divided by u_ref (dimensionless), reference frame (wind from 270 = +x)",
+        "flight_band_m": FLIGHT_BAND_M,
+        "mirror": "y -> -y (flip axis 1), target v -> -v, features named mddf_h_s* change sign",
+        "cities_listed_in_config": cfg.cities.len(),
+        "cities": cities,
+    });
+    let text = serde_json::to_string_pretty(&manifest).expect("manifest serializes");
+    write_atomic(&out.join("manifest.json"), text.as_bytes())
+}
+
+/// "2 h 05 min", "13 min", "40 s".
+pub fn human_duration(s: f64) -> String {
+    if !s.is_finite() {
+        return "unknown".into();
+    }
+    let s = s.max(0.0).round() as u64;
+    if s >= 3600 {
+        format!("{} h {:02} min", s / 3600, (s % 3600) / 60)
+    } else if s >= 60 {
+        format!("{} min", (s + 30) / 60)
+    } else {
+        format!("{s} s")
+    }
+}
