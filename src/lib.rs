@@ -13,6 +13,7 @@
 //! - [`export`]: VTK files for ParaView (wind, buildings, trajectories).
 //! - [`cli`]: the `geowind` command line.
 
+pub mod accuracy;
 pub mod cfd;
 pub mod city;
 pub mod cli;
