@@ -21,6 +21,7 @@ pub mod config;
 pub mod dataset;
 pub mod energy;
 pub mod error;
+pub mod eval;
 pub mod export;
 pub mod features;
 pub mod fno;

@@ -4,6 +4,7 @@ pub mod cfd;
 pub mod cfd_validate;
 pub mod city;
 pub mod dataset;
+pub mod eval;
 pub mod export;
 pub mod features;
 pub mod model;
@@ -47,6 +48,11 @@ pub enum Command {
     PlanWorker,
     /// Simulate the building-resolved mean wind of a city (LES), the ground truth.
     Cfd(cfd::CfdArgs),
+    /// Evaluate planning methods on sampled missions under the CFD wind (the paper's tables).
+    Eval(eval::EvalArgs),
+    /// Internal: plan missions for `eval` (spec, then one mission per line on stdin).
+    #[command(hide = true)]
+    EvalWorker,
     /// Build the wind model's training set (synthetic cities, CFD labels, features).
     #[command(subcommand)]
     Dataset(dataset::DatasetCmd),
@@ -87,6 +93,8 @@ pub fn main() -> i32 {
         Command::PlanWorker => plan::worker(),
         Command::Cfd(a) => cfd::run(a),
         Command::Dataset(c) => dataset::run(c),
+        Command::Eval(a) => eval::run(a, cli.threads),
+        Command::EvalWorker => crate::eval::run::worker(),
         Command::Export(c) => export::run(c),
         Command::CfdValidate(c) => cfd_validate::run(c),
     };

@@ -1,0 +1,154 @@
+//! `geowind eval`: plan sampled missions with every method and fly them through the CFD wind.
+
+use crate::error::{Error, Result};
+use crate::eval::missions::SamplingRule;
+use crate::eval::run::{EvalSpec, Method};
+use crate::eval::{self, EvalOptions, summary};
+use crate::wind::Wind;
+use clap::Args;
+use std::io::IsTerminal;
+use std::path::PathBuf;
+
+#[derive(Args, Debug)]
+#[command(
+    long_about = "The paper's decision-level evaluation (DESIGN.md §8).\n\n\
+Samples missions (start and goal in free space near the horizontal domain boundary at 75 m, \
+missions shorter than half the shorter side dropped; seeded), plans each with every method on \
+the same warm starts (gt: the CFD field, profile: the inflow profile along the wind, agnostic: \
+zero wind), flies every chosen trajectory through the CFD field with the same nodes and Δt, and \
+groups the missions by the relative wind angle ψ (tail |ψ| ≤ 45°, head |ψ − 180°| ≤ 45°, cross).\n\n\
+Writes OUT/missions.jsonl (one line per mission × method), OUT/summary.md and OUT/summary.csv \
+(Wh/km per regime and method, overhead vs gt, saving vs agnostic, share of the gt saving, flight \
+statistics, failures) and OUT/run.json (the inputs). Resumable: rerun the same command and the \
+missions already in missions.jsonl are skipped. Missions run in parallel in worker processes.\n\n\
+Protocol and formats: docs/eval.md."
+)]
+pub struct EvalArgs {
+    /// City height map (.npy), as for `plan`.
+    #[arg(long, value_name = "F.npy")]
+    pub city: PathBuf,
+    /// CFD field of the city at --wind (.npy (nz, ny, nx, 3) + sidecar), the ground truth.
+    #[arg(long, value_name = "F_cfd.npy")]
+    pub cfd: PathBuf,
+    /// Background wind SPEED,DIR (m/s at 10 m, degrees the wind comes from).
+    #[arg(long, value_name = "SPEED,DIR", allow_hyphen_values = true)]
+    pub wind: String,
+    /// Number of missions.
+    #[arg(long, value_name = "N", default_value_t = 256)]
+    pub missions: usize,
+    /// Warm starts per mission and method (the same for every method).
+    #[arg(long, value_name = "R", default_value_t = 10)]
+    pub inits: usize,
+    /// Corridor width ratio r (RRT and optimizer kept in the corridor of width r·d_sg), or
+    /// "full" for the whole domain.
+    #[arg(long, value_name = "R|full", default_value = "0.2")]
+    pub corridor: String,
+    /// Methods, comma-separated: gt, profile, agnostic.
+    #[arg(long, value_name = "LIST", default_value = "gt,profile,agnostic")]
+    pub methods: String,
+    /// Seed of the mission sampler and the warm starts.
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    pub seed: u64,
+    /// Worker processes (default: --threads, else all cores).
+    #[arg(long, value_name = "N")]
+    pub workers: Option<usize>,
+    /// Planner settings (TOML), default configs/planner.toml.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Vehicle parameters (TOML), default configs/vehicle.toml.
+    #[arg(long, value_name = "FILE")]
+    pub vehicle: Option<PathBuf>,
+    /// Output folder.
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// Hide the progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+pub fn run(a: EvalArgs, threads: Option<usize>) -> Result<()> {
+    let wind = Wind::parse("--wind", &a.wind)?;
+    let methods = Method::parse(&a.methods)?;
+    let corridor = match a.corridor.as_str() {
+        "full" | "none" => None,
+        s => {
+            let r: f64 = s
+                .parse()
+                .ok()
+                .filter(|r: &f64| r.is_finite() && *r > 0.0)
+                .ok_or_else(|| {
+                    Error::bad_arg(
+                        "--corridor",
+                        format!("'{s}' is neither a positive width ratio nor \"full\""),
+                        "give e.g. --corridor 0.2, or --corridor full for the whole domain",
+                    )
+                })?;
+            Some(r)
+        }
+    };
+    if a.missions == 0 || a.inits == 0 {
+        return Err(Error::bad_arg(
+            if a.missions == 0 {
+                "--missions"
+            } else {
+                "--inits"
+            },
+            "0 is not enough",
+            "give at least 1",
+        ));
+    }
+    let spec = EvalSpec {
+        city: a.city,
+        cfd: a.cfd,
+        wind,
+        methods: methods.clone(),
+        inits: a.inits,
+        corridor,
+        seed: a.seed,
+        config: a.config,
+        vehicle: a.vehicle,
+    };
+    let planner = match &spec.config {
+        Some(p) => crate::planner::PlannerConfig::load(p)?,
+        None => crate::planner::PlannerConfig::default(),
+    };
+    let workers = a
+        .workers
+        .or(threads)
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let opts = EvalOptions {
+        out: a.out.clone(),
+        missions: a.missions,
+        workers,
+        rule: SamplingRule {
+            altitude_m: 75.0,
+            edge_inset_m: 20.0,
+            min_length_fraction: 0.5,
+            clearance_m: planner.clearance + 2.0,
+        },
+        progress: !a.quiet && std::io::stderr().is_terminal(),
+    };
+    let t = std::time::Instant::now();
+    let (missions, rows) = eval::evaluate(&spec, &opts)?;
+    let s = summary::summarize(&rows, &methods);
+    let title = format!(
+        "Evaluation: {} at {} m/s from {}°, corridor {}",
+        spec.city.display(),
+        wind.speed,
+        wind.dir_deg,
+        corridor.map_or("full".to_string(), |r| format!("r = {r}"))
+    );
+    let md = s.markdown(&title);
+    let md_path = a.out.join("summary.md");
+    crate::io::write_atomic(&md_path, md.as_bytes())?;
+    crate::io::write_atomic(&a.out.join("summary.csv"), s.csv().as_bytes())?;
+    println!("{md}");
+    eprintln!(
+        "eval: {} missions × {} methods in {:.1} s; wrote {}",
+        missions.len(),
+        methods.len(),
+        t.elapsed().as_secs_f64(),
+        md_path.display()
+    );
+    Ok(())
+}

@@ -1,0 +1,221 @@
+//! `geowind eval`: the paper's decision-level evaluation (DESIGN.md §8, docs/eval.md). Sample
+//! missions, plan each with every method on identical warm starts, fly every trajectory
+//! through the CFD wind, and tabulate energy per km by regime.
+
+pub mod missions;
+pub mod run;
+pub mod summary;
+
+use crate::error::{Error, Result};
+use missions::{Mission, SamplingRule};
+use run::{EvalSpec, Row, Setup, Worker};
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::{Mutex, mpsc};
+
+pub struct EvalOptions {
+    pub out: PathBuf,
+    pub missions: usize,
+    pub workers: usize,
+    pub rule: SamplingRule,
+    pub progress: bool,
+}
+
+/// What identifies a run; a resumed run must match it.
+fn run_identity(spec: &EvalSpec, opts: &EvalOptions) -> serde_json::Value {
+    serde_json::json!({
+        "format": "geowind-eval/1",
+        "spec": spec,
+        "missions": opts.missions,
+        "rule": opts.rule,
+    })
+}
+
+/// Rows already in missions.jsonl. A torn last line (an interrupted write) is dropped and
+/// the file cut back to the last complete line.
+fn read_rows(path: &Path) -> Result<Vec<Row>> {
+    let Ok(text) = std::fs::read_to_string(path) else {
+        return Ok(Vec::new());
+    };
+    let mut rows = Vec::new();
+    let mut good = 0usize;
+    for line in text.split_inclusive('\n') {
+        if !line.ends_with('\n') {
+            break;
+        }
+        match serde_json::from_str::<Row>(line.trim()) {
+            Ok(r) => rows.push(r),
+            Err(e) => {
+                return Err(Error::bad_file(
+                    path,
+                    format!("line {} is not an evaluation row ({e})", rows.len() + 1),
+                    "delete the file (or the eval folder) to start the evaluation again",
+                ));
+            }
+        }
+        good += line.len();
+    }
+    if good < text.len() {
+        let f = std::fs::OpenOptions::new()
+            .write(true)
+            .open(path)
+            .map_err(|e| Error::io(path, e))?;
+        f.set_len(good as u64).map_err(|e| Error::io(path, e))?;
+    }
+    Ok(rows)
+}
+
+/// Run (or continue) an evaluation; returns all rows, in mission order.
+pub fn evaluate(spec: &EvalSpec, opts: &EvalOptions) -> Result<(Vec<Mission>, Vec<Row>)> {
+    std::fs::create_dir_all(&opts.out).map_err(|e| Error::io(&opts.out, e))?;
+    let id_path = opts.out.join("run.json");
+    let id = run_identity(spec, opts);
+    if id_path.exists() {
+        let old: serde_json::Value = std::fs::read_to_string(&id_path)
+            .ok()
+            .and_then(|t| serde_json::from_str(&t).ok())
+            .unwrap_or(serde_json::Value::Null);
+        if old != id {
+            return Err(Error::bad_file(
+                &id_path,
+                "belongs to an evaluation with other inputs or settings",
+                "use a new --out folder, or delete this one to start over",
+            ));
+        }
+    } else {
+        let text = serde_json::to_string_pretty(&id).expect("identity serializes");
+        crate::io::write_atomic(&id_path, text.as_bytes())?;
+    }
+    // Loading here checks every input before any worker starts.
+    let setup = Setup::prepare(spec)?;
+    let (xr, yr) = setup.ranges();
+    let missions = missions::sample(
+        opts.missions,
+        spec.seed,
+        xr,
+        yr,
+        setup.sdf.as_ref(),
+        spec.wind.toward(),
+        &opts.rule,
+    );
+    if missions.len() < opts.missions {
+        eprintln!(
+            "note: only {} of {} missions could be placed (free endpoints near the boundary at {} m, length ≥ {} of the shorter side)",
+            missions.len(),
+            opts.missions,
+            opts.rule.altitude_m,
+            opts.rule.min_length_fraction
+        );
+    }
+    let rows_path = opts.out.join("missions.jsonl");
+    let mut rows = read_rows(&rows_path)?;
+    let n_methods = spec.methods.len();
+    let mut have: BTreeMap<usize, usize> = BTreeMap::new();
+    for r in &rows {
+        *have.entry(r.mission).or_default() += 1;
+    }
+    let pending: Vec<Mission> = missions
+        .iter()
+        .copied()
+        .filter(|m| have.get(&m.index).copied().unwrap_or(0) < n_methods)
+        .collect();
+    // A mission with only some methods written (impossible unless edited) is redone whole.
+    rows.retain(|r| have.get(&r.mission).copied().unwrap_or(0) >= n_methods);
+    if !pending.is_empty() {
+        drop(setup);
+        let done = run_pending(spec, opts, &pending, &rows_path)?;
+        rows.extend(done);
+    }
+    rows.sort_by_key(|r| (r.mission, r.method));
+    // Rewrite in mission order (resumed runs append out of order otherwise).
+    let mut text = String::new();
+    for r in &rows {
+        text.push_str(&serde_json::to_string(r).expect("rows serialize"));
+        text.push('\n');
+    }
+    crate::io::write_atomic(&rows_path, text.as_bytes())?;
+    Ok((missions, rows))
+}
+
+fn run_pending(
+    spec: &EvalSpec,
+    opts: &EvalOptions,
+    pending: &[Mission],
+    rows_path: &Path,
+) -> Result<Vec<Row>> {
+    let bar = if opts.progress {
+        let b = indicatif::ProgressBar::new(pending.len() as u64);
+        b.set_style(
+            indicatif::ProgressStyle::with_template(
+                "eval [{bar:30}] {pos}/{len} missions, {elapsed} elapsed, ETA {eta}",
+            )
+            .expect("template")
+            .progress_chars("=> "),
+        );
+        b
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    let workers = opts.workers.clamp(1, pending.len());
+    let queue = Mutex::new(
+        pending
+            .iter()
+            .copied()
+            .collect::<std::collections::VecDeque<_>>(),
+    );
+    let (tx, rx) = mpsc::channel::<Result<Vec<Row>>>();
+    let mut file = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(rows_path)
+        .map_err(|e| Error::io(rows_path, e))?;
+    let mut out = Vec::new();
+    std::thread::scope(|s| -> Result<()> {
+        for _ in 0..workers {
+            let tx = tx.clone();
+            let queue = &queue;
+            s.spawn(move || {
+                let mut w = match Worker::spawn(spec) {
+                    Ok(w) => w,
+                    Err(e) => {
+                        let _ = tx.send(Err(e));
+                        return;
+                    }
+                };
+                loop {
+                    let next = queue.lock().expect("queue").pop_front();
+                    let Some(m) = next else { break };
+                    let r = w.plan(&m);
+                    let stop = r.is_err();
+                    if tx.send(r).is_err() || stop {
+                        break;
+                    }
+                }
+            });
+        }
+        drop(tx);
+        for r in rx {
+            match r {
+                Ok(rows) => {
+                    for row in &rows {
+                        let line = serde_json::to_string(row).expect("rows serialize");
+                        writeln!(file, "{line}").map_err(|e| Error::io(rows_path, e))?;
+                    }
+                    file.flush().map_err(|e| Error::io(rows_path, e))?;
+                    out.extend(rows);
+                    bar.inc(1);
+                }
+                Err(e) => {
+                    // Stop handing out work; the finished missions are saved for a resume.
+                    queue.lock().expect("queue").clear();
+                    bar.abandon();
+                    return Err(e);
+                }
+            }
+        }
+        Ok(())
+    })?;
+    bar.finish_and_clear();
+    Ok(out)
+}

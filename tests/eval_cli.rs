@@ -1,0 +1,189 @@
+//! `geowind eval` end to end on a small synthetic city with a short CFD.
+
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn geowind() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_geowind"))
+}
+
+fn ok(c: &mut Command) -> std::process::Output {
+    let o = c.output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    o
+}
+
+/// A 200 m city and a short CFD of it.
+fn city_and_cfd(dir: &Path) -> (PathBuf, PathBuf) {
+    let city = dir.join("c.npy");
+    let cfd = dir.join("c_cfd.npy");
+    ok(geowind()
+        .args([
+            "city", "synth", "--style", "suburban", "--size", "200", "--seed", "5", "--out",
+        ])
+        .arg(&city));
+    ok(geowind()
+        .args([
+            "cfd",
+            "--wind",
+            "4,270",
+            "--spinup",
+            "20",
+            "--average",
+            "20",
+            "--max-average",
+            "20",
+            "--mean-tol",
+            "1",
+            "--quiet",
+            "--city",
+        ])
+        .arg(&city)
+        .arg("--out")
+        .arg(&cfd));
+    (city, cfd)
+}
+
+fn rows(dir: &Path) -> Vec<Value> {
+    std::fs::read_to_string(dir.join("missions.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| {
+            let mut v: Value = serde_json::from_str(l).unwrap();
+            // Timings differ between runs; everything else must not.
+            v.as_object_mut().unwrap().remove("plan_s");
+            v
+        })
+        .collect()
+}
+
+#[test]
+fn eval_plans_every_method_resumes_and_is_deterministic() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (city, cfd) = city_and_cfd(tmp.path());
+    let eval = |out: &Path| {
+        let mut c = geowind();
+        c.args([
+            "--threads",
+            "2",
+            "eval",
+            "--wind",
+            "4,270",
+            "--missions",
+            "3",
+            "--inits",
+            "2",
+            "--quiet",
+            "--city",
+        ])
+        .arg(&city)
+        .arg("--cfd")
+        .arg(&cfd)
+        .arg("--out")
+        .arg(out);
+        c
+    };
+    let a = tmp.path().join("a");
+    let o = ok(&mut eval(&a));
+    let md = String::from_utf8_lossy(&o.stdout);
+    assert!(md.contains("## Energy per km"), "{md}");
+    let ra = rows(&a);
+    assert_eq!(ra.len(), 9, "3 missions × 3 methods");
+    for (i, r) in ra.iter().enumerate() {
+        assert_eq!(r["mission"], i / 3);
+        assert_eq!(r["method"], ["gt", "profile", "agnostic"][i % 3]);
+        if r["feasible"] == true {
+            let e = r["cfd_wh_per_km"].as_f64().unwrap();
+            assert!(e > 5.0 && e < 40.0, "{e} Wh/km");
+            let d = r["distance_m"].as_f64().unwrap();
+            let wh = r["cfd_energy_wh"].as_f64().unwrap();
+            assert!((wh / (d / 1000.0) - e).abs() < 1e-9 * e);
+            assert!(r["length_m"].as_f64().unwrap() >= d - 1e-6);
+        }
+    }
+    // Planning under the truth is never worse in the truth than planning without wind, on
+    // the same warm starts, up to the optimizer's local minima (compare the sums).
+    let sum = |m: &str| -> f64 {
+        ra.iter()
+            .filter(|r| r["method"] == m && r["feasible"] == true)
+            .map(|r| r["cfd_energy_wh"].as_f64().unwrap())
+            .sum()
+    };
+    assert!(
+        sum("gt") <= sum("agnostic") * 1.01,
+        "gt {} agnostic {}",
+        sum("gt"),
+        sum("agnostic")
+    );
+    let csv = std::fs::read_to_string(a.join("summary.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 1 + 4 * 3);
+
+    // Same inputs, another folder: identical rows.
+    let b = tmp.path().join("b");
+    ok(&mut eval(&b));
+    assert_eq!(rows(&b), ra);
+
+    // Interrupted: keep mission 0 and a torn line; the rerun completes to the same rows.
+    let text = std::fs::read_to_string(b.join("missions.jsonl")).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    let torn = format!(
+        "{}\n{}\n{}\n{}",
+        lines[0],
+        lines[1],
+        lines[2],
+        &lines[3][..20]
+    );
+    std::fs::write(b.join("missions.jsonl"), torn).unwrap();
+    ok(&mut eval(&b));
+    assert_eq!(rows(&b), ra);
+
+    // Another seed into the same folder is refused.
+    let o = eval(&b).args(["--seed", "9"]).output().unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("run.json") && err.contains("fix:"), "{err}");
+}
+
+#[test]
+fn bad_eval_arguments_are_clear() {
+    let tmp = tempfile::tempdir().unwrap();
+    let city = tmp.path().join("c.npy");
+    ok(geowind()
+        .args([
+            "city", "synth", "--style", "suburban", "--size", "120", "--seed", "5", "--out",
+        ])
+        .arg(&city));
+    for (args, needle) in [
+        (vec!["--corridor", "wide"], "--corridor"),
+        (vec!["--methods", "gt,magic"], "--methods"),
+        (vec!["--missions", "0"], "--missions"),
+        (vec!["--wind", "4"], "--wind"),
+    ] {
+        let mut c = geowind();
+        c.args(["eval", "--cfd", "nowhere.npy", "--out"])
+            .arg(tmp.path().join("o"))
+            .arg("--city")
+            .arg(&city);
+        if !args.contains(&"--wind") {
+            c.args(["--wind", "4,270"]);
+        }
+        let o = c.args(&args).output().unwrap();
+        assert_eq!(o.status.code(), Some(1), "{args:?}");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            err.contains(needle) && err.contains("fix:"),
+            "{args:?}: {err}"
+        );
+    }
+    // A CFD file that does not exist is named.
+    let o = geowind()
+        .args(["eval", "--wind", "4,270", "--cfd", "nowhere.npy", "--out"])
+        .arg(tmp.path().join("o2"))
+        .arg("--city")
+        .arg(&city)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("nowhere.npy"));
+}
