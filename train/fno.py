@@ -81,6 +81,23 @@ def kept_modes(modes: dict, shape) -> dict:
     }
 
 
+_DFT_CACHE: dict = {}
+
+
+def _dft_pair(n: int, pos: int, neg: int, cdt, device):
+    """Forward rows F[k, j] = exp(-2 pi i f_k j / n) and inverse columns G[j, k] =
+    exp(+2 pi i f_k j / n) / n for the kept frequencies f = 0..pos-1, then -neg..-1."""
+    key = (n, pos, neg, cdt, str(device))
+    if key not in _DFT_CACHE:
+        f = torch.cat([torch.arange(pos), torch.arange(n - neg, n)]).double()
+        j = torch.arange(n).double()
+        ang = 2.0 * torch.pi * torch.outer(f, j) / n    # (k, n); f*j mod n would be exact too
+        fwd = torch.polar(torch.ones_like(ang), -ang).to(cdt)
+        inv = (torch.polar(torch.ones_like(ang), ang) / n).T.contiguous().to(cdt)
+        _DFT_CACHE[key] = (fwd.to(device), inv.to(device))
+    return _DFT_CACHE[key]
+
+
 class SpectralConv3d(nn.Module):
     """Spectral convolution on channel-last input (B, nz, ny, nx, W).
 
@@ -97,7 +114,9 @@ class SpectralConv3d(nn.Module):
         shape = (4, width, width, modes["z"], modes["y"], modes["x"], 2)
         self.weight = nn.Parameter(scale * torch.rand(shape))
 
-    def forward(self, h: torch.Tensor) -> torch.Tensor:
+    def forward_reference(self, h: torch.Tensor) -> torch.Tensor:
+        """Plain rfftn -> per-corner mixing -> irfftn; the definition `forward` is tested
+        against (train/tests/test_fno_fast.py). Slow in backward (many small copies)."""
         _, nz, ny, nx, _ = h.shape
         k = kept_modes(self.modes, (nz, ny, nx))
         mz, my = self.modes["z"], self.modes["y"]
@@ -117,6 +136,44 @@ class SpectralConv3d(nn.Module):
                     "bzyxi,iozyx->bzyxo", spec[:, zs, ys, :kx, :], wc)
         return torch.fft.irfftn(out, s=(nz, ny, nx), dim=(1, 2, 3))
 
+
+    def forward(self, h: torch.Tensor) -> torch.Tensor:
+        """Same map as `forward_reference`, computed as truncated transforms (like the Rust
+        engine): rfft along x keeping the kx bins, then dense DFT matrices along y and z for
+        the kept frequencies only, one batched matrix product for the mixing of all kept modes,
+        inverse DFT matrices along z and y, and irfft along x (which zero-pads the missing x bins
+        and drops the imaginary parts of kx = 0 and Nyquist, as irfftn does). A few large
+        GEMMs instead of many small slice copies: about 3x faster to train on the CPU."""
+        b, nz, ny, nx, w = h.shape
+        k = kept_modes(self.modes, (nz, ny, nx))
+        kx = k["x"]
+        cdt = torch.complex128 if h.dtype == torch.float64 else torch.complex64
+        fz, gz = _dft_pair(nz, k["z_pos"], k["z_neg"], cdt, h.device)
+        fy, gy = _dft_pair(ny, k["y_pos"], k["y_neg"], cdt, h.device)
+        kz, ky = fz.shape[0], fy.shape[0]
+        a = torch.fft.rfft(h, dim=3)[:, :, :, :kx, :]                 # (b, nz, ny, kx, w)
+        a = a.permute(0, 1, 3, 4, 2) @ fy.T                             # (b, nz, kx, w, ky)
+        a = a.permute(0, 2, 3, 4, 1) @ fz.T                             # (b, kx, w, ky, kz)
+        a = a.permute(1, 3, 4, 0, 2).reshape(kx * ky * kz, b, w)        # (modes, b, w_in)
+        a = torch.bmm(a, self._mixing(k, kx, cdt))                      # (modes, b, w_out)
+        a = a.reshape(kx, ky, kz, b, w).permute(3, 0, 4, 1, 2) @ gz.T   # (b, kx, w, ky, nz)
+        a = a.transpose(3, 4) @ gy.T                                    # (b, kx, w, nz, ny)
+        a = a.permute(0, 3, 4, 1, 2)                                    # (b, nz, ny, kx, w)
+        return torch.fft.irfft(a, n=nx, dim=3)
+
+    def _mixing(self, k: dict, kx: int, cdt) -> torch.Tensor:
+        """Complex weights of the kept modes as (kx*ky*kz, w_in, w_out), modes ordered
+        (x, y, z) with y and z in the order of `_dft_pair` (positive, then negative)."""
+        w = torch.view_as_complex(self.weight.to(cdt.to_real()).contiguous())
+        mz, my = self.modes["z"], self.modes["y"]
+        rows = []
+        for cy in range(2):
+            zc = torch.cat([w[2 * cy][:, :, :k["z_pos"]], w[1 + 2 * cy][:, :, mz - k["z_neg"]:]],
+                           dim=2)
+            rows.append(zc)
+        wf = torch.cat([rows[0][:, :, :, :k["y_pos"]], rows[1][:, :, :, my - k["y_neg"]:]], dim=3)
+        wf = wf[..., :kx]                                  # (w_in, w_out, kz, ky, kx)
+        return wf.permute(4, 3, 2, 0, 1).reshape(-1, self.width, self.width)
 
 class FourierLayer(nn.Module):
     def __init__(self, width: int, modes: dict):

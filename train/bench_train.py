@@ -1,0 +1,109 @@
+"""Time one training step (forward + backward + AdamW) of candidate FNO configurations on the
+CPU, side by side in one run, and print the "trade-off measured" table of train/README.md.
+
+    python3 train/bench_train.py [--threads 2] [--repeats 3] [--batch 4]
+
+Inputs are random (the step's cost does not depend on the values); the loss is the trainer's
+masked RMSE with about 80 % fluid cells. Sizes on disk are computed from the parameter count
+(f32 everything, or f16 spectral weights) plus the safetensors header, which is < 4 KiB.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import fno  # noqa: E402
+
+# (label, width, modes (z, y, x), layers, hidden, patch (z, y, x))
+CANDIDATES = [
+    ("A", 24, (8, 8, 8), 4, 96, (32, 32, 32)),
+    ("B", 32, (6, 6, 6), 4, 96, (32, 32, 32)),
+    ("C", 20, (8, 8, 8), 4, 96, (32, 32, 32)),
+    ("D", 24, (6, 8, 8), 4, 96, (32, 40, 40)),
+    ("E", 20, (6, 8, 8), 4, 64, (32, 32, 32)),
+    ("F", 16, (8, 8, 8), 4, 64, (32, 32, 32)),
+]
+
+
+def sizes(model: fno.FNO) -> tuple[int, int, int]:
+    spec = sum(p.numel() for n, p in model.named_parameters() if n.endswith("spectral.weight"))
+    total = sum(p.numel() for p in model.parameters())
+    return total, 4 * total, 4 * (total - spec) + 2 * spec
+
+
+def time_step(width, modes, layers, hidden, patch, batch, repeats, seed=0):
+    version, channels = fno.features_version()
+    cfg = fno.FnoConfig(features_version=version, in_channels=channels, width=width,
+                        modes={"z": modes[0], "y": modes[1], "x": modes[2]}, n_layers=layers,
+                        projection_hidden=hidden, patch=list(patch))
+    torch.manual_seed(seed)
+    model = fno.FNO(cfg)
+    opt = torch.optim.AdamW(model.parameters(), lr=1e-3, weight_decay=1e-4)
+    g = torch.Generator().manual_seed(seed)
+    x = torch.randn((batch, *patch, channels), generator=g)
+    y = torch.randn((batch, *patch, 3), generator=g)
+    mask = (torch.rand((batch, *patch), generator=g) < 0.8).float()
+
+    def step():
+        opt.zero_grad(set_to_none=True)
+        pred = model.forward_normalized(x)
+        se = ((pred - y) ** 2).sum(-1) * mask
+        loss = torch.sqrt(se.sum() / mask.sum().clamp(min=1.0))
+        loss.backward()
+        opt.step()
+
+    step()  # warm-up (allocations, optimizer state)
+    wall, cpu = [], []
+    for _ in range(repeats):
+        t, c = time.perf_counter(), time.process_time()
+        step()
+        wall.append(time.perf_counter() - t)
+        cpu.append(time.process_time() - c)
+    wall.sort()
+    cpu.sort()
+    return wall[0], wall[len(wall) // 2], cpu[0], model, cfg
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--batch", type=int, default=4)
+    ap.add_argument("--only", default="", help="comma-separated labels to run (default all)")
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    only = set(filter(None, args.only.split(",")))
+    rows = []
+    for label, w, m, l, h, p in CANDIDATES:
+        if only and label not in only:
+            continue
+        load0 = os.getloadavg()[0]
+        wmin, wmed, cmin, model, cfg = time_step(w, m, l, h, p, args.batch, args.repeats)
+        load1 = os.getloadavg()[0]
+        n, f32, f16 = sizes(model)
+        gflop = 3 * fno.flops_per_patch(cfg, p) * args.batch / 1e9  # fwd + ~2x bwd
+        rows.append((label, w, m, l, h, p, n, f32, f16, wmin, wmed, cmin, gflop, load0, load1))
+        print(f"{label}: {wmin:.2f} s/step (median {wmed:.2f}), load {load0:.1f}->{load1:.1f}",
+              file=sys.stderr, flush=True)
+    ref = rows[0][9]
+    print(f"torch {torch.__version__}, {args.threads} threads, batch {args.batch}, "
+          f"{args.repeats} timed steps after one warm-up")
+    print()
+    print("| cand | W | modes (z,y,x) | L | hidden | patch | params | f32 MB | f16-spectral MB | "
+          "s/step min / med | CPU s/step | ratio to A | steps in 2 h (min) | load before/after |")
+    print("|---|---:|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---|")
+    for (label, w, m, l, h, p, n, f32, f16, wmin, wmed, cmin, gflop, l0, l1) in rows:
+        print(f"| {label} | {w} | {m} | {l} | {h} | {p} | {n / 1e6:.2f} M | {f32 / 1e6:.1f} | "
+              f"{f16 / 1e6:.1f} | {wmin:.2f} / {wmed:.2f} | {cmin:.2f} | {wmin / ref:.2f} | "
+              f"{int(7200 / wmin)} | {l0:.1f} / {l1:.1f} |")
+
+
+if __name__ == "__main__":
+    main()
