@@ -38,7 +38,8 @@ def sizes(model: fno.FNO) -> tuple[int, int, int]:
     return total, 4 * total, 4 * (total - spec) + 2 * spec
 
 
-def time_step(width, modes, layers, hidden, patch, batch, repeats, seed=0):
+def make_step(width, modes, layers, hidden, patch, batch, seed=0):
+    """A closure running one training step of a fresh model, and the model and config."""
     version, channels = fno.features_version()
     cfg = fno.FnoConfig(features_version=version, in_channels=channels, width=width,
                         modes={"z": modes[0], "y": modes[1], "x": modes[2]}, n_layers=layers,
@@ -59,50 +60,57 @@ def time_step(width, modes, layers, hidden, patch, batch, repeats, seed=0):
         loss.backward()
         opt.step()
 
-    step()  # warm-up (allocations, optimizer state)
-    wall, cpu = [], []
-    for _ in range(repeats):
-        t, c = time.perf_counter(), time.process_time()
-        step()
-        wall.append(time.perf_counter() - t)
-        cpu.append(time.process_time() - c)
-    wall.sort()
-    cpu.sort()
-    return wall[0], wall[len(wall) // 2], cpu[0], model, cfg
+    return step, model, cfg
 
 
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--repeats", type=int, default=4)
     ap.add_argument("--batch", type=int, default=4)
     ap.add_argument("--only", default="", help="comma-separated labels to run (default all)")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     only = set(filter(None, args.only.split(",")))
-    rows = []
-    for label, w, m, l, h, p in CANDIDATES:
-        if only and label not in only:
-            continue
-        load0 = os.getloadavg()[0]
-        wmin, wmed, cmin, model, cfg = time_step(w, m, l, h, p, args.batch, args.repeats)
-        load1 = os.getloadavg()[0]
-        n, f32, f16 = sizes(model)
-        gflop = 3 * fno.flops_per_patch(cfg, p) * args.batch / 1e9  # fwd + ~2x bwd
-        rows.append((label, w, m, l, h, p, n, f32, f16, wmin, wmed, cmin, gflop, load0, load1))
-        print(f"{label}: {wmin:.2f} s/step (median {wmed:.2f}), load {load0:.1f}->{load1:.1f}",
+    cands = [c for c in CANDIDATES if not only or c[0] in only]
+    steps = []
+    for label, w, m, l, h, p in cands:
+        step, model, cfg = make_step(w, m, l, h, p, args.batch)
+        step()  # warm-up: allocations, optimizer state
+        steps.append((step, model, cfg))
+    # Interleaved rounds (each round times one step of every candidate), so that a change of
+    # machine load hits all candidates alike; min over rounds is reported.
+    wall = [[] for _ in cands]
+    cpu = [[] for _ in cands]
+    loads = [os.getloadavg()[0]]
+    for r in range(args.repeats):
+        for i, (step, _, _) in enumerate(steps):
+            t, c = time.perf_counter(), time.process_time()
+            step()
+            wall[i].append(time.perf_counter() - t)
+            cpu[i].append(time.process_time() - c)
+        loads.append(os.getloadavg()[0])
+        print(f"round {r + 1}: " + ", ".join(f"{c[0]} {wall[i][-1]:.2f}s"
+                                            for i, c in enumerate(cands)),
               file=sys.stderr, flush=True)
-    ref = rows[0][9]
+    rows = []
+    for i, (label, w, m, l, h, p) in enumerate(cands):
+        n, f32, f16 = sizes(steps[i][1])
+        ws, cs = sorted(wall[i]), sorted(cpu[i])
+        rows.append((label, w, m, l, h, p, n, f32, f16, ws[0], ws[len(ws) // 2], cs[0], 0.0,
+                     min(loads), max(loads)))
+    ref, cref = rows[0][9], rows[0][11]
     print(f"torch {torch.__version__}, {args.threads} threads, batch {args.batch}, "
-          f"{args.repeats} timed steps after one warm-up")
+          f"{args.repeats} timed steps after one warm-up, "
+          f"interleaved rounds, load average (1 min) {rows[0][13]:.1f}-{rows[0][14]:.1f}")
     print()
     print("| cand | W | modes (z,y,x) | L | hidden | patch | params | f32 MB | f16-spectral MB | "
-          "s/step min / med | CPU s/step | ratio to A | steps in 2 h (min) | load before/after |")
-    print("|---|---:|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---|")
+          "s/step min / med | CPU s/step (min) | wall ratio to first | CPU ratio to first | steps in 2 h at min wall |")
+    print("|---|---:|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     for (label, w, m, l, h, p, n, f32, f16, wmin, wmed, cmin, gflop, l0, l1) in rows:
         print(f"| {label} | {w} | {m} | {l} | {h} | {p} | {n / 1e6:.2f} M | {f32 / 1e6:.1f} | "
               f"{f16 / 1e6:.1f} | {wmin:.2f} / {wmed:.2f} | {cmin:.2f} | {wmin / ref:.2f} | "
-              f"{int(7200 / wmin)} | {l0:.1f} / {l1:.1f} |")
+              f"{cmin / cref:.2f} | {int(7200 / wmin)} |")
 
 
 if __name__ == "__main__":

@@ -280,6 +280,24 @@ class TestTrainResumeExport(ToyCase):
                 if f16 and k.endswith("spectral.weight"):
                     v = v.half().float()
                 self.assertTrue(torch.equal(got, v), k)
+        # A few toy steps leave the spectral weights near their small initial scale; make the
+        # spectral path dominate (as in a trained model) so the parity check exercises it.
+        strong = self.tmp / "export_strong"
+        strong.mkdir()
+        ck = torch.load(run / "best.pt", weights_only=False)
+        for k in ck["model"]:
+            if k.endswith("spectral.weight"):
+                ck["model"][k] = ck["model"][k] * 4 * ck["model_config"]["width"]
+        torch.save(ck, strong / "best.pt")
+        for f16 in (False, True):
+            out = self.tmp / ("strong_f16" if f16 else "strong_f32")
+            rc = export.run(["--run", str(strong), "--out", str(out), "--data", str(self.data)]
+                            + (["--f16"] if f16 else []))
+            self.assertEqual(rc, 0)
+            rep = json.loads((strong / f"export_{out.name}.json").read_text())
+            self.assertLess(rep["rel_l2_error"], 1e-4)
+            if f16:
+                self.assertGreater(rep["f16_rounding_effect_rel_l2"], 1e-7)
 
 
 if __name__ == "__main__":
