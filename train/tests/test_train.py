@@ -238,6 +238,26 @@ class TestTrainResumeExport(ToyCase):
         for r in log:
             self.assertTrue(0 < float(r["val_rel_l2_velocity"]) < 10)
 
+    def test_it_learns(self):
+        """120 steps of a small model on the toy data: val rel-L2 of velocity falls well below
+        that after the first epoch (0.33 -> 0.09 when this was written)."""
+        cfg = self.tmp / "learn.toml"
+        cfg.write_text(TOY_CONFIG.replace("batches_per_epoch = 3", "batches_per_epoch = 15")
+                       .replace("epochs = 2", "epochs = 8").replace("lr_step_epochs = 1",
+                                                                    "lr_step_epochs = 4")
+                       .replace("width = 6", "width = 12").replace("modes = [3, 4, 3]",
+                                                                  "modes = [4, 4, 4]")
+                       .replace("batch_size = 2", "batch_size = 4")
+                       .replace("projection_hidden = 8", "projection_hidden = 32"))
+        run = self.tmp / "learn"
+        rc = train.run(["--data", str(self.data), "--out", str(run), "--config", str(cfg),
+                        "--threads", "1", "--device", "cpu", "--quiet"])
+        self.assertEqual(rc, 0)
+        v = [float(r["val_rel_l2_velocity"]) for r in self.log(run)]
+        self.assertEqual(len(v), 8)
+        self.assertLess(v[-1], 0.6 * v[0], v)
+        self.assertLess(min(v), 0.2, v)
+
     def test_refusals(self):
         run = self.tmp / "refuse"
         with self.assertRaises(train.TrainError):
