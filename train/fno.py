@@ -89,9 +89,10 @@ def _dft_pair(n: int, pos: int, neg: int, cdt, device):
     exp(+2 pi i f_k j / n) / n for the kept frequencies f = 0..pos-1, then -neg..-1."""
     key = (n, pos, neg, cdt, str(device))
     if key not in _DFT_CACHE:
-        f = torch.cat([torch.arange(pos), torch.arange(n - neg, n)]).double()
-        j = torch.arange(n).double()
-        ang = 2.0 * torch.pi * torch.outer(f, j) / n    # (k, n); f*j mod n would be exact too
+        f = torch.cat([torch.arange(pos), torch.arange(n - neg, n)])
+        j = torch.arange(n)
+        # (k, n) angles from the exact integer phase f*j mod n
+        ang = 2.0 * torch.pi * (torch.outer(f, j) % n).double() / n
         fwd = torch.polar(torch.ones_like(ang), -ang).to(cdt)
         inv = (torch.polar(torch.ones_like(ang), ang) / n).T.contiguous().to(cdt)
         _DFT_CACHE[key] = (fwd.to(device), inv.to(device))
@@ -116,7 +117,8 @@ class SpectralConv3d(nn.Module):
 
     def forward_reference(self, h: torch.Tensor) -> torch.Tensor:
         """Plain rfftn -> per-corner mixing -> irfftn; the definition `forward` is tested
-        against (train/tests/test_fno_fast.py). Slow in backward (many small copies)."""
+        against (train/tests/test_train.py, TestFastSpectral). Slow in backward (many small
+        slice copies)."""
         _, nz, ny, nx, _ = h.shape
         k = kept_modes(self.modes, (nz, ny, nx))
         mz, my = self.modes["z"], self.modes["y"]
@@ -136,14 +138,14 @@ class SpectralConv3d(nn.Module):
                     "bzyxi,iozyx->bzyxo", spec[:, zs, ys, :kx, :], wc)
         return torch.fft.irfftn(out, s=(nz, ny, nx), dim=(1, 2, 3))
 
-
     def forward(self, h: torch.Tensor) -> torch.Tensor:
         """Same map as `forward_reference`, computed as truncated transforms (like the Rust
         engine): rfft along x keeping the kx bins, then dense DFT matrices along y and z for
         the kept frequencies only, one batched matrix product for the mixing of all kept modes,
         inverse DFT matrices along z and y, and irfft along x (which zero-pads the missing x bins
         and drops the imaginary parts of kx = 0 and Nyquist, as irfftn does). A few large
-        GEMMs instead of many small slice copies: about 3x faster to train on the CPU."""
+        GEMMs instead of many small slice copies: a training step of the shipped configuration
+        took 1.6x less CPU time (train/README.md)."""
         b, nz, ny, nx, w = h.shape
         k = kept_modes(self.modes, (nz, ny, nx))
         kx = k["x"]
@@ -174,6 +176,7 @@ class SpectralConv3d(nn.Module):
         wf = torch.cat([rows[0][:, :, :, :k["y_pos"]], rows[1][:, :, :, my - k["y_neg"]:]], dim=3)
         wf = wf[..., :kx]                                  # (w_in, w_out, kz, ky, kx)
         return wf.permute(4, 3, 2, 0, 1).reshape(-1, self.width, self.width)
+
 
 class FourierLayer(nn.Module):
     def __init__(self, width: int, modes: dict):
