@@ -38,14 +38,18 @@ def sizes(model: fno.FNO) -> tuple[int, int, int]:
     return total, 4 * total, 4 * (total - spec) + 2 * spec
 
 
-def make_step(width, modes, layers, hidden, patch, batch, seed=0):
-    """A closure running one training step of a fresh model, and the model and config."""
+def make_step(width, modes, layers, hidden, patch, batch, seed=0, reference=False):
+    """A closure running one training step of a fresh model, and the model and config.
+    reference: use SpectralConv3d.forward_reference (plain rfftn) instead of forward."""
     version, channels = fno.features_version()
     cfg = fno.FnoConfig(features_version=version, in_channels=channels, width=width,
                         modes={"z": modes[0], "y": modes[1], "x": modes[2]}, n_layers=layers,
                         projection_hidden=hidden, patch=list(patch))
     torch.manual_seed(seed)
     model = fno.FNO(cfg)
+    if reference:
+        for layer in model.layers:
+            layer.spectral.forward = layer.spectral.forward_reference
     opt = torch.optim.AdamW(model.parameters(), lr=1e-3, weight_decay=1e-4)
     g = torch.Generator().manual_seed(seed)
     x = torch.randn((batch, *patch, channels), generator=g)
@@ -69,13 +73,17 @@ def main():
     ap.add_argument("--repeats", type=int, default=4)
     ap.add_argument("--batch", type=int, default=4)
     ap.add_argument("--only", default="", help="comma-separated labels to run (default all)")
+    ap.add_argument("--reference", action="store_true",
+                    help="add a row per candidate with the plain rfftn spectral path ('ref')")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     only = set(filter(None, args.only.split(",")))
     cands = [c for c in CANDIDATES if not only or c[0] in only]
+    if args.reference:
+        cands = [c for c0 in cands for c in (c0, (c0[0] + " ref",) + c0[1:])]
     steps = []
     for label, w, m, l, h, p in cands:
-        step, model, cfg = make_step(w, m, l, h, p, args.batch)
+        step, model, cfg = make_step(w, m, l, h, p, args.batch, reference=label.endswith("ref"))
         step()  # warm-up: allocations, optimizer state
         steps.append((step, model, cfg))
     # Interleaved rounds (each round times one step of every candidate), so that a change of

@@ -145,7 +145,7 @@ class SpectralConv3d(nn.Module):
         inverse DFT matrices along z and y, and irfft along x (which zero-pads the missing x bins
         and drops the imaginary parts of kx = 0 and Nyquist, as irfftn does). A few large
         GEMMs instead of many small slice copies: a training step of the shipped configuration
-        took 1.6x less CPU time (train/README.md)."""
+        took 1.2x (1 thread) to 1.5x (2 threads) less CPU time (train/README.md)."""
         b, nz, ny, nx, w = h.shape
         k = kept_modes(self.modes, (nz, ny, nx))
         kx = k["x"]
