@@ -250,6 +250,18 @@ def run(argv=None) -> int:
                              f"({sorted(diff) or '[model]'}); resume with the config the run "
                              "started with (only epochs and checkpoint_minutes may change)")
         cfg = fno.FnoConfig(**ck["model_config"])
+        # The dataset may have grown since (the build adds cities as they finish): keep training
+        # on the cities the run started with, so the continuation is exact and output_norm fits.
+        names = ck["cities"]
+        have = {c.name for c in ds.cities}
+        lost = [n for n in names if n not in have]
+        if lost:
+            raise TrainError(f"--data {args.data}: cities {lost} of the checkpoint are gone from "
+                             "the manifest; resume with the dataset the run started with")
+        new = sorted(have - set(names))
+        if new:
+            say(f"note: ignoring {len(new)} cities added to the dataset since the run started")
+        ds.cities = [c for c in ds.cities if c.name in set(names)]
     else:
         if ckpt_path.exists():
             raise TrainError(f"--out {out}: already holds a checkpoint; pass --resume to continue "
@@ -308,6 +320,7 @@ def run(argv=None) -> int:
             "rng_numpy": copy.deepcopy(rng.bit_generator.state),
             "rng_torch": torch.get_rng_state(), "state": dict(state), "trainer": dict(tr),
             "model_table": mtab, "model_config": asdict(cfg),
+            "cities": [c.name for c in ds.cities],
             "data": str(Path(args.data).resolve())}, ckpt_path)
 
     say(f"device {device}, threads {torch.get_num_threads()}, patch {patch}, width {cfg.width}, "

@@ -258,6 +258,26 @@ class TestTrainResumeExport(ToyCase):
         self.assertLess(v[-1], 0.6 * v[0], v)
         self.assertLess(min(v), 0.2, v)
 
+    def test_resume_ignores_cities_added_later(self):
+        import json as _json
+        grown = self.tmp / "grown"
+        shutil.copytree(self.data, grown)
+        straight = self.tmp / "grown_straight"
+        self.train(straight, "--epochs", "2")
+        run = self.tmp / "grown_split"
+        self.train(run, "--epochs", "1")
+        # a fourth city appears in the manifest (as the dataset build completes one)
+        m = _json.loads((grown / "manifest.json").read_text())
+        extra = dict(m["cities"][0], name="added_later")
+        m["cities"].append(extra)
+        (grown / "manifest.json").write_text(_json.dumps(m))
+        rc = train.run(["--data", str(grown), "--out", str(run), "--config", str(self.config),
+                        "--threads", "1", "--device", "cpu", "--quiet", "--epochs", "2",
+                        "--resume"])
+        self.assertEqual(rc, 0)
+        self.assertNotIn("added_later", self.params(run)["cities"])
+        self.assert_same_run(straight, run)
+
     def test_refusals(self):
         run = self.tmp / "refuse"
         with self.assertRaises(train.TrainError):
