@@ -6,7 +6,9 @@ loader reproduces PyTorch's output.
 
 Writes OUT/config.json and OUT/weights.safetensors (train/fno.py save_model; other files in
 OUT, e.g. profile.json or MODEL_CARD.md, are left alone). With --f16 the spectral weights are
-stored as float16 (half the folder).
+stored as float16 (half the folder). The exported model outputs m/s at the reference inflow
+u_ref = 4 m/s: the trained network's output (velocity / u_ref) times u_ref, folded into
+config.json's output_norm.
 
 Parity check: one patch at the model's training patch size, from the first val city of the
 dataset (seeded position; --data, else the dataset recorded in the run) or, when no dataset is
@@ -35,6 +37,7 @@ import data  # noqa: E402
 import fno  # noqa: E402
 
 REL_TOL = 1e-4
+U_REF = 4.0  # m/s, the reference inflow of the training set (DESIGN.md §2)
 SIZE_LIMIT_MB = 24.0
 
 
@@ -83,7 +86,15 @@ def run(argv=None) -> int:
                           "`cargo build --release` or pass the binary's path")
 
     dtype = torch.float16 if args.f16 else torch.float32
-    exported = fno.FNO(cfg)
+    # The network learns velocity / u_ref (the dataset's target); the exported model outputs
+    # m/s at the reference inflow, so its output_norm carries the factor u_ref (= 4 m/s,
+    # DESIGN.md §2) and `geowind predict` only scales by U / u_ref.
+    u_ref = float(ck.get("u_ref", U_REF))
+    norm = cfg.output_norm or {"mean": [0.0] * cfg.out_channels,
+                               "std": [1.0] * cfg.out_channels}
+    cfg_out = fno.FnoConfig(**{**ck["model_config"], "output_norm": {
+        "mean": [u_ref * m for m in norm["mean"]], "std": [u_ref * s for s in norm["std"]]}})
+    exported = fno.FNO(cfg_out)
     exported.load_state_dict(model.state_dict())
     exported.eval()
     if args.f16:
@@ -100,7 +111,7 @@ def run(argv=None) -> int:
     with torch.no_grad():
         xt = torch.from_numpy(x)[None]
         y_torch = exported(xt)[0].numpy()
-        y_f32w = model(xt)[0].numpy()
+        y_f32w = u_ref * model(xt)[0].numpy()
     with tempfile.TemporaryDirectory() as tmp:
         inp, outp = Path(tmp) / "patch.npy", Path(tmp) / "y.npy"
         np.save(inp, x)
