@@ -1,0 +1,62 @@
+#!/usr/bin/env bash
+# Benchmark suite (issue 8, docs/eval.md): CFD ground truth for the sample cities, `geowind eval`
+# on each, the corridor study on city A, and results/suite/REPORT.md with every table and the
+# paper's numbers beside ours. Resumable: finished CFD fields and eval rows are kept, an
+# interrupted CFD resumes from its checkpoint; rerun the same command to continue.
+#
+#   bash scripts/suite.sh                      # everything (many hours of CFD on a laptop)
+#   SUITE_CASES="ci_4_270" MISSIONS=16 INITS=3 bash scripts/suite.sh   # a quick check
+#
+# Environment: SUITE_CASES (space-separated CITY_SPEED_DIR names, CITY one of data/cities/*),
+# MISSIONS (256), INITS (10), METHODS (gt,profile,agnostic), CORRIDOR_CITY (A; "" skips the
+# corridor study), THREADS (all cores), OUT (results/suite).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+OUT=${OUT:-results/suite}
+MISSIONS=${MISSIONS:-256}
+INITS=${INITS:-10}
+METHODS=${METHODS:-gt,profile,agnostic}
+CASES=${SUITE_CASES:-"A_4_270 A_2_270 A_8_270 B_4_270 C_4_270 D_4_270 E_4_270 A_4_225"}
+CORRIDOR_CITY=${CORRIDOR_CITY-A}
+T=()
+[ -n "${THREADS:-}" ] && T=(--threads "$THREADS")
+cargo build --release --quiet
+G=target/release/geowind
+mkdir -p "$OUT/cfd" "$OUT/eval" "$OUT/corridor" "$OUT/logs"
+stamp() { date -u +%FT%TZ; }
+echo "suite: start $(stamp)" | tee -a "$OUT/logs/suite.log"
+
+cfd() { # name city speed dir
+  local f="$OUT/cfd/$1.npy"
+  [ -f "$f" ] && return 0
+  local resume=()
+  [ -f "$OUT/cfd/$1.ckpt" ] && resume=(--resume)
+  echo "suite: cfd $1 start $(stamp)" | tee -a "$OUT/logs/suite.log"
+  "$G" "${T[@]}" cfd --city "data/cities/$2.npy" --wind "$3,$4" --out "$f" "${resume[@]}"
+  echo "suite: cfd $1 end $(stamp)" | tee -a "$OUT/logs/suite.log"
+}
+
+evaluate() { # dir city name speed dir corridor
+  echo "suite: eval $1 start $(stamp)" | tee -a "$OUT/logs/suite.log"
+  "$G" "${T[@]}" eval --city "data/cities/$2.npy" --cfd "$OUT/cfd/$3.npy" --wind "$4,$5" \
+    --missions "$MISSIONS" --inits "$INITS" --methods "$METHODS" --corridor "$6" --out "$1" \
+    > "$1.stdout.md"
+  echo "suite: eval $1 end $(stamp)" | tee -a "$OUT/logs/suite.log"
+}
+
+for c in $CASES; do
+  IFS=_ read -r city speed dir <<<"$c"
+  cfd "$c" "$city" "$speed" "$dir"
+  evaluate "$OUT/eval/$c" "$city" "$c" "$speed" "$dir" 0.2
+done
+
+if [ -n "$CORRIDOR_CITY" ]; then
+  c="${CORRIDOR_CITY}_4_270"
+  cfd "$c" "$CORRIDOR_CITY" 4 270
+  for r in full 0.5 0.2 0.1; do
+    evaluate "$OUT/corridor/${c}_r$r" "$CORRIDOR_CITY" "$c" 4 270 "$r"
+  done
+fi
+
+python3 scripts/suite_report.py --out "$OUT" --cases "$CASES" --corridor-case "${CORRIDOR_CITY:+${CORRIDOR_CITY}_4_270}"
+echo "suite: end $(stamp); report $OUT/REPORT.md" | tee -a "$OUT/logs/suite.log"
