@@ -10,7 +10,8 @@
 //! - [`windfield`]: planning wind fields and gridded scalars (SDF) with spatial derivatives.
 //! - [`ipopt`]: a safe wrapper around the Ipopt NLP solver.
 //! - [`planner`]: trapezoidal-collocation trajectory optimization of energy under wind.
-//! - [`export`]: VTK files for ParaView (wind, buildings, trajectories).
+//! - [`export`]: VTK files for ParaView (wind, buildings, trajectories); plan CSV, GeoJSON, QGC.
+//! - [`render`]: PNG figures: top views, profiles, eval plots.
 //! - [`cli`]: the `geowind` command line.
 
 pub mod cfd;
@@ -27,6 +28,7 @@ pub mod io;
 pub mod ipopt;
 pub mod memory;
 pub mod planner;
+pub mod render;
 pub mod wind;
 pub mod windfield;
 

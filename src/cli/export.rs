@@ -23,6 +23,43 @@ pub enum ExportCmd {
     Example: geowind export vtk --wind out/wind.npy --out out/wind.vti")]
     #[command(group(ArgGroup::new("input").required(true).args(["wind", "city", "plan"])))]
     Vtk(VtkArgs),
+    /// Write a plan's trajectory as CSV, GeoJSON or a QGroundControl mission.
+    #[command(long_about = "Write the trajectory of a plan.json (docs/export.md, \"Plans as \
+    CSV, GeoJSON and QGroundControl missions\"):\n\n\
+    csv: t,x,y,z,vx,vy,vz,airspeed,power per node (s, m, m/s, W; airspeed and power under the \
+    planning wind, as plan.json stores them).\n\n\
+    geojson: a LineString with [lon, lat, z] when the city's sidecar has a lon/lat georeference \
+    (lonlat_origin, from `geowind city import`), else [x, y, z] in city metres with a note.\n\n\
+    qgc: a QGroundControl .plan mission (waypoints at altitude relative to home, speed changes \
+    where the ground speed changes by more than --speed-step); needs the lon/lat georeference.\n\n\
+    Example: geowind export plan --plan plan.json --format geojson --out plan.geojson")]
+    Plan(PlanExportArgs),
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum PlanFormat {
+    Csv,
+    Geojson,
+    Qgc,
+}
+
+#[derive(Args, Debug)]
+pub struct PlanExportArgs {
+    /// Plan written by `geowind plan --out`.
+    #[arg(long, value_name = "P.json")]
+    pub plan: PathBuf,
+    /// Output format.
+    #[arg(long, value_enum)]
+    pub format: PlanFormat,
+    /// City whose sidecar holds the georeference [default: the plan's "city"].
+    #[arg(long, value_name = "F.npy")]
+    pub city: Option<PathBuf>,
+    /// qgc: emit a speed change when the ground speed differs from the last by more than this, m/s.
+    #[arg(long, default_value_t = 0.5, value_name = "M/S", allow_hyphen_values = true)]
+    pub speed_step: f64,
+    /// Output file.
+    #[arg(long, value_name = "FILE")]
+    pub out: PathBuf,
 }
 
 #[derive(Args, Debug)]
@@ -56,7 +93,57 @@ pub struct VtkArgs {
 pub fn run(c: ExportCmd) -> Result<()> {
     match c {
         ExportCmd::Vtk(a) => run_vtk(a),
+        ExportCmd::Plan(a) => run_plan(a),
     }
+}
+
+fn run_plan(a: PlanExportArgs) -> Result<()> {
+    use crate::export::plan as xp;
+    if !(a.speed_step.is_finite() && a.speed_step >= 0.0) {
+        return Err(Error::bad_arg(
+            "--speed-step",
+            format!("{} is not a speed difference", a.speed_step),
+            "give m/s, 0 or more, e.g. --speed-step 0.5",
+        ));
+    }
+    let plan = xp::PlanDoc::load(&a.plan)?;
+    let g = xp::georef_of(&plan, a.city.as_deref())?;
+    let text = match a.format {
+        PlanFormat::Csv => xp::to_csv(&plan),
+        PlanFormat::Geojson => {
+            if let xp::Georef::Local { why } = &g {
+                eprintln!("note: writing local city-frame metres, not lon/lat: {why}");
+            }
+            serde_json::to_string_pretty(&xp::to_geojson(&plan, &g)).expect("JSON serializes")
+                + "\n"
+        }
+        PlanFormat::Qgc => match xp::to_qgc(&plan, &g, a.speed_step) {
+            Ok(v) => serde_json::to_string_pretty(&v).expect("JSON serializes") + "\n",
+            Err(why) => {
+                return Err(Error::bad_arg(
+                    "--format qgc",
+                    format!("a QGroundControl mission needs a lon/lat georeference: {why}"),
+                    "plan on a city imported from lon/lat GeoJSON (`geowind city import`), or pass \
+                     --city with such a city; use --format csv or geojson for local coordinates",
+                ));
+            }
+        },
+    };
+    let tmp = {
+        let mut s = a.out.as_os_str().to_owned();
+        s.push(".partial");
+        PathBuf::from(s)
+    };
+    std::fs::write(&tmp, text).map_err(|e| Error::io(&a.out, e))?;
+    std::fs::rename(&tmp, &a.out).map_err(|e| Error::io(&a.out, e))?;
+    eprintln!(
+        "export: {} nodes of {} as {:?} → {}",
+        plan.nodes.len(),
+        a.plan.display(),
+        a.format,
+        a.out.display()
+    );
+    Ok(())
 }
 
 /// Check the extension before any work, so a typo does not produce a file ParaView would open

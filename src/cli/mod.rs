@@ -7,6 +7,7 @@ pub mod export;
 pub mod features;
 pub mod model;
 pub mod plan;
+pub mod render;
 
 use clap::{Parser, Subcommand};
 
@@ -52,6 +53,9 @@ pub enum Command {
     /// Check CFD fields against each other: yaw symmetry, seed noise, speed similarity.
     #[command(subcommand)]
     CfdValidate(cfd_validate::CfdValidateCmd),
+    /// Draw PNG figures: top views of wind and plans, altitude/speed profiles, eval plots.
+    #[command(subcommand)]
+    Render(render::RenderCmd),
 }
 
 /// Run the CLI; returns the process exit code.
@@ -84,6 +88,7 @@ pub fn main() -> i32 {
         Command::Cfd(a) => cfd::run(a),
         Command::Export(c) => export::run(c),
         Command::CfdValidate(c) => cfd_validate::run(c),
+        Command::Render(c) => render::run(c),
     };
     match result {
         Ok(()) => 0,

@@ -85,6 +85,9 @@ pub struct PlanArgs {
     /// Horizontal cell size in metres, overriding the city's sidecar.
     #[arg(long, value_name = "METRES", allow_hyphen_values = true)]
     pub cell: Option<f64>,
+    /// Also draw the plan's top view (`geowind render top`, docs/render.md) to this PNG.
+    #[arg(long, value_name = "out.png")]
+    pub png: Option<PathBuf>,
 }
 
 /// The wind the planner optimizes against. A later issue adds the trained height profile and
@@ -378,6 +381,9 @@ pub fn run(a: PlanArgs, threads: Option<usize>) -> Result<()> {
     let start = parse_point("--start", &a.start)?;
     let goal = parse_point("--goal", &a.goal)?;
     let planning = PlanningWind::parse(&a.planning_wind)?;
+    if let Some(png) = &a.png {
+        crate::render::check_png_out("--png", png)?;
+    }
     if let Some(r) = a.corridor
         && !(r.is_finite() && r > 0.0)
     {
@@ -512,6 +518,9 @@ pub fn run(a: PlanArgs, threads: Option<usize>) -> Result<()> {
     if let Some(out) = &a.out {
         let text = serde_json::to_string_pretty(&doc).expect("plans serialize");
         std::fs::write(out, text + "\n").map_err(|e| Error::io(out, e))?;
+    }
+    if let Some(png) = &a.png {
+        crate::render::top::render_plan(&doc, &a.city, a.cell, png)?;
     }
     if a.json {
         println!(
