@@ -46,8 +46,10 @@ fn plan(dir: &Path, city: &Path) -> (PathBuf, Vec<[f64; 3]>) {
         let v = if i < 10 { 10.0 } else { 14.0 };
         let z = 40.0 + i as f64;
         let (vx, vy, vz) = (0.8 * v, 0.6 * v, 0.0);
-        nodes.push(json!({"t": t, "pos": [x, y, z], "vel": [vx, vy, vz], "acc": [0, 0, 0],
-            "airspeed": v + 0.25 * i as f64, "power_w": 250.0 + i as f64}));
+        nodes.push(
+            json!({"t": t, "pos": [x, y, z], "vel": [vx, vy, vz], "acc": [0, 0, 0],
+            "airspeed": v + 0.25 * i as f64, "power_w": 250.0 + i as f64}),
+        );
         pos.push([x, y, z]);
         // Next node: horizontal step at this node's speed, plus 1 m climb.
         let vn: f64 = if i + 1 < 10 { 10.0 } else { 14.0 };
@@ -73,7 +75,16 @@ fn csv_has_the_columns_and_every_node() {
     let c = city(d.path(), false);
     let (p, pos) = plan(d.path(), &c);
     let out = d.path().join("plan.csv");
-    let o = geowind(&["export", "plan", "--plan", s(&p), "--format", "csv", "--out", s(&out)]);
+    let o = geowind(&[
+        "export",
+        "plan",
+        "--plan",
+        s(&p),
+        "--format",
+        "csv",
+        "--out",
+        s(&out),
+    ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let text = std::fs::read_to_string(&out).unwrap();
     let mut lines = text.lines();
@@ -97,7 +108,16 @@ fn geojson_lonlat_round_trips_and_local_is_labelled() {
     let c = city(d.path(), true);
     let (p, pos) = plan(d.path(), &c);
     let out = d.path().join("plan.geojson");
-    let o = geowind(&["export", "plan", "--plan", s(&p), "--format", "geojson", "--out", s(&out)]);
+    let o = geowind(&[
+        "export",
+        "plan",
+        "--plan",
+        s(&p),
+        "--format",
+        "geojson",
+        "--out",
+        s(&out),
+    ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let g = read_json(&out);
     assert_eq!(g["type"], "FeatureCollection");
@@ -107,21 +127,45 @@ fn geojson_lonlat_round_trips_and_local_is_labelled() {
     assert_eq!(coords.len(), 21);
     let ltp = LocalTangentPlane::new(LON0, LAT0);
     for (c, p) in coords.iter().zip(&pos) {
-        let c: Vec<f64> = c.as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+        let c: Vec<f64> = c
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect();
         assert_eq!(c.len(), 3);
-        assert!((c[0] - LON0).abs() < 0.01 && (c[1] - LAT0).abs() < 0.01, "{c:?}");
+        assert!(
+            (c[0] - LON0).abs() < 0.01 && (c[1] - LAT0).abs() < 0.01,
+            "{c:?}"
+        );
         let en = ltp.east_north(c[0], c[1]);
-        assert!((en[0] - p[0]).abs() < 1e-4 && (en[1] - p[1]).abs() < 1e-4, "{en:?} vs {p:?}");
+        assert!(
+            (en[0] - p[0]).abs() < 1e-4 && (en[1] - p[1]).abs() < 1e-4,
+            "{en:?} vs {p:?}"
+        );
         assert_eq!(c[2], p[2]);
     }
-    assert!(f["properties"]["coordinates"].as_str().unwrap().contains("WGS84"));
+    assert!(
+        f["properties"]["coordinates"]
+            .as_str()
+            .unwrap()
+            .contains("WGS84")
+    );
     assert_eq!(f["properties"]["power_w"].as_array().unwrap().len(), 21);
 
     // Without a georeference: the same positions in metres, said so.
     let local = city(d.path(), false);
     let out2 = d.path().join("local.geojson");
     let o = geowind(&[
-        "export", "plan", "--plan", s(&p), "--city", s(&local), "--format", "geojson", "--out",
+        "export",
+        "plan",
+        "--plan",
+        s(&p),
+        "--city",
+        s(&local),
+        "--format",
+        "geojson",
+        "--out",
         s(&out2),
     ]);
     assert!(o.status.success());
@@ -135,7 +179,12 @@ fn geojson_lonlat_round_trips_and_local_is_labelled() {
         .map(|v| v.as_f64().unwrap())
         .collect();
     assert_eq!(c0, pos[0].to_vec());
-    assert!(f["properties"]["coordinates"].as_str().unwrap().contains("local"));
+    assert!(
+        f["properties"]["coordinates"]
+            .as_str()
+            .unwrap()
+            .contains("local")
+    );
 }
 
 #[test]
@@ -144,7 +193,16 @@ fn qgc_mission_has_waypoints_and_speed_changes() {
     let c = city(d.path(), true);
     let (p, pos) = plan(d.path(), &c);
     let out = d.path().join("mission.plan");
-    let o = geowind(&["export", "plan", "--plan", s(&p), "--format", "qgc", "--out", s(&out)]);
+    let o = geowind(&[
+        "export",
+        "plan",
+        "--plan",
+        s(&p),
+        "--format",
+        "qgc",
+        "--out",
+        s(&out),
+    ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let q = read_json(&out);
     assert_eq!(q["fileType"], "Plan");
@@ -196,14 +254,29 @@ fn qgc_without_georeference_is_refused() {
     let c = city(d.path(), false);
     let (p, _) = plan(d.path(), &c);
     let out = d.path().join("mission.plan");
-    let o = geowind(&["export", "plan", "--plan", s(&p), "--format", "qgc", "--out", s(&out)]);
+    let o = geowind(&[
+        "export",
+        "plan",
+        "--plan",
+        s(&p),
+        "--format",
+        "qgc",
+        "--out",
+        s(&out),
+    ]);
     assert_eq!(o.status.code(), Some(1));
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(e.contains("georeference") && e.contains("fix:"), "{e}");
     assert!(!out.exists());
     // A missing plan is named.
     let o = geowind(&[
-        "export", "plan", "--plan", s(&d.path().join("none.json")), "--format", "csv", "--out",
+        "export",
+        "plan",
+        "--plan",
+        s(&d.path().join("none.json")),
+        "--format",
+        "csv",
+        "--out",
         s(&out),
     ]);
     assert_eq!(o.status.code(), Some(1));

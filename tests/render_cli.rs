@@ -192,7 +192,16 @@ fn top_view_shows_buildings_by_height_and_the_path() {
     let p = plan(d.path(), "p.json", "profile", 40.0, 40.0, 10.0);
     let out = d.path().join("top.png");
     let o = geowind(&[
-        "render", "top", "--city", s(&c), "--plan", s(&p), "--size", "600", "--out", s(&out),
+        "render",
+        "top",
+        "--city",
+        s(&c),
+        "--plan",
+        s(&p),
+        "--size",
+        "600",
+        "--out",
+        s(&out),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let img = Img::read(&out);
@@ -206,7 +215,10 @@ fn top_view_shows_buildings_by_height_and_the_path() {
     assert_eq!(img.at(tx, ty), [60, 60, 60]);
     let (bx, by) = pixel(r, 172.0, 112.0);
     let g = img.at(bx, by);
-    assert!(g[0] == g[1] && g[1] == g[2] && (168..=169).contains(&g[0]), "{g:?}");
+    assert!(
+        g[0] == g[1] && g[1] == g[2] && (168..=169).contains(&g[0]),
+        "{g:?}"
+    );
     // Open ground without a field is white.
     let (gx, gy) = pixel(r, 120.0, 20.0);
     assert_eq!(img.at(gx, gy), [255, 255, 255]);
@@ -230,15 +242,23 @@ fn top_view_colours_wind_speed_and_marks_no_data() {
     let w = field(d.path(), 60);
     let out = d.path().join("wind.png");
     let o = geowind(&[
-        "render", "top", "--city", s(&c), "--wind-field", s(&w), "--altitude", "75", "--out",
+        "render",
+        "top",
+        "--city",
+        s(&c),
+        "--wind-field",
+        s(&w),
+        "--altitude",
+        "80",
+        "--out",
         s(&out),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let img = Img::read(&out);
     let r = map_rect(&stderr(&o));
-    // At 75 m, between the layer centres 72.5 and 77.5 m: 7.5 m/s on a 0–10 m/s bar, i.e. the
-    // viridis anchor at 0.75.
-    let speed_colour = [0x5e, 0xc9, 0x62];
+    // At 80 m, halfway between the layer centres 77.5 and 82.5 m: 8 m/s, the top of the
+    // 0–8 m/s bar, i.e. the last viridis anchor.
+    let speed_colour = [0xfd, 0xe7, 0x25];
     let (x, y) = pixel(r, 120.0, 30.0);
     assert!(img.near(x, y, 4, speed_colour));
     let (x, y) = pixel(r, 220.0, 30.0);
@@ -258,7 +278,15 @@ fn top_view_by_altitude_and_several_plans() {
     let p2 = plan(d.path(), "b.json", "agnostic", 40.0, 40.0, 10.0);
     let by_method = d.path().join("m.png");
     let o = geowind(&[
-        "render", "top", "--city", s(&c), "--plan", s(&p1), "--plan", s(&p2), "--out",
+        "render",
+        "top",
+        "--city",
+        s(&c),
+        "--plan",
+        s(&p1),
+        "--plan",
+        s(&p2),
+        "--out",
         s(&by_method),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
@@ -268,7 +296,15 @@ fn top_view_by_altitude_and_several_plans() {
 
     let by_alt = d.path().join("alt.png");
     let o = geowind(&[
-        "render", "top", "--city", s(&c), "--plan", s(&p1), "--color-by", "altitude", "--out",
+        "render",
+        "top",
+        "--city",
+        s(&c),
+        "--plan",
+        s(&p1),
+        "--color-by",
+        "altitude",
+        "--out",
         s(&by_alt),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
@@ -290,7 +326,14 @@ fn profile_draws_every_plan() {
     let p2 = plan(d.path(), "b.json", "agnostic", 40.0, 40.0, 14.0);
     let out = d.path().join("prof.png");
     let o = geowind(&[
-        "render", "profile", "--plan", s(&p1), "--plan", s(&p2), "--out", s(&out),
+        "render",
+        "profile",
+        "--plan",
+        s(&p1),
+        "--plan",
+        s(&p2),
+        "--out",
+        s(&out),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let img = Img::read(&out);
@@ -312,7 +355,7 @@ fn missions(dir: &Path) {
         } else {
             "cross"
         };
-        let base = 8.0 + 4.0 * (psi.to_radians().cos() * -1.0 + 1.0);
+        let base = 8.0 + 4.0 * (1.0 - psi.to_radians().cos());
         for (m, f) in [("a", 2.0), ("b", 1.0)] {
             lines.push(
                 json!({
@@ -325,9 +368,12 @@ fn missions(dir: &Path) {
             );
         }
     }
-    lines.push(json!({"method": "a", "psi_deg": 0.0, "regime": "tail", "cfd_wh_per_km": null,
+    lines.push(
+        json!({"method": "a", "psi_deg": 0.0, "regime": "tail", "cfd_wh_per_km": null,
         "mean_altitude_m": null, "mean_ground_speed_ms": null, "mean_drag_n": null,
-        "feasible": false}).to_string());
+        "feasible": false})
+        .to_string(),
+    );
     std::fs::write(dir.join("missions.jsonl"), lines.join("\n") + "\n").unwrap();
 }
 
@@ -338,7 +384,11 @@ fn eval_polars_and_bars_in_proportion() {
     let prefix = d.path().join("fig");
     let o = geowind(&["render", "eval", "--dir", s(d.path()), "--out", s(&prefix)]);
     assert!(o.status.success(), "{}", stderr(&o));
-    assert!(stderr(&o).contains("49 missions (1 infeasible"), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("49 missions (1 infeasible"),
+        "{}",
+        stderr(&o)
+    );
     let polar = Img::read(&d.path().join("fig_polar.png"));
     assert_eq!((polar.w, polar.h), (1320, 520));
     assert!(polar.count(BLUE) > 300 && polar.count(ORANGE) > 300);
@@ -357,8 +407,23 @@ fn plan_png_draws_the_new_plan() {
     let out = d.path().join("plan.json");
     let png = d.path().join("plan.png");
     let o = geowind(&[
-        "plan", "--city", s(&c), "--wind", "4,270", "--start", "20,80,40", "--goal", "220,80,40",
-        "--planning-wind", "agnostic", "--inits", "1", "--out", s(&out), "--png", s(&png),
+        "plan",
+        "--city",
+        s(&c),
+        "--wind",
+        "4,270",
+        "--start",
+        "20,80,40",
+        "--goal",
+        "220,80,40",
+        "--planning-wind",
+        "agnostic",
+        "--inits",
+        "1",
+        "--out",
+        s(&out),
+        "--png",
+        s(&png),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let img = Img::read(&png);
@@ -366,11 +431,24 @@ fn plan_png_draws_the_new_plan() {
     assert!(img.count(BLUE) > 200);
     // A bad --png is refused before planning.
     let o = geowind(&[
-        "plan", "--city", s(&c), "--wind", "4,270", "--start", "20,80,40", "--goal", "220,80,40",
-        "--png", s(&d.path().join("plan.jpg")),
+        "plan",
+        "--city",
+        s(&c),
+        "--wind",
+        "4,270",
+        "--start",
+        "20,80,40",
+        "--goal",
+        "220,80,40",
+        "--png",
+        s(&d.path().join("plan.jpg")),
     ]);
     assert!(!o.status.success());
-    assert!(stderr(&o).contains("--png") && stderr(&o).contains(".png"), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("--png") && stderr(&o).contains(".png"),
+        "{}",
+        stderr(&o)
+    );
 }
 
 fn fails(args: &[&str], words: &[&str]) {
@@ -391,7 +469,16 @@ fn bad_inputs_fail_clearly_and_write_nothing() {
     let out = d.path().join("x.png");
     let missing = d.path().join("nope.json");
     fails(
-        &["render", "top", "--city", s(&c), "--plan", s(&missing), "--out", s(&out)],
+        &[
+            "render",
+            "top",
+            "--city",
+            s(&c),
+            "--plan",
+            s(&missing),
+            "--out",
+            s(&out),
+        ],
         &["nope.json", "does not exist"],
     );
     let broken = d.path().join("broken.json");
@@ -409,14 +496,31 @@ fn bad_inputs_fail_clearly_and_write_nothing() {
     // A field on another grid (70 columns instead of 60).
     let w70 = field(d.path(), 70);
     fails(
-        &["render", "top", "--city", s(&c), "--wind-field", s(&w70), "--out", s(&out)],
+        &[
+            "render",
+            "top",
+            "--city",
+            s(&c),
+            "--wind-field",
+            s(&w70),
+            "--out",
+            s(&out),
+        ],
         &["different grid", "70 × 40", "60 × 40"],
     );
     // The field spans 0–100 m.
     let w = field(d.path(), 60);
     fails(
         &[
-            "render", "top", "--city", s(&c), "--wind-field", s(&w), "--altitude", "150", "--out",
+            "render",
+            "top",
+            "--city",
+            s(&c),
+            "--wind-field",
+            s(&w),
+            "--altitude",
+            "150",
+            "--out",
             s(&out),
         ],
         &["--altitude", "150", "0–100 m"],
@@ -425,26 +529,61 @@ fn bad_inputs_fail_clearly_and_write_nothing() {
     let e = d.path().join("eval");
     std::fs::create_dir(&e).unwrap();
     fails(
-        &["render", "eval", "--dir", s(&e), "--out", s(&d.path().join("f"))],
+        &[
+            "render",
+            "eval",
+            "--dir",
+            s(&e),
+            "--out",
+            s(&d.path().join("f")),
+        ],
         &["--dir", "no missions.jsonl"],
     );
     std::fs::write(e.join("missions.jsonl"), "\n").unwrap();
     fails(
-        &["render", "eval", "--dir", s(&e), "--out", s(&d.path().join("f"))],
+        &[
+            "render",
+            "eval",
+            "--dir",
+            s(&e),
+            "--out",
+            s(&d.path().join("f")),
+        ],
         &["missions.jsonl", "has no missions"],
     );
     std::fs::write(e.join("missions.jsonl"), "{\"method\": \"a\"}\n").unwrap();
     fails(
-        &["render", "eval", "--dir", s(&e), "--out", s(&d.path().join("f"))],
+        &[
+            "render",
+            "eval",
+            "--dir",
+            s(&e),
+            "--out",
+            s(&d.path().join("f")),
+        ],
         &["line 1", "psi_deg"],
     );
     // Output names.
     fails(
-        &["render", "top", "--city", s(&c), "--out", s(&d.path().join("x.jpg"))],
+        &[
+            "render",
+            "top",
+            "--city",
+            s(&c),
+            "--out",
+            s(&d.path().join("x.jpg")),
+        ],
         &["--out", ".png"],
     );
     fails(
-        &["render", "top", "--city", s(&c), "--out", s(&d.path().join("no/dir/x.png"))],
+        &[
+            "render",
+            "top",
+            "--city",
+            s(&c),
+            "--out",
+            s(&d.path().join("no/dir/x.png")),
+        ],
         &["--out", "does not exist"],
     );
     assert!(!out.exists());

@@ -24,7 +24,8 @@ pub enum ExportCmd {
     #[command(group(ArgGroup::new("input").required(true).args(["wind", "city", "plan"])))]
     Vtk(VtkArgs),
     /// Write a plan's trajectory as CSV, GeoJSON or a QGroundControl mission.
-    #[command(long_about = "Write the trajectory of a plan.json (docs/export.md, \"Plans as \
+    #[command(
+        long_about = "Write the trajectory of a plan.json (docs/export.md, \"Plans as \
     CSV, GeoJSON and QGroundControl missions\"):\n\n\
     csv: t,x,y,z,vx,vy,vz,airspeed,power per node (s, m, m/s, W; airspeed and power under the \
     planning wind, as plan.json stores them).\n\n\
@@ -32,7 +33,8 @@ pub enum ExportCmd {
     (lonlat_origin, from `geowind city import`), else [x, y, z] in city metres with a note.\n\n\
     qgc: a QGroundControl .plan mission (waypoints at altitude relative to home, speed changes \
     where the ground speed changes by more than --speed-step); needs the lon/lat georeference.\n\n\
-    Example: geowind export plan --plan plan.json --format geojson --out plan.geojson")]
+    Example: geowind export plan --plan plan.json --format geojson --out plan.geojson"
+    )]
     Plan(PlanExportArgs),
 }
 
@@ -55,7 +57,12 @@ pub struct PlanExportArgs {
     #[arg(long, value_name = "F.npy")]
     pub city: Option<PathBuf>,
     /// qgc: emit a speed change when the ground speed differs from the last by more than this, m/s.
-    #[arg(long, default_value_t = 0.5, value_name = "M/S", allow_hyphen_values = true)]
+    #[arg(
+        long,
+        default_value_t = 0.5,
+        value_name = "M/S",
+        allow_hyphen_values = true
+    )]
     pub speed_step: f64,
     /// Output file.
     #[arg(long, value_name = "FILE")]
@@ -137,10 +144,14 @@ fn run_plan(a: PlanExportArgs) -> Result<()> {
     std::fs::write(&tmp, text).map_err(|e| Error::io(&a.out, e))?;
     std::fs::rename(&tmp, &a.out).map_err(|e| Error::io(&a.out, e))?;
     eprintln!(
-        "export: {} nodes of {} as {:?} → {}",
+        "export: {} nodes of {} as {} → {}",
         plan.nodes.len(),
         a.plan.display(),
-        a.format,
+        match a.format {
+            PlanFormat::Csv => "CSV",
+            PlanFormat::Geojson => "GeoJSON",
+            PlanFormat::Qgc => "a QGroundControl mission",
+        },
         a.out.display()
     );
     Ok(())

@@ -9,28 +9,34 @@ use std::path::PathBuf;
 #[derive(Subcommand, Debug)]
 pub enum RenderCmd {
     /// Top view: wind speed at an altitude, buildings by height, start/goal and trajectories.
-    #[command(long_about = "Top view of a city as a PNG (docs/render.md): building footprints \
+    #[command(
+        long_about = "Top view of a city as a PNG (docs/render.md): building footprints \
     in grey by roof height; with --wind-field the wind speed ‖u‖ at --altitude as a colour map on \
     open ground (NaN cells marked 'no data') and arrows of the horizontal wind on a coarse \
     lattice; every --plan drawn as its trajectory with start (circle) and goal (triangle), \
     coloured by method (legend) or by altitude (colour bar). Axes in metres of the city frame, \
     equal scale in x and y.\n\n\
     Example: geowind render top --city data/cities/A.npy --wind-field wind.npy --altitude 75 \
-    --plan plan.json --plan plan_agnostic.json --out top.png")]
+    --plan plan.json --plan plan_agnostic.json --out top.png"
+    )]
     Top(TopArgs),
     /// Altitude and ground/air speed against along-track distance for several plans.
-    #[command(long_about = "Two stacked panels as a PNG (docs/render.md): altitude above \
+    #[command(
+        long_about = "Two stacked panels as a PNG (docs/render.md): altitude above \
     ground (m), and ground speed (solid) and airspeed under the planning wind (dashed, m/s), \
     both against the distance flown along the trajectory (m); one colour per plan.\n\n\
-    Example: geowind render profile --plan plan.json --plan plan_agnostic.json --out prof.png")]
+    Example: geowind render profile --plan plan.json --plan plan_agnostic.json --out prof.png"
+    )]
     Profile(ProfileArgs),
     /// Polar plots and Wh/km bars of an evaluation run (DIR/missions.jsonl).
-    #[command(long_about = "From DIR/missions.jsonl (one JSON object per mission and method, \
+    #[command(
+        long_about = "From DIR/missions.jsonl (one JSON object per mission and method, \
     format in docs/render.md) write PREFIX_polar.png: mean altitude, ground speed and drag \
     against the relative wind angle ψ per method (means over 30° bins, 0° = tailwind at the \
     top, clockwise), and PREFIX_wh_per_km.png: mean CFD energy per km per regime and method \
     with ±1 s.d. whiskers. Infeasible missions are left out of both and counted.\n\n\
-    Example: geowind render eval --dir out/eval --out out/eval/fig")]
+    Example: geowind render eval --dir out/eval --out out/eval/fig"
+    )]
     Eval(EvalArgs),
 }
 
@@ -60,6 +66,9 @@ pub struct TopArgs {
     /// Horizontal cell size in metres, overriding the city's sidecar.
     #[arg(long, value_name = "METRES", allow_hyphen_values = true)]
     pub cell: Option<f64>,
+    /// Title above the map [default: the city, the altitude and the number of plans].
+    #[arg(long)]
+    pub title: Option<String>,
     /// Pixels along the longer side of the map.
     #[arg(long, default_value_t = 720, value_name = "PX")]
     pub size: u32,
@@ -130,6 +139,7 @@ fn run_top(a: TopArgs) -> Result<()> {
         ColorByArg::Altitude => top::ColorBy::Altitude,
     };
     let title = match &slice {
+        _ if a.title.is_some() => a.title.clone().unwrap_or_default(),
         Some(s) => format!(
             "{}: wind at {:.0} m above ground, {} plan(s)",
             a.city.display(),

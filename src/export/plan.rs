@@ -48,7 +48,8 @@ struct RawPlan {
     nodes: Vec<Node>,
 }
 
-const PLAN_FIX: &str = "give a plan written by `geowind plan --out plan.json` (docs/plan-format.md)";
+const PLAN_FIX: &str =
+    "give a plan written by `geowind plan --out plan.json` (docs/plan-format.md)";
 
 impl PlanDoc {
     /// Read and check a plan.json: format tag, at least two nodes, finite numbers.
@@ -60,16 +61,16 @@ impl PlanDoc {
                 Error::io(path, e)
             }
         })?;
-        let v: Value = serde_json::from_str(&text).map_err(|e| {
-            Error::bad_file(path, format!("is not valid JSON ({e})"), PLAN_FIX)
-        })?;
+        let v: Value = serde_json::from_str(&text)
+            .map_err(|e| Error::bad_file(path, format!("is not valid JSON ({e})"), PLAN_FIX))?;
         Self::from_value(path, v)
     }
 
     /// Check and convert an in-memory plan document (as `geowind plan` builds it).
     pub fn from_value(path: &Path, v: Value) -> Result<PlanDoc> {
-        let raw: RawPlan = serde_json::from_value(v)
-            .map_err(|e| Error::bad_file(path, format!("is not a readable plan ({e})"), PLAN_FIX))?;
+        let raw: RawPlan = serde_json::from_value(v).map_err(|e| {
+            Error::bad_file(path, format!("is not a readable plan ({e})"), PLAN_FIX)
+        })?;
         match raw.format.as_deref() {
             Some("geowind-plan/1") => {}
             Some(f) => {
@@ -438,10 +439,18 @@ mod tests {
     fn inverse_tangent_plane_round_trips() {
         let (lon0, lat0) = (13.41, 52.54);
         let ltp = LocalTangentPlane::new(lon0, lat0);
-        for (e, n) in [(0.0, 0.0), (500.0, -300.0), (-1200.0, 900.0), (3000.0, 3000.0)] {
+        for (e, n) in [
+            (0.0, 0.0),
+            (500.0, -300.0),
+            (-1200.0, 900.0),
+            (3000.0, 3000.0),
+        ] {
             let ll = lonlat_of(lon0, lat0, e, n);
             let back = ltp.east_north(ll[0], ll[1]);
-            assert!((back[0] - e).abs() < 1e-6 && (back[1] - n).abs() < 1e-6, "{back:?}");
+            assert!(
+                (back[0] - e).abs() < 1e-6 && (back[1] - n).abs() < 1e-6,
+                "{back:?}"
+            );
         }
         // 1 km north is about 1/111.2 degree of latitude at 52.5° N (meridian arc, WGS84).
         let ll = lonlat_of(lon0, lat0, 0.0, 1000.0);

@@ -63,7 +63,9 @@ pub fn load(dir: &Path) -> Result<Vec<Mission>> {
             m.mean_ground_speed_ms,
             m.mean_drag_n,
         ];
-        if !m.psi_deg.is_finite() || (m.feasible && nums.iter().any(|v| !v.is_some_and(f64::is_finite))) {
+        if !m.psi_deg.is_finite()
+            || (m.feasible && nums.iter().any(|v| !v.is_some_and(f64::is_finite)))
+        {
             return Err(Error::bad_file(
                 &path,
                 format!(
@@ -81,7 +83,10 @@ pub fn load(dir: &Path) -> Result<Vec<Mission>> {
     if !out.iter().any(|m| m.feasible) {
         return Err(Error::bad_file(
             &path,
-            format!("has {} missions but none is feasible; nothing to plot", out.len()),
+            format!(
+                "has {} missions but none is feasible; nothing to plot",
+                out.len()
+            ),
             "check the eval run's log for why every plan failed",
         ));
     }
@@ -186,10 +191,8 @@ fn draw_polars(
         ("mean drag, N", |m| m.mean_drag_n),
     ];
     for (panel, (title, get)) in panels.iter().zip(quantities) {
-        let series: Vec<Vec<Option<f64>>> = methods
-            .iter()
-            .map(|me| binned(missions, me, get))
-            .collect();
+        let series: Vec<Vec<Option<f64>>> =
+            methods.iter().map(|me| binned(missions, me, get)).collect();
         let rmax = nice_ceil(
             series
                 .iter()
@@ -246,7 +249,7 @@ fn polar_panel(
             ring.stroke_width(1),
         )))?;
         c.draw_series(std::iter::once(Text::new(
-            format!("{}", trim(r)),
+            super::tick(r),
             at(22.0, r),
             small.clone(),
         )))?;
@@ -296,11 +299,6 @@ fn polar_panel(
         )?;
     }
     Ok(())
-}
-
-fn trim(v: f64) -> String {
-    let s = format!("{v:.2}");
-    s.trim_end_matches('0').trim_end_matches('.').to_string()
 }
 
 /// Regimes in the conventional order, then any others as they appear.
@@ -355,14 +353,18 @@ fn draw_bars(
         .x_labels(0)
         .label_style((FAMILY, 14))
         .axis_desc_style((FAMILY, 14))
-        .light_line_style(RGBColor(235, 235, 235))
+        .light_line_style(WHITE)
         .y_label_formatter(&|v| super::tick(*v))
         .draw()?;
     // Regime names under the axis, centred on their groups (pixel positions from the chart).
     let below = TextStyle::from((FAMILY, 14).into_font()).pos(Pos::new(HPos::Center, VPos::Top));
     for (k, r) in regs.iter().enumerate() {
         let (px, py) = c.backend_coord(&(k as f64 + 0.5, 0.0));
-        let name = if ["tail", "head", "cross"].contains(&r.as_str()) { format!("{r}wind") } else { r.clone() };
+        let name = if ["tail", "head", "cross"].contains(&r.as_str()) {
+            format!("{r}wind")
+        } else {
+            r.clone()
+        };
         root.draw_text(&name, &below, (px, py + 8))?;
     }
     let nm = methods.len() as f64;
@@ -388,8 +390,8 @@ fn draw_bars(
             let xm = 0.5 * (x0 + x1);
             PathElement::new(vec![(xm, y - sd), (xm, y + sd)], BLACK.stroke_width(1))
         }))?;
-        let above = TextStyle::from((FAMILY, 12).into_font())
-            .pos(Pos::new(HPos::Left, VPos::Bottom));
+        let above =
+            TextStyle::from((FAMILY, 12).into_font()).pos(Pos::new(HPos::Left, VPos::Bottom));
         c.draw_series(bars.iter().map(|&(x0, _, y, sd)| {
             Text::new(format!("{y:.1}"), (x0, y + sd + 0.01 * ymax), above.clone())
         }))?;

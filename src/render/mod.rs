@@ -35,7 +35,11 @@ pub fn init_font() {
 
 /// Piecewise-linear colour map through evenly spaced anchors.
 fn ramp(anchors: &[(u8, u8, u8)], t: f64) -> RGBColor {
-    let t = if t.is_finite() { t.clamp(0.0, 1.0) } else { 0.0 };
+    let t = if t.is_finite() {
+        t.clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
     let n = anchors.len() - 1;
     let x = t * n as f64;
     let k = (x.floor() as usize).min(n - 1);
@@ -214,7 +218,10 @@ pub fn check_png_out(flag: &str, out: &Path) -> Result<()> {
     if !ok {
         return Err(Error::bad_arg(
             flag,
-            format!("{} must end in .png (figures are PNG images)", out.display()),
+            format!(
+                "{} must end in .png (figures are PNG images)",
+                out.display()
+            ),
             "name the output e.g. top.png",
         ));
     }
@@ -265,7 +272,9 @@ where
 /// Errors inside drawing code, as text (plotters' error types are generic over the backend).
 pub type DrawResult<T> = std::result::Result<T, Box<dyn std::error::Error>>;
 
-/// A vertical colour bar with its axis on the left: `lo..hi` in `unit`, coloured by `cmap`.
+/// A vertical colour bar: `lo..hi` coloured by `cmap`, ticks and values on its right, `desc`
+/// (quantity and unit) rotated beside them. Drawn by hand in pixels rather than as a plotters
+/// chart, whose tick labels the ab_glyph text layout misplaces by about their width.
 pub fn colour_bar(
     area: &DrawingArea<BitMapBackend<'_>, plotters::coord::Shift>,
     lo: f64,
@@ -273,35 +282,44 @@ pub fn colour_bar(
     desc: &str,
     cmap: &dyn Fn(f64) -> RGBColor,
 ) -> DrawResult<()> {
+    use plotters::style::text_anchor::{HPos, Pos, VPos};
     let hi = if hi > lo { hi } else { lo + 1.0 };
-    let mut c = ChartBuilder::on(area)
-        .margin_top(12)
-        .margin_bottom(12)
-        .margin_right(40)
-        .set_label_area_size(LabelAreaPosition::Left, 58)
-        .build_cartesian_2d(-0.7..1.0, lo..hi)?;
-    // The bar fills x 0..1; the blank −0.7..0 keeps plotters' tick labels (whose width the
-    // ab_glyph text layout underestimates) off the colours.
-    c.configure_mesh()
-        .disable_mesh()
-        .disable_x_axis()
-        .y_label_formatter(&|v| tick(*v))
-        .y_desc(desc)
-        .y_labels(6)
-        .label_style((FAMILY, 13))
-        .axis_desc_style((FAMILY, 14))
-        .draw()?;
-    let n = 128;
-    c.draw_series((0..n).map(|k| {
-        let a = lo + (hi - lo) * k as f64 / n as f64;
-        let b = lo + (hi - lo) * (k + 1) as f64 / n as f64;
-        let col = cmap((k as f64 + 0.5) / n as f64);
-        Rectangle::new([(0.0, a), (1.0, b)], col.filled())
-    }))?;
-    c.draw_series(std::iter::once(Rectangle::new(
-        [(0.0, lo), (1.0, hi)],
+    let (_, h) = area.dim_in_pixel();
+    let (top, bot) = (14i32, h as i32 - 14);
+    let (x0, x1) = (8i32, 26i32);
+    if bot <= top + 10 {
+        return Ok(());
+    }
+    let span = (bot - top) as f64;
+    for py in top..bot {
+        let t = (bot as f64 - py as f64 - 0.5) / span;
+        area.draw(&Rectangle::new([(x0, py), (x1, py + 1)], cmap(t).filled()))?;
+    }
+    area.draw(&Rectangle::new(
+        [(x0, top), (x1, bot)],
         BLACK.stroke_width(1),
-    )))?;
+    ))?;
+    let step = nice_ceil((hi - lo) / 5.0);
+    let label = TextStyle::from((FAMILY, 13).into_font())
+        .color(&BLACK)
+        .pos(Pos::new(HPos::Left, VPos::Center));
+    let mut v = (lo / step).ceil() * step;
+    let mut widest = 0;
+    while v <= hi + 1e-9 * step {
+        let py = (bot as f64 - (v - lo) / (hi - lo) * span).round() as i32;
+        area.draw(&PathElement::new(
+            vec![(x1, py), (x1 + 4, py)],
+            BLACK.stroke_width(1),
+        ))?;
+        let text = tick(v);
+        area.draw_text(&text, &label, (x1 + 7, py))?;
+        widest = widest.max(8 * text.chars().count() as i32);
+        v += step;
+    }
+    let d = TextStyle::from((FAMILY, 14).into_font().transform(FontTransform::Rotate270))
+        .color(&BLACK)
+        .pos(Pos::new(HPos::Center, VPos::Center));
+    area.draw_text(desc, &d, (x1 + 7 + widest + 12, (top + bot) / 2))?;
     Ok(())
 }
 
@@ -312,13 +330,13 @@ pub fn tick(v: f64) -> String {
     if s == "-0" { "0".into() } else { s.to_string() }
 }
 
-/// Round `v` up to 1, 2, 2.5 or 5 × a power of ten (axis and colour-bar ends).
+/// Round `v` up to 1, 1.5, 2, 2.5, 3, 4, 5, 6 or 8 × a power of ten (axis and colour-bar ends).
 pub fn nice_ceil(v: f64) -> f64 {
     if !(v.is_finite() && v > 0.0) {
         return 1.0;
     }
     let p = 10f64.powf(v.log10().floor());
-    for m in [1.0, 2.0, 2.5, 5.0, 10.0] {
+    for m in [1.0, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0, 8.0, 10.0] {
         if m * p >= v * (1.0 - 1e-12) {
             return m * p;
         }
@@ -347,9 +365,10 @@ mod tests {
 
     #[test]
     fn nice_ceil_rounds_up() {
-        assert_eq!(nice_ceil(7.3), 10.0);
+        assert_eq!(nice_ceil(7.3), 8.0);
+        assert_eq!(nice_ceil(8.1), 10.0);
         assert_eq!(nice_ceil(2.1), 2.5);
-        assert_eq!(nice_ceil(0.04), 0.05);
+        assert_eq!(nice_ceil(0.045), 0.05);
         assert_eq!(nice_ceil(100.0), 100.0);
     }
 }

@@ -1,7 +1,9 @@
 //! Altitude and speeds against along-track distance for several plans: two stacked panels,
 //! altitude above, ground speed (solid) and airspeed (dashed) below, one colour per plan.
 
-use super::{DrawResult, FAMILY, method_colour, method_indices, nice_ceil, plan_labels, tick, write_png};
+use super::{
+    DrawResult, FAMILY, method_colour, method_indices, nice_ceil, plan_labels, tick, write_png,
+};
 use crate::error::Result;
 use crate::export::plan::{PlanDoc, ground_speed};
 use plotters::prelude::*;
@@ -37,11 +39,7 @@ fn draw(
     let vmax = nice_ceil(
         plans
             .iter()
-            .flat_map(|p| {
-                p.nodes
-                    .iter()
-                    .flat_map(|n| [ground_speed(n), n.airspeed])
-            })
+            .flat_map(|p| p.nodes.iter().flat_map(|n| [ground_speed(n), n.airspeed]))
             .fold(0.0, f64::max)
             * 1.08,
     );
@@ -64,7 +62,7 @@ fn draw(
         .y_desc("altitude above ground, m")
         .label_style((FAMILY, 13))
         .axis_desc_style((FAMILY, 14))
-        .light_line_style(RGBColor(235, 235, 235))
+        .light_line_style(WHITE)
         .x_label_formatter(&|v| tick(*v))
         .y_label_formatter(&|v| tick(*v))
         .draw()?;
@@ -96,14 +94,16 @@ fn draw(
         .y_desc("speed, m/s")
         .label_style((FAMILY, 13))
         .axis_desc_style((FAMILY, 14))
-        .light_line_style(RGBColor(235, 235, 235))
+        .light_line_style(WHITE)
         .x_label_formatter(&|v| tick(*v))
         .y_label_formatter(&|v| tick(*v))
         .draw()?;
     for (p, plan) in plans.iter().enumerate() {
         let col = method_colour(idx[p]);
         bottom.draw_series(LineSeries::new(
-            s[p].iter().zip(&plan.nodes).map(|(&d, n)| (d, ground_speed(n))),
+            s[p].iter()
+                .zip(&plan.nodes)
+                .map(|(&d, n)| (d, ground_speed(n))),
             col.stroke_width(2),
         ))?;
         bottom.draw_series(DashedLineSeries::new(
@@ -122,7 +122,12 @@ fn draw(
         .draw_series(std::iter::empty::<PathElement<(f64, f64)>>())?
         .label("airspeed (planning wind)")
         .legend(move |(x, y)| {
-            plotters::element::DashedPathElement::new(vec![(x, y), (x + 22, y)], 6, 4, grey.stroke_width(2))
+            plotters::element::DashedPathElement::new(
+                vec![(x, y), (x + 22, y)],
+                6,
+                4,
+                grey.stroke_width(2),
+            )
         });
     bottom
         .configure_series_labels()

@@ -3,8 +3,8 @@
 //! coloured by method or by altitude.
 
 use super::{
-    DrawResult, FAMILY, Heights, NO_DATA, altitude_cmap, building_grey, colour_bar,
-    method_colour, method_indices, nice_ceil, plan_labels, tick, wind_cmap, write_png,
+    DrawResult, FAMILY, Heights, NO_DATA, altitude_cmap, building_grey, colour_bar, method_colour,
+    method_indices, nice_ceil, plan_labels, tick, wind_cmap, write_png,
 };
 use crate::error::{Error, Result};
 use crate::export::plan::PlanDoc;
@@ -124,7 +124,7 @@ const TITLE_H: u32 = 34;
 const LEFT: u32 = 72;
 const BOTTOM: u32 = 48;
 const RIGHT_MARGIN: u32 = 14;
-const BAR_W: u32 = 112;
+const BAR_W: u32 = 96;
 
 /// Draw the top view to `out` (PNG). The plot area has equal metres per pixel in x and y, its
 /// long side `long_px` pixels.
@@ -208,20 +208,22 @@ fn draw(
         [(x, y), (x + c.dx, y + c.dy)]
     };
     if let Some(w) = view.wind {
-        chart.draw_series((0..c.ny).flat_map(|j| (0..c.nx).map(move |i| (j, i))).filter_map(
-            |(j, i)| {
-                if c.h[j * c.nx + i] > 0.0 {
-                    return None;
-                }
-                let s = w.uvs[j * c.nx + i][2];
-                let col = if s.is_finite() {
-                    wind_cmap(s / vmax)
-                } else {
-                    NO_DATA
-                };
-                Some(Rectangle::new(cell(j, i), col.filled()))
-            },
-        ))?;
+        chart.draw_series(
+            (0..c.ny)
+                .flat_map(|j| (0..c.nx).map(move |i| (j, i)))
+                .filter_map(|(j, i)| {
+                    if c.h[j * c.nx + i] > 0.0 {
+                        return None;
+                    }
+                    let s = w.uvs[j * c.nx + i][2];
+                    let col = if s.is_finite() {
+                        wind_cmap(s / vmax)
+                    } else {
+                        NO_DATA
+                    };
+                    Some(Rectangle::new(cell(j, i), col.filled()))
+                }),
+        )?;
     }
     // Buildings, grey by roof height.
     chart.draw_series(
@@ -237,11 +239,13 @@ fn draw(
     if let Some(w) = view.wind {
         let step = ((c.nx.max(c.ny) as f64 / 18.0).round() as usize).max(1);
         let mut arrows = Vec::new();
-        for bj in (0..c.ny).step_by(step) {
-            for bi in (0..c.nx).step_by(step) {
+        // Whole blocks only, centred in the map, so no arrow pokes out of it.
+        let (oj, oi) = ((c.ny % step) / 2, (c.nx % step) / 2);
+        for bj in (oj..c.ny.saturating_sub(step - 1)).step_by(step) {
+            for bi in (oi..c.nx.saturating_sub(step - 1)).step_by(step) {
                 let (mut su, mut sv, mut n) = (0.0, 0.0, 0usize);
-                for j in bj..(bj + step).min(c.ny) {
-                    for i in bi..(bi + step).min(c.nx) {
+                for j in bj..bj + step {
+                    for i in bi..bi + step {
                         let u = w.uvs[j * c.nx + i];
                         if u[0].is_finite() && u[1].is_finite() && c.h[j * c.nx + i] <= 0.0 {
                             su += u[0];
@@ -257,10 +261,7 @@ fn draw(
                 }
             }
         }
-        let umax = arrows
-            .iter()
-            .map(|a| a.2.hypot(a.3))
-            .fold(0.0, f64::max);
+        let umax = arrows.iter().map(|a| a.2.hypot(a.3)).fold(0.0, f64::max);
         if umax > 0.0 {
             let len = 0.9 * step as f64 * c.dx.min(c.dy) / umax;
             for (cx, cy, u, v) in arrows {
@@ -354,7 +355,7 @@ fn draw(
     let bar_h = ph.max(300) + BOTTOM / 2;
     let mut k = 0;
     let grey = move |t: f64| building_grey(t * hmax.max(1e-9), hmax.max(1e-9));
-    let (ba, _) = bar_areas[k].split_vertically(bar_h);
+    let (ba, _) = bar_areas[k].split_vertically(bar_h - 30);
     colour_bar(&ba, 0.0, hmax.max(1.0), "building height, m", &grey)?;
     k += 1;
     if let Some(w) = view.wind {
@@ -378,7 +379,7 @@ fn draw(
         k += 1;
     }
     if view.color_by == ColorBy::Altitude {
-        let (ba, _) = bar_areas[k].split_vertically(bar_h);
+        let (ba, _) = bar_areas[k].split_vertically(bar_h - 30);
         colour_bar(&ba, zlo, zhi, "trajectory altitude, m", &altitude_cmap)?;
     }
     Ok(Layout {
@@ -413,7 +414,12 @@ fn z_range(plans: &[PlanDoc]) -> (f64, f64) {
 
 /// `geowind plan --png`: the top view of the plan just made, on its city, over its planning
 /// wind field when it was planned with one (at the plan's mean altitude), else buildings only.
-pub fn render_plan(doc: &serde_json::Value, city: &Path, cell: Option<f64>, png: &Path) -> Result<()> {
+pub fn render_plan(
+    doc: &serde_json::Value,
+    city: &Path,
+    cell: Option<f64>,
+    png: &Path,
+) -> Result<()> {
     let plan = PlanDoc::from_value(Path::new("plan"), doc.clone())?;
     let (heights, _) = Heights::load(city, cell)?;
     let field: Option<PathBuf> = doc
