@@ -594,3 +594,35 @@ fn bad_inputs_fail_clearly_and_write_nothing() {
         .collect();
     assert!(leftovers.is_empty(), "{leftovers:?}");
 }
+
+#[test]
+fn nodes_outside_the_map_are_not_drawn_on_its_edge() {
+    let d = tempfile::tempdir().unwrap();
+    let c = city(d.path());
+    // The same straight plan moved 1 km north, off the 160 m map.
+    let p = plan(d.path(), "far.json", "profile", 40.0, 40.0, 10.0);
+    let text = std::fs::read_to_string(&p)
+        .unwrap()
+        .replace("80.0,", "1080.0,")
+        .replace("80.0]", "1080.0]");
+    std::fs::write(&p, text).unwrap();
+    let out = d.path().join("far.png");
+    let o = geowind(&[
+        "render",
+        "top",
+        "--city",
+        s(&c),
+        "--plan",
+        s(&p),
+        "--out",
+        s(&out),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("41 of 41 nodes lie outside"),
+        "{}",
+        stderr(&o)
+    );
+    // Only the legend swatch (22 × 3 px) carries the plan colour.
+    assert!(Img::read(&out).count(BLUE) < 100);
+}

@@ -130,6 +130,25 @@ fn run_top(a: TopArgs) -> Result<()> {
     for n in notes {
         eprintln!("note: {n}");
     }
+    let [ex, ey] = city.extent();
+    for p in &plans {
+        let outside = p
+            .nodes
+            .iter()
+            .filter(|n| {
+                let (x, y) = (n.pos[0] - city.origin[0], n.pos[1] - city.origin[1]);
+                !(0.0..=ex).contains(&x) || !(0.0..=ey).contains(&y)
+            })
+            .count();
+        if outside > 0 {
+            eprintln!(
+                "note: {}: {outside} of {} nodes lie outside the map of {} (a plan for another city?); they are not drawn",
+                p.path.display(),
+                p.nodes.len(),
+                a.city.display()
+            );
+        }
+    }
     let slice = match &a.wind_field {
         Some(w) => Some(top::wind_slice(w, &city, a.altitude)?),
         None => None,
@@ -156,7 +175,6 @@ fn run_top(a: TopArgs) -> Result<()> {
         title,
     };
     let l = top::render(&view, &a.out, a.size)?;
-    let [ex, _] = city.extent();
     eprintln!(
         "render: top view {} × {} px, map x {}..{} y {}..{} px ({:.3} m/px) → {}",
         l.width,

@@ -290,24 +290,43 @@ fn draw(
     let labels = plan_labels(view.plans);
     let idx = method_indices(view.plans);
     let (zlo, zhi) = z_range(view.plans);
+    // plotters pulls points outside the axes onto the border, so a plan for another city would
+    // be drawn along the edge: keep only the runs of nodes inside the map.
+    let inside = |x: f64, y: f64| x >= ox && x <= ox + ex && y >= oy && y <= oy + ey;
     for (p, plan) in view.plans.iter().enumerate() {
-        let pts: Vec<(f64, f64)> = plan.nodes.iter().map(|n| (n.pos[0], n.pos[1])).collect();
-        chart.draw_series(std::iter::once(PathElement::new(
-            pts.clone(),
-            BLACK.stroke_width(5),
-        )))?;
+        let mut runs: Vec<Vec<&crate::export::plan::Node>> = vec![Vec::new()];
+        for n in &plan.nodes {
+            if inside(n.pos[0], n.pos[1]) {
+                runs.last_mut().expect("never empty").push(n);
+            } else if !runs.last().expect("never empty").is_empty() {
+                runs.push(Vec::new());
+            }
+        }
+        runs.retain(|r| r.len() > 1);
+        for run in &runs {
+            let pts: Vec<(f64, f64)> = run.iter().map(|n| (n.pos[0], n.pos[1])).collect();
+            chart.draw_series(std::iter::once(PathElement::new(
+                pts,
+                BLACK.stroke_width(5),
+            )))?;
+        }
         match view.color_by {
             ColorBy::Method => {
                 let col = method_colour(idx[p]);
                 chart
-                    .draw_series(std::iter::once(PathElement::new(pts, col.stroke_width(3))))?
+                    .draw_series(runs.iter().map(|run| {
+                        PathElement::new(
+                            run.iter().map(|n| (n.pos[0], n.pos[1])).collect::<Vec<_>>(),
+                            col.stroke_width(3),
+                        )
+                    }))?
                     .label(labels[p].clone())
                     .legend(move |(x, y)| {
                         PathElement::new(vec![(x, y), (x + 22, y)], col.stroke_width(3))
                     });
             }
             ColorBy::Altitude => {
-                chart.draw_series(plan.nodes.windows(2).map(|w| {
+                chart.draw_series(runs.iter().flat_map(|run| run.windows(2)).map(|w| {
                     let z = 0.5 * (w[0].pos[2] + w[1].pos[2]);
                     let col = altitude_cmap((z - zlo) / (zhi - zlo));
                     PathElement::new(
@@ -323,21 +342,31 @@ fn draw(
         let green = RGBColor(0x00, 0xb0, 0x3c);
         let red = RGBColor(0xe0, 0x10, 0x10);
         chart
-            .draw_series(view.plans.iter().flat_map(|p| {
-                [
-                    Circle::new((p.start[0], p.start[1]), 7, BLACK.filled()),
-                    Circle::new((p.start[0], p.start[1]), 5, green.filled()),
-                ]
-            }))?
+            .draw_series(
+                view.plans
+                    .iter()
+                    .filter(|p| inside(p.start[0], p.start[1]))
+                    .flat_map(|p| {
+                        [
+                            Circle::new((p.start[0], p.start[1]), 7, BLACK.filled()),
+                            Circle::new((p.start[0], p.start[1]), 5, green.filled()),
+                        ]
+                    }),
+            )?
             .label("start")
             .legend(move |(x, y)| Circle::new((x + 11, y), 5, green.filled()));
         chart
-            .draw_series(view.plans.iter().flat_map(|p| {
-                [
-                    TriangleMarker::new((p.goal[0], p.goal[1]), 10, BLACK.filled()),
-                    TriangleMarker::new((p.goal[0], p.goal[1]), 7, red.filled()),
-                ]
-            }))?
+            .draw_series(
+                view.plans
+                    .iter()
+                    .filter(|p| inside(p.goal[0], p.goal[1]))
+                    .flat_map(|p| {
+                        [
+                            TriangleMarker::new((p.goal[0], p.goal[1]), 10, BLACK.filled()),
+                            TriangleMarker::new((p.goal[0], p.goal[1]), 7, red.filled()),
+                        ]
+                    }),
+            )?
             .label("goal")
             .legend(move |(x, y)| TriangleMarker::new((x + 11, y), 7, red.filled()));
         chart
