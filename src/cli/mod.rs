@@ -9,6 +9,7 @@ pub mod export;
 pub mod features;
 pub mod model;
 pub mod plan;
+pub mod render;
 
 use clap::{Parser, Subcommand};
 
@@ -62,6 +63,9 @@ pub enum Command {
     /// Check CFD fields against each other: yaw symmetry, seed noise, speed similarity.
     #[command(subcommand)]
     CfdValidate(cfd_validate::CfdValidateCmd),
+    /// Draw PNG figures: top views of wind and plans, altitude/speed profiles, eval plots.
+    #[command(subcommand)]
+    Render(render::RenderCmd),
 }
 
 /// Run the CLI; returns the process exit code.
@@ -97,6 +101,7 @@ pub fn main() -> i32 {
         Command::EvalWorker => crate::eval::run::worker(),
         Command::Export(c) => export::run(c),
         Command::CfdValidate(c) => cfd_validate::run(c),
+        Command::Render(c) => render::run(c),
     };
     match result {
         Ok(()) => 0,
