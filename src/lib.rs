@@ -10,6 +10,7 @@
 //! - [`windfield`]: planning wind fields and gridded scalars (SDF) with spatial derivatives.
 //! - [`ipopt`]: a safe wrapper around the Ipopt NLP solver.
 //! - [`planner`]: trapezoidal-collocation trajectory optimization of energy under wind.
+//! - [`predict`]: mission-time wind: corridor patches of the FNO, blended, in the city frame.
 //! - [`export`]: VTK files for ParaView (wind, buildings, trajectories).
 //! - [`cli`]: the `geowind` command line.
 
@@ -27,6 +28,7 @@ pub mod io;
 pub mod ipopt;
 pub mod memory;
 pub mod planner;
+pub mod predict;
 pub mod wind;
 pub mod windfield;
 

@@ -7,6 +7,7 @@ pub mod export;
 pub mod features;
 pub mod model;
 pub mod plan;
+pub mod predict;
 
 use clap::{Parser, Subcommand};
 
@@ -39,6 +40,8 @@ pub enum Command {
     /// Inspect, run and time the wind model (Fourier neural operator).
     #[command(subcommand)]
     Model(model::ModelCmd),
+    /// Predict the building-resolved wind for a mission corridor or the whole city (FNO).
+    Predict(predict::PredictArgs),
     /// Plan a minimum-energy trajectory from start to goal under a planning wind.
     Plan(plan::PlanArgs),
     /// Internal: run some of `plan`'s warm starts (job as JSON on stdin, reply on stdout).
@@ -79,6 +82,7 @@ pub fn main() -> i32 {
         Command::City(c) => city::run(c),
         Command::Features(a) => features::run(a),
         Command::Model(c) => model::run(c),
+        Command::Predict(a) => predict::run(a),
         Command::Plan(a) => plan::run(a, cli.threads),
         Command::PlanWorker => plan::worker(),
         Command::Cfd(a) => cfd::run(a),

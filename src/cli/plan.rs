@@ -295,7 +295,7 @@ fn load_field(path: &Path, grid: &Grid3, wind: &Wind, notes: &mut Vec<String>) -
     Ok(f)
 }
 
-fn parse_point(flag: &str, text: &str) -> Result<[f64; 3]> {
+pub(crate) fn parse_point(flag: &str, text: &str) -> Result<[f64; 3]> {
     let fix = format!("give {flag} X,Y,Z in metres, e.g. {flag} 100,600,75");
     let parts: Vec<&str> = text.split(',').map(str::trim).collect();
     if parts.len() != 3 {

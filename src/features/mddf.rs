@@ -30,6 +30,11 @@ pub struct Plane<'a> {
     pub sides: [Side; 4],
     /// Parallel sub-lines per cell across each direction (see [`sweep_with`]); 1 = one line.
     pub sublines: usize,
+    /// Offset (cells, along a and b) of the point the digital lines are anchored at from the
+    /// plane's centre; [0, 0] normally. A window cut from a larger plane passes the larger
+    /// plane's centre here, so its lines are the larger plane's lines and, away from the
+    /// window's edges, its distances are the same numbers (see `features::compute_window`).
+    pub anchor: [f64; 2],
 }
 
 /// Scratch reused across directions of one plane, so sweeps do not allocate.
@@ -113,7 +118,12 @@ pub fn sweep_pair(
     // shifted ray grows like shift / slope on walls met at a glancing angle, so Q = 3 keeps it
     // within about a cell for the 32 default directions. Q must be odd: an even Q puts a
     // family exactly half a cell off, where rounding ties would break the turn symmetry.
-    let m_centre = 0.5 * (nm as f64 - 1.0);
+    let m_centre = 0.5 * (nm as f64 - 1.0)
+        + if a_major {
+            plane.anchor[0]
+        } else {
+            plane.anchor[1]
+        };
     let q_count = plane.sublines.max(1);
     let solid = plane.solid;
     let best = &mut scratch.family;
@@ -424,6 +434,7 @@ mod tests {
                 sb: 1.5,
                 sides: [Side::Stop, Side::Stop, Side::Stop, Side::Open],
                 sublines: 1,
+                anchor: [0.0; 2],
             };
             let mut out = vec![0f32; na * nb];
             let mut sc = SweepScratch::default();
@@ -481,6 +492,7 @@ mod tests {
                 sb: 4.0,
                 sides: [Side::Stop; 4],
                 sublines: 3,
+                anchor: [0.0; 2],
             };
             let p2 = Plane {
                 solid: &turned,
@@ -490,6 +502,7 @@ mod tests {
                 sb: 4.0,
                 sides: [Side::Stop; 4],
                 sublines: 3,
+                anchor: [0.0; 2],
             };
             let dirs = fan_dirs(32);
             let mut sc = SweepScratch::default();
@@ -527,6 +540,7 @@ mod tests {
                 sb: 1.5,
                 sides,
                 sublines: 3,
+                anchor: [0.0; 2],
             };
             let mut sc = SweepScratch::default();
             let (mut f, mut b, mut f1, mut b1) = (
@@ -562,6 +576,7 @@ mod tests {
             sb: 1.5,
             sides: [Side::Stop, Side::Stop, Side::Stop, Side::Open],
             sublines: 1,
+            anchor: [0.0; 2],
         };
         let mut out = vec![0f32; na * nb];
         let mut sc = SweepScratch::default();
@@ -625,6 +640,7 @@ mod tests {
             sb: 4.0,
             sides: [Side::Stop; 4],
             sublines: 3,
+            anchor: [0.0; 2],
         };
         let (mut total, mut within) = (0usize, 0usize);
         let mut out = vec![0f32; na * nb];
@@ -672,6 +688,7 @@ mod tests {
                 sb: 4.0,
                 sides: [Side::Stop; 4],
                 sublines: 3,
+                anchor: [0.0; 2],
             };
             let mut out = vec![0f32; na * nb];
             let mut sc = SweepScratch::default();

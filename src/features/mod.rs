@@ -240,10 +240,54 @@ const BYTES_PER_CELL: u64 = (N_CHANNELS as u64 + LANES as u64 + 3) * 4 + 1;
 /// Features for a city under a background wind: rotate into the reference frame, voxelize,
 /// compute. DIR 270 takes the unrotated path exactly.
 pub fn for_city(city: &City, wind: &Wind, params: &FeatureParams) -> Result<(Features, Timings)> {
+    let (r, mut tm) = reference_voxels(city, wind, params, true)?;
+    let (data, t) = compute(&r.voxels, params);
+    tm.sdf = t.sdf;
+    tm.mddf_horizontal = t.mddf_horizontal;
+    tm.mddf_vertical = t.mddf_vertical;
+    tm.assemble = t.assemble;
+    Ok((
+        Features {
+            grid: r.voxels.grid,
+            frame: r.frame,
+            inside: r.inside,
+            data,
+            params: params.clone(),
+        },
+        tm,
+    ))
+}
+
+/// A city rotated into the reference-wind frame and voxelized: the grid features are
+/// computed on.
+#[derive(Debug, Clone)]
+pub struct ReferenceVoxels {
+    pub voxels: Voxels,
+    pub frame: WindFrame,
+    /// 1 where the reference-frame column lies inside the original city, `[ny][nx]`.
+    pub inside: Vec<u8>,
+}
+
+/// Rotate a city into the reference frame (exactly as [`for_city`] does: DIR 270 performs no
+/// rotation, quarter turns are index permutations) and voxelize it. With `check_features_memory`
+/// the whole-domain feature computation is checked against free memory first.
+pub fn reference_voxels(
+    city: &City,
+    wind: &Wind,
+    params: &FeatureParams,
+    check_features_memory: bool,
+) -> Result<(ReferenceVoxels, Timings)> {
     let mut tm = Timings::default();
     let t0 = Instant::now();
     let turns = wind.quarter_turns();
     let theta = wind.yaw_to_reference();
+    let check = |nx: usize, ny: usize, nz: usize| -> Result<()> {
+        if check_features_memory {
+            check_memory(nx, ny, nz)
+        } else {
+            Ok(())
+        }
+    };
     let (vox, frame, inside) = match city {
         City::Heights(h) => {
             let (rot, frame, inside) = if turns == Some(0) {
@@ -257,7 +301,7 @@ pub fn for_city(city: &City, wind: &Wind, params: &FeatureParams) -> Result<(Fea
                 (Some(r.heights), r.frame, r.inside)
             };
             let hm: &HeightMap = rot.as_ref().unwrap_or(h);
-            check_memory(hm.nx, hm.ny, voxel::layers_for(params.top_m, params.dz_m))?;
+            check(hm.nx, hm.ny, voxel::layers_for(params.top_m, params.dz_m))?;
             tm.rotate = t0.elapsed().as_secs_f64();
             let t1 = Instant::now();
             let vox = voxel::voxelize(hm, params.dz_m, params.top_m)?;
@@ -271,7 +315,7 @@ pub fn for_city(city: &City, wind: &Wind, params: &FeatureParams) -> Result<(Fea
                 g.origin[1] + 0.5 * g.ny as f64 * g.dy,
             ];
             if turns == Some(0) {
-                check_memory(g.nx, g.ny, g.nz)?;
+                check(g.nx, g.ny, g.nz)?;
                 (v.clone(), WindFrame::identity(c), vec![1u8; g.nx * g.ny])
             } else {
                 // Rotate layer by layer, exactly as a height map of 0/1 values.
@@ -292,7 +336,7 @@ pub fn for_city(city: &City, wind: &Wind, params: &FeatureParams) -> Result<(Fea
                     }
                     let r = rotate::to_reference(&hm, theta, turns);
                     if k == 0 {
-                        check_memory(r.heights.nx, r.heights.ny, g.nz)?;
+                        check(r.heights.nx, r.heights.ny, g.nz)?;
                         dims = (r.heights.nx, r.heights.ny, r.heights.origin);
                         frame = r.frame;
                         inside = r.inside;
@@ -317,21 +361,71 @@ pub fn for_city(city: &City, wind: &Wind, params: &FeatureParams) -> Result<(Fea
             }
         }
     };
-    let (data, t) = compute(&vox, params);
-    tm.sdf = t.sdf;
-    tm.mddf_horizontal = t.mddf_horizontal;
-    tm.mddf_vertical = t.mddf_vertical;
-    tm.assemble = t.assemble;
     Ok((
-        Features {
-            grid: vox.grid,
+        ReferenceVoxels {
+            voxels: vox,
             frame,
             inside,
-            data,
-            params: params.clone(),
         },
         tm,
     ))
+}
+
+/// A horizontal window of a voxel grid: columns `i0..i0 + nx`, rows `j0..j0 + ny`, all layers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Window {
+    pub i0: usize,
+    pub j0: usize,
+    pub nx: usize,
+    pub ny: usize,
+}
+
+/// Features of the window `w` of `vox` only: the voxels are cropped to `w`, and the MDDF lines
+/// are anchored at the centre of the whole grid, so they are the whole grid's lines. Away from
+/// the window's lateral edges the result equals [`compute`] on the whole grid: every ray and
+/// SDF value is capped at `distance_cap_m`, so a cell at least `distance_cap_m` plus a cell from
+/// every cut edge sees exactly the obstacles it sees in the whole domain
+/// (`windowed_features_equal_full` in tests/predict.rs checks bit-identity). Returns the cropped
+/// grid, the data (channel-last on that grid) and the timings.
+pub fn compute_window(
+    vox: &Voxels,
+    w: Window,
+    params: &FeatureParams,
+) -> Result<(Grid3, Vec<f32>, Timings)> {
+    let g = vox.grid;
+    if w.nx == 0 || w.ny == 0 || w.i0 + w.nx > g.nx || w.j0 + w.ny > g.ny {
+        return Err(Error::bad_arg(
+            "window",
+            format!("{w:?} does not lie inside the {} × {} grid", g.nx, g.ny),
+            "clip the window to the grid",
+        ));
+    }
+    check_memory(w.nx, w.ny, g.nz)?;
+    let grid = Grid3 {
+        nx: w.nx,
+        ny: w.ny,
+        origin: [
+            g.origin[0] + w.i0 as f64 * g.dx,
+            g.origin[1] + w.j0 as f64 * g.dy,
+            g.origin[2],
+        ],
+        ..g
+    };
+    let mut solid = Vec::with_capacity(grid.len());
+    for k in 0..g.nz {
+        for j in w.j0..w.j0 + w.ny {
+            let row = (k * g.ny + j) * g.nx;
+            solid.extend_from_slice(&vox.solid[row + w.i0..row + w.i0 + w.nx]);
+        }
+    }
+    let crop = Voxels { grid, solid };
+    // Whole-grid centre in window cells, minus the window's own centre.
+    let anchor = [
+        0.5 * (g.nx as f64 - 1.0) - w.i0 as f64 - 0.5 * (w.nx as f64 - 1.0),
+        0.5 * (g.ny as f64 - 1.0) - w.j0 as f64 - 0.5 * (w.ny as f64 - 1.0),
+    ];
+    let (data, tm) = compute_anchored(&crop, params, anchor);
+    Ok((grid, data, tm))
 }
 
 fn check_memory(nx: usize, ny: usize, nz: usize) -> Result<()> {
@@ -350,13 +444,18 @@ const LANES: usize = 8;
 /// All channels on a voxel grid (no rotation), channel-last. Returns the data and the timings
 /// of the SDF, MDDF and assembly stages.
 pub fn compute(vox: &Voxels, params: &FeatureParams) -> (Vec<f32>, Timings) {
+    compute_anchored(vox, params, [0.0; 2])
+}
+
+/// [`compute`] with the horizontal MDDF lines anchored `anchor` cells (x, y) off the grid centre.
+fn compute_anchored(vox: &Voxels, params: &FeatureParams, anchor: [f64; 2]) -> (Vec<f32>, Timings) {
     let mut tm = Timings::default();
     let g = vox.grid;
     let t = Instant::now();
     let sdf = sdf::signed_distance(vox);
     tm.sdf = t.elapsed().as_secs_f64();
     let t = Instant::now();
-    let ver = vertical_mddf(vox, params);
+    let ver = vertical_mddf(vox, params, anchor[0]);
     tm.mddf_vertical = t.elapsed().as_secs_f64();
 
     // Horizontal MDDF layer by layer, written straight into the output with the other channels.
@@ -381,6 +480,7 @@ pub fn compute(vox: &Voxels, params: &FeatureParams) -> (Vec<f32>, Timings) {
                     sb: g.dy,
                     sides: [Side::Stop; 4],
                     sublines: params.ray_sublines,
+                    anchor,
                 };
                 fan_into(&plane, &hdirs, &hweights, cap, acc, scratch);
                 let ta = Instant::now();
@@ -480,7 +580,7 @@ fn fan_into(
 
 /// Vertical MDDF in the x–z plane of the wind, `[ny][nz][nx][LANES]`: the ground and the
 /// lateral edges stop rays, the sky above the top does not.
-fn vertical_mddf(vox: &Voxels, params: &FeatureParams) -> Vec<f32> {
+fn vertical_mddf(vox: &Voxels, params: &FeatureParams, anchor_x: f64) -> Vec<f32> {
     let g = vox.grid;
     let layer = g.nx * g.ny;
     let dirs = mddf::fan_dirs(params.vertical_rays);
@@ -503,6 +603,7 @@ fn vertical_mddf(vox: &Voxels, params: &FeatureParams) -> Vec<f32> {
                 sb: g.dz,
                 sides: [Side::Stop, Side::Stop, Side::Stop, Side::Open],
                 sublines: params.ray_sublines,
+                anchor: [anchor_x, 0.0],
             };
             fan_into(&plane, &dirs, &weights, cap, acc, scratch);
         },

@@ -428,6 +428,10 @@ pub fn check_same_grid(field: &Grid3, city: &Grid3, what: &str) -> Result<()> {
     Ok(())
 }
 
+/// Sidecar key of a field whose NaN values mark cells outside a prediction
+/// (`"outside_prediction": "nan"`, written by `geowind predict`; docs/predict.md).
+pub const NAN_MARKER_KEY: &str = "outside_prediction";
+
 /// A gridded wind field, `[nz][ny][nx][3]` f32 (m/s), times a constant `scale`.
 #[derive(Debug, Clone)]
 pub struct GridWind {
@@ -466,7 +470,11 @@ impl GridWind {
             nx: s[2],
             ..*city
         };
+        // A predicted field (`geowind predict`) marks the air cells outside its patches NaN
+        // and says so in its sidecar; only then are NaNs accepted, and read as 0 m/s.
+        let mut nan_marked = false;
         if let Some(sc) = Sidecar::read_for(path)? {
+            nan_marked = sc.extra.get(NAN_MARKER_KEY).and_then(|v| v.as_str()) == Some("nan");
             grid.dx = sc.dx.unwrap_or(city.dx);
             grid.dy = sc.dy.or(sc.dx).unwrap_or(city.dy);
             grid.dz = sc.dz.unwrap_or(city.dz);
@@ -477,7 +485,12 @@ impl GridWind {
         check_same_grid(&grid, city, &path.display().to_string())?;
         // A NaN would silently poison every interpolated value near it.
         let bad = arr.data.iter().filter(|v| !v.is_finite()).count();
-        if let Some(first) = arr.data.iter().position(|v| !v.is_finite()) {
+        let first_bad = if nan_marked {
+            arr.data.iter().position(|v| v.is_infinite())
+        } else {
+            arr.data.iter().position(|v| !v.is_finite())
+        };
+        if let Some(first) = first_bad {
             let cell = first / 3;
             let (k, j, i) = (
                 cell / (grid.nx * grid.ny),
@@ -489,10 +502,15 @@ impl GridWind {
                 format!(
                     "has {bad} NaN/inf wind value(s), the first at cell (k, j, i) = ({k}, {j}, {i})"
                 ),
-                "fill the missing values (e.g. 0 inside buildings) before saving",
+                "fill the missing values (e.g. 0 inside buildings) before saving, or, for a field \
+                 with unpredicted cells, set \"outside_prediction\": \"nan\" in its sidecar",
             ));
         }
-        let data = arr.data.into_iter().map(|v| v as f32).collect();
+        let data = arr
+            .data
+            .into_iter()
+            .map(|v| if v.is_nan() { 0.0 } else { v as f32 })
+            .collect();
         GridWind::new(grid, data, interp)
     }
 }

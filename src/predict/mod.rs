@@ -1,0 +1,298 @@
+//! Mission-time wind prediction (DESIGN.md §2, §4, §5; docs/predict.md): rotate the city into
+//! the reference-wind frame, compute features over just the window the needed patches see,
+//! run the FNO on the patches that meet the mission corridor (or on all of them), blend the
+//! overlaps, rotate back, resample onto the city grid and scale by U/U_ref.
+
+pub mod blend;
+pub mod corridor;
+pub mod patches;
+pub mod resample;
+
+pub use blend::{Seams, Taper, seam_metric};
+pub use corridor::Corridor;
+pub use patches::{Axis, Patch, PatchGrid};
+
+use crate::city::City;
+use crate::error::{Error, Result};
+use crate::features::{self, FeatureParams, Window};
+use crate::fno::{Fno, Workspace};
+use crate::grid::Grid3;
+use crate::wind::{U_REF, Wind};
+use serde::Serialize;
+use std::path::Path;
+use std::time::Instant;
+
+/// Default model folder, relative to the working directory.
+pub const DEFAULT_MODEL: &str = "data/models/default";
+
+/// Patches run through the FNO per call (its input for a 45³ patch is 6.2 MB).
+const BATCH: usize = 8;
+
+/// What to predict.
+#[derive(Debug, Clone)]
+pub enum Region {
+    /// Every patch: the whole domain.
+    Full,
+    /// The patches that meet Q_θ Ω_task(r), horizontally dilated by `dilate_cells`, and the
+    /// flight band vertically.
+    Corridor(Corridor),
+}
+
+/// Settings of one prediction.
+#[derive(Debug, Clone)]
+pub struct Options {
+    pub region: Region,
+    pub taper: Taper,
+    /// Horizontal dilation of the corridor (cells) when selecting patches, so that the
+    /// planner's 4×4×4 interpolation stencil at the corridor edge reads predicted cells.
+    pub dilate_cells: f64,
+    /// Keep the blended reference-frame field in [`Prediction::reference`] (tests).
+    pub keep_reference: bool,
+}
+
+impl Options {
+    pub fn new(region: Region) -> Options {
+        Options {
+            region,
+            taper: Taper::RaisedCosine,
+            dilate_cells: 2.0,
+            keep_reference: false,
+        }
+    }
+}
+
+/// Wall-clock seconds per stage (`--timings`).
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Timings {
+    pub rotate: f64,
+    pub features: f64,
+    pub fno: f64,
+    pub blend: f64,
+    pub resample: f64,
+}
+
+impl Timings {
+    pub fn total(&self) -> f64 {
+        self.rotate + self.features + self.fno + self.blend + self.resample
+    }
+}
+
+/// The blended field in the reference frame, on the feature window.
+#[derive(Debug, Clone)]
+pub struct Reference {
+    pub grid: Grid3,
+    pub offset: [usize; 2],
+    /// (nz, ny, nx, 3), at U_ref, NaN where not predicted, 0 in solid cells.
+    pub data: Vec<f32>,
+    pub solid: Vec<u8>,
+    pub patches: PatchGrid,
+    /// The whole reference grid.
+    pub full: Grid3,
+}
+
+/// A predicted wind field on the city grid.
+#[derive(Debug, Clone)]
+pub struct Prediction {
+    pub grid: Grid3,
+    /// (nz, ny, nx, 3) float32, m/s, city frame; NaN outside the predicted region, 0 in
+    /// buildings.
+    pub data: Vec<f32>,
+    pub patches_run: usize,
+    pub patches_total: usize,
+    pub patch_shape: [usize; 3],
+    /// Cells of the feature window (nx, ny) and its share of the reference grid.
+    pub window: [usize; 2],
+    pub timings: Timings,
+    pub reference: Option<Reference>,
+}
+
+impl Prediction {
+    /// Fluid cells holding a predicted value (not NaN).
+    pub fn predicted_cells(&self) -> usize {
+        self.data.chunks_exact(3).filter(|v| !v[0].is_nan()).count()
+    }
+}
+
+/// Load a model folder, with a message saying how to get one when it is missing.
+pub fn load_model(dir: &Path) -> Result<Fno> {
+    if !dir.join(crate::fno::model::CONFIG_FILE).is_file() {
+        return Err(Error::bad_arg(
+            "--model",
+            format!(
+                "the model folder {} does not exist or holds no config.json",
+                dir.display()
+            ),
+            format!(
+                "train a model into {DEFAULT_MODEL} (train/README.md) or pass --model DIR with a \
+                 folder holding config.json and weights.safetensors (docs/model-format.md); \
+                 tests/fixtures/fno/patch45 is a random-weight model for trying the pipeline"
+            ),
+        ));
+    }
+    Fno::load(dir, true)
+}
+
+/// Predict the wind of `city` under `wind` with `model` (docs/predict.md).
+pub fn predict(
+    city: &City,
+    wind: &Wind,
+    model: &Fno,
+    params: &FeatureParams,
+    opts: &Options,
+) -> Result<Prediction> {
+    let mut tm = Timings::default();
+    let t = Instant::now();
+    let (rv, _) = features::reference_voxels(city, wind, params, false)?;
+    let city_vox = crate::city::to_voxels(city, params.dz_m, params.top_m)?;
+    tm.rotate = t.elapsed().as_secs_f64();
+    let full = rv.voxels.grid;
+    let pg = PatchGrid::new([full.nz, full.ny, full.nx], model.config.patch);
+    let shape = pg.shape();
+    let all = pg.all();
+    let patches_total = all.len();
+    let selected: Vec<Patch> = match &opts.region {
+        Region::Full => all,
+        Region::Corridor(c) => {
+            let poly = c.in_reference(&rv.frame);
+            let dx = opts.dilate_cells * full.dx;
+            let dy = opts.dilate_cells * full.dy;
+            all.into_iter()
+                .filter(|p| {
+                    let [k0, j0, i0] = p.origin;
+                    let z = [
+                        full.origin[2] + k0 as f64 * full.dz,
+                        full.origin[2] + (k0 + shape[0]) as f64 * full.dz,
+                    ];
+                    let x = [
+                        full.origin[0] + i0 as f64 * full.dx - dx,
+                        full.origin[0] + (i0 + shape[2]) as f64 * full.dx + dx,
+                    ];
+                    let y = [
+                        full.origin[1] + j0 as f64 * full.dy - dy,
+                        full.origin[1] + (j0 + shape[1]) as f64 * full.dy + dy,
+                    ];
+                    z[1] > c.band[0] && z[0] < c.band[1] && corridor::convex_meets_box(&poly, x, y)
+                })
+                .collect()
+        }
+    };
+    if selected.is_empty() {
+        return Err(Error::bad_arg(
+            "--start",
+            "the corridor meets no patch of the domain",
+            "give start and goal inside the city and in the flight band",
+        ));
+    }
+
+    // Feature window: the selected patches' bounding box plus a margin of the distance cap and
+    // two cells, clipped to the domain (features::compute_window explains why that suffices).
+    let t = Instant::now();
+    let (mut jlo, mut jhi, mut ilo, mut ihi) = (usize::MAX, 0, usize::MAX, 0);
+    for p in &selected {
+        jlo = jlo.min(p.origin[1]);
+        jhi = jhi.max(p.origin[1] + shape[1]);
+        ilo = ilo.min(p.origin[2]);
+        ihi = ihi.max(p.origin[2] + shape[2]);
+    }
+    let cap = params.distance_cap_m;
+    let (mx, my) = (
+        (cap / full.dx).ceil() as usize + 2,
+        (cap / full.dy).ceil() as usize + 2,
+    );
+    let win = Window {
+        i0: ilo.saturating_sub(mx),
+        j0: jlo.saturating_sub(my),
+        nx: (ihi + mx).min(full.nx) - ilo.saturating_sub(mx),
+        ny: (jhi + my).min(full.ny) - jlo.saturating_sub(my),
+    };
+    let (wgrid, feat, _) = features::compute_window(&rv.voxels, win, params)?;
+    tm.features = t.elapsed().as_secs_f64();
+
+    // FNO on the selected patches in batches, blending as results arrive.
+    let c_in = model.config.in_channels;
+    let n_patch: usize = shape.iter().product();
+    let mut blender = Blender::new([full.nz, win.ny, win.nx], [win.j0, win.i0]);
+    let mut input = vec![0f32; BATCH * n_patch * c_in];
+    let mut output = vec![0f32; BATCH * n_patch * 3];
+    let mut wss: Vec<Workspace> = Vec::new();
+    for chunk in selected.chunks(BATCH) {
+        let t = Instant::now();
+        for (b, p) in chunk.iter().enumerate() {
+            let [k0, j0, i0] = p.origin;
+            let dst = &mut input[b * n_patch * c_in..(b + 1) * n_patch * c_in];
+            for k in 0..shape[0] {
+                for j in 0..shape[1] {
+                    let src = wgrid.idx(k0 + k, j0 - win.j0 + j, i0 - win.i0) * c_in;
+                    let d = ((k * shape[1] + j) * shape[2]) * c_in;
+                    dst[d..d + shape[2] * c_in].copy_from_slice(&feat[src..src + shape[2] * c_in]);
+                }
+            }
+        }
+        let nb = chunk.len();
+        model.forward_batch_into(
+            &input[..nb * n_patch * c_in],
+            shape,
+            nb,
+            &mut output[..nb * n_patch * 3],
+            &mut wss,
+        )?;
+        tm.fno += t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        for (b, p) in chunk.iter().enumerate() {
+            blender.add(
+                &pg,
+                opts.taper,
+                *p,
+                &output[b * n_patch * 3..(b + 1) * n_patch * 3],
+            );
+        }
+        tm.blend += t.elapsed().as_secs_f64();
+    }
+    drop(feat);
+    let t = Instant::now();
+    let mut wsolid = Vec::with_capacity(wgrid.len());
+    for k in 0..full.nz {
+        for j in win.j0..win.j0 + win.ny {
+            let row = (k * full.ny + j) * full.nx;
+            wsolid.extend_from_slice(&rv.voxels.solid[row + win.i0..row + win.i0 + win.nx]);
+        }
+    }
+    let reference = blender.finish(&wsolid);
+    tm.blend += t.elapsed().as_secs_f64();
+
+    let t = Instant::now();
+    let scale = (wind.speed / U_REF) as f32;
+    let data = resample::to_city(
+        &resample::RefField {
+            grid: wgrid,
+            offset: [win.j0, win.i0],
+            data: &reference,
+        },
+        [full.ny, full.nx],
+        &rv.frame,
+        wind.quarter_turns(),
+        &city_vox.grid,
+        &city_vox.solid,
+        scale,
+    );
+    tm.resample = t.elapsed().as_secs_f64();
+    Ok(Prediction {
+        grid: city_vox.grid,
+        data,
+        patches_run: selected.len(),
+        patches_total,
+        patch_shape: shape,
+        window: [win.nx, win.ny],
+        timings: tm,
+        reference: opts.keep_reference.then(|| Reference {
+            grid: wgrid,
+            offset: [win.j0, win.i0],
+            data: reference,
+            solid: wsolid,
+            patches: pg.clone(),
+            full,
+        }),
+    })
+}
+
+use blend::Blender;

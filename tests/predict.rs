@@ -1,0 +1,466 @@
+//! The mission-time prediction pipeline (docs/predict.md) on small random cities with the
+//! random-weight 16³ fixture model tests/fixtures/fno/patch16: windowed features equal the
+//! whole-domain features, DIR 270 takes the unrotated path, yaw covariance under exact quarter
+//! turns, linearity in U, corridor = full inside the corridor, the seam metric, NaN handling in
+//! the planner's field loader, and the CLI's messages for bad input.
+
+use geowind::city::{City, HeightMap, rotate, voxel};
+use geowind::features::{self, FeatureParams, N_CHANNELS, Window};
+use geowind::fno::Fno;
+use geowind::grid::Grid3;
+use geowind::predict::{self, Corridor, Options, Prediction, Region, Taper};
+use geowind::wind::Wind;
+use rand::{Rng, SeedableRng};
+use std::path::Path;
+use std::process::Command;
+
+const MODEL: &str = "tests/fixtures/fno/patch16";
+const BAND: [f64; 2] = [10.0, 40.0];
+
+fn random_city(seed: u64, nx: usize, ny: usize) -> HeightMap {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut h = HeightMap::new(nx, ny, 4.0, 4.0);
+    for _ in 0..(nx * ny / 30) {
+        let (i0, j0) = (rng.gen_range(0..nx), rng.gen_range(0..ny));
+        let (w, l) = (rng.gen_range(1..6), rng.gen_range(1..6));
+        let z: f32 = rng.gen_range(3.0..40.0);
+        for j in j0..(j0 + l).min(ny) {
+            for i in i0..(i0 + w).min(nx) {
+                h.heights[j * nx + i] = z;
+            }
+        }
+    }
+    h
+}
+
+/// 30 layers (45 m) and a 40 m distance cap keep the tests small; the pipeline reads both from
+/// the parameters, so the windowing margin (cap + 2 cells) shrinks with them.
+fn params() -> FeatureParams {
+    FeatureParams {
+        top_m: 45.0,
+        distance_cap_m: 40.0,
+        ..FeatureParams::default()
+    }
+}
+
+fn model() -> Fno {
+    predict::load_model(Path::new(MODEL)).unwrap()
+}
+
+fn run(h: &HeightMap, wind: Wind, region: Region, taper: Taper) -> Prediction {
+    let mut o = Options::new(region);
+    o.taper = taper;
+    o.keep_reference = true;
+    predict::predict(&City::Heights(h.clone()), &wind, &model(), &params(), &o).unwrap()
+}
+
+fn wind(speed: f64, dir_deg: f64) -> Wind {
+    Wind { speed, dir_deg }
+}
+
+#[test]
+fn windowed_features_equal_full_features() {
+    let p = params();
+    for (seed, dir) in [(1u64, 270.0), (2, 250.0), (3, 180.0)] {
+        let h = random_city(seed, 83, 67);
+        let (rv, _) =
+            features::reference_voxels(&City::Heights(h), &wind(4.0, dir), &p, true).unwrap();
+        let vox = &rv.voxels;
+        let (full, _) = features::compute(vox, &p);
+        let g = vox.grid;
+        let margin = (p.distance_cap_m / g.dx).ceil() as usize + 2;
+        // A window cut on all four sides, and one touching the domain's low corner.
+        for w in [
+            Window {
+                i0: 17,
+                j0: 11,
+                nx: g.nx - 17 - 9,
+                ny: g.ny - 11 - 13,
+            },
+            Window {
+                i0: 0,
+                j0: 0,
+                nx: 2 * margin + 5,
+                ny: 2 * margin + 3,
+            },
+        ] {
+            let (wg, data, _) = features::compute_window(vox, w, &p).unwrap();
+            assert_eq!(wg.origin[0], g.origin[0] + w.i0 as f64 * g.dx);
+            let lo = |s: usize| if s == 0 { 0 } else { margin };
+            let (ilo, ihi) = (
+                lo(w.i0),
+                w.nx - if w.i0 + w.nx == g.nx { 0 } else { margin },
+            );
+            let (jlo, jhi) = (
+                lo(w.j0),
+                w.ny - if w.j0 + w.ny == g.ny { 0 } else { margin },
+            );
+            let mut compared = 0;
+            for k in 0..g.nz {
+                for j in jlo..jhi {
+                    for i in ilo..ihi {
+                        let a = &data[wg.idx(k, j, i) * N_CHANNELS..][..N_CHANNELS];
+                        let b = &full[g.idx(k, j + w.j0, i + w.i0) * N_CHANNELS..][..N_CHANNELS];
+                        for c in 0..N_CHANNELS {
+                            assert_eq!(
+                                a[c].to_bits(),
+                                b[c].to_bits(),
+                                "DIR {dir}, window {w:?}, cell ({k}, {j}, {i}), channel {c}: {} vs {}",
+                                a[c],
+                                b[c]
+                            );
+                        }
+                        compared += 1;
+                    }
+                }
+            }
+            assert!(compared > 0);
+        }
+    }
+}
+
+#[test]
+fn dir_270_takes_the_unrotated_path_exactly() {
+    let h = random_city(4, 40, 36);
+    let p = run(&h, wind(4.0, 270.0), Region::Full, Taper::RaisedCosine);
+    let r = p.reference.as_ref().unwrap();
+    let vox = voxel::voxelize(&h, 1.5, 45.0).unwrap();
+    assert_eq!(r.full, vox.grid);
+    assert_eq!(p.grid, vox.grid);
+    assert_eq!(r.offset, [0, 0]);
+    // At U = U_ref the city field is the reference-frame field, bit for bit.
+    for (a, b) in p.data.iter().zip(&r.data) {
+        assert_eq!(a.to_bits(), b.to_bits());
+    }
+    assert_eq!(p.predicted_cells(), p.grid.len());
+}
+
+/// The prediction for a city turned by `q` quarter turns counter-clockwise, turned back onto
+/// the original grid (index rotation by −q and the vector rotated by −q·90°).
+fn unturn(p: &Prediction, q: i32, orig: &Grid3) -> Vec<f32> {
+    let g = p.grid;
+    let mut out = vec![f32::NAN; p.data.len()];
+    for k in 0..g.nz {
+        for j2 in 0..g.ny {
+            for i2 in 0..g.nx {
+                let (nx, ny) = (orig.nx, orig.ny);
+                let (j, i) = match q.rem_euclid(4) {
+                    0 => (j2, i2),
+                    1 => (ny - 1 - i2, j2),
+                    2 => (ny - 1 - j2, nx - 1 - i2),
+                    _ => (i2, nx - 1 - j2),
+                };
+                let s = 3 * g.idx(k, j2, i2);
+                let (u, v) = (p.data[s], p.data[s + 1]);
+                // Turning a vector back by −q·90°.
+                let (u0, v0) = match q.rem_euclid(4) {
+                    0 => (u, v),
+                    1 => (v, -u),
+                    2 => (-u, -v),
+                    _ => (-v, u),
+                };
+                let d = 3 * orig.idx(k, j, i);
+                out[d] = u0;
+                out[d + 1] = v0;
+                out[d + 2] = p.data[s + 2];
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn yaw_covariance_is_exact_for_quarter_turns() {
+    let h = random_city(5, 38, 31);
+    for dir in [270.0, 180.0, 0.0, 90.0] {
+        let a = run(&h, wind(4.0, dir), Region::Full, Taper::RaisedCosine);
+        for q in 1..4 {
+            let hq = rotate::rotate_quarter(&h, q);
+            let dq = (dir - 90.0 * q as f64).rem_euclid(360.0);
+            let b = run(&hq, wind(4.0, dq), Region::Full, Taper::RaisedCosine);
+            let back = unturn(&b, q, &a.grid);
+            let worst = a
+                .data
+                .iter()
+                .zip(&back)
+                .map(|(x, y)| (x - y).abs())
+                .fold(0f32, f32::max);
+            assert_eq!(
+                worst, 0.0,
+                "DIR {dir}, {q} quarter turn(s): max difference {worst}"
+            );
+        }
+    }
+}
+
+#[test]
+fn yaw_covariance_at_a_general_angle_within_interpolation_error() {
+    // DIR 250 on the city and DIR 160 on the city turned by 90°: both resample the city by
+    // nearest cell (different samples) and the field bilinearly, so they agree only to
+    // interpolation error. Reported as the relative L2 difference over the fluid cells.
+    let h = random_city(6, 48, 44);
+    let a = run(&h, wind(4.0, 250.0), Region::Full, Taper::RaisedCosine);
+    let hq = rotate::rotate_quarter(&h, 1);
+    let b = run(&hq, wind(4.0, 160.0), Region::Full, Taper::RaisedCosine);
+    let back = unturn(&b, 1, &a.grid);
+    let (mut num, mut den) = (0f64, 0f64);
+    for (x, y) in a.data.iter().zip(&back) {
+        num += ((x - y) as f64).powi(2);
+        den += (*x as f64).powi(2);
+    }
+    let rel = (num / den).sqrt();
+    // Against the spread between two different directions, which is what a broken rotation
+    // would look like.
+    let c = run(&h, wind(4.0, 200.0), Region::Full, Taper::RaisedCosine);
+    let (mut num2, mut den2) = (0f64, 0f64);
+    for (x, y) in a.data.iter().zip(&c.data) {
+        num2 += ((x - y) as f64).powi(2);
+        den2 += (*x as f64).powi(2);
+    }
+    let rel_other = (num2 / den2).sqrt();
+    eprintln!("general-angle yaw covariance: relative L2 {rel:.4}; DIR 250 vs 200: {rel_other:.4}");
+    assert!(rel < 0.1, "relative L2 {rel}");
+    assert!(rel < 0.5 * rel_other, "{rel} vs {rel_other}");
+}
+
+#[test]
+fn prediction_is_linear_in_speed() {
+    let h = random_city(7, 36, 30);
+    let a = run(&h, wind(4.0, 250.0), Region::Full, Taper::RaisedCosine);
+    for s in [2.0, 3.0, 8.0] {
+        let b = run(&h, wind(s, 250.0), Region::Full, Taper::RaisedCosine);
+        for (x, y) in a.data.iter().zip(&b.data) {
+            let want = x * (s / 4.0) as f32;
+            assert!(
+                (want - y).abs() <= 1e-6 * want.abs().max(1.0),
+                "{want} vs {y}"
+            );
+        }
+    }
+}
+
+#[test]
+fn corridor_and_full_agree_inside_the_corridor() {
+    let h = random_city(8, 90, 80);
+    for dir in [270.0, 250.0, 135.0] {
+        let w = wind(4.0, dir);
+        let c = Corridor::new([30.0, 40.0, 20.0], [330.0, 120.0, 30.0], 0.2, BAND).unwrap();
+        let full = run(&h, w, Region::Full, Taper::RaisedCosine);
+        let cor = run(&h, w, Region::Corridor(c.clone()), Taper::RaisedCosine);
+        assert!(
+            cor.patches_run < full.patches_run,
+            "DIR {dir}: the corridor selects fewer patches"
+        );
+        let g = full.grid;
+        let (mut inside, mut worst) = (0usize, 0f32);
+        for k in 0..g.nz {
+            let z = g.centre(k, 0, 0)[2];
+            if z < BAND[0] || z > BAND[1] {
+                continue;
+            }
+            for j in 0..g.ny {
+                for i in 0..g.nx {
+                    let p = g.centre(k, j, i);
+                    if !c.polygon.contains([p[0], p[1]]) {
+                        continue;
+                    }
+                    inside += 1;
+                    let n = 3 * g.idx(k, j, i);
+                    for d in 0..3 {
+                        let (a, b) = (full.data[n + d], cor.data[n + d]);
+                        assert!(b.is_finite(), "DIR {dir}: NaN inside the corridor");
+                        worst = worst.max((a - b).abs());
+                    }
+                }
+            }
+        }
+        assert!(inside > 1000);
+        // Same patches, same weights, bit-identical windowed features: exactly equal.
+        assert_eq!(
+            worst, 0.0,
+            "DIR {dir}: corridor vs full differ by {worst} m/s"
+        );
+        // Outside the predicted patches the corridor field is NaN in air, 0 in buildings.
+        assert!(cor.predicted_cells() < full.predicted_cells());
+    }
+}
+
+#[test]
+fn blended_field_has_no_seams() {
+    // Roofs below 18 m (layer 12): a roof level is a genuine jump of the flow, and the
+    // vertical patch boundaries lie at layers 12–28 here, so lower roofs keep the metric about
+    // seams only (docs/predict.md).
+    let mut h = random_city(9, 70, 64);
+    h.heights.iter_mut().for_each(|z| *z *= 0.45);
+    let mut ratios = Vec::new();
+    for taper in [Taper::RaisedCosine, Taper::Hard] {
+        let p = run(&h, wind(4.0, 270.0), Region::Full, taper);
+        let r = p.reference.as_ref().unwrap();
+        let s = predict::seam_metric(
+            &r.data,
+            [r.grid.nz, r.grid.ny, r.grid.nx],
+            &r.patches,
+            &r.solid,
+        );
+        eprintln!("{taper:?}: {s:?}");
+        ratios.push(s.ratio);
+    }
+    // Blended: no boundary plane jumps more than 1.6× the planes beside it (1.49
+    // measured). The hard cut (the same patch predictions without blending) shows what a seam
+    // is (2.17 measured).
+    assert!(ratios[0] < 1.6, "blended seam ratio {}", ratios[0]);
+    assert!(
+        ratios[1] > ratios[0],
+        "hard cut {} vs blended {}",
+        ratios[1],
+        ratios[0]
+    );
+}
+
+#[test]
+fn blending_removes_synthetic_seams() {
+    // Patches that predict a smooth field (gradient 0.01 m/s per cell) plus their own constant
+    // offset of ±0.1 m/s (ten cells' worth of gradient): the hard cut shows a jump of about
+    // 0.1 m/s on the hand-over planes (ratio ≈ 10); the raised-cosine blend spreads it over the
+    // overlap, so each face carries at most (π/2)·0.2/L of it (L = 8-cell ramps for 32-cell
+    // patches), and the ratio stays below 1.5.
+    use geowind::predict::blend::Blender;
+    let dims = [8, 100, 90];
+    let grid = predict::PatchGrid::new(dims, [8, 32, 32]);
+    let solid = vec![0u8; dims.iter().product()];
+    let mut ratios = Vec::new();
+    for taper in [Taper::RaisedCosine, Taper::Hard] {
+        let mut b = Blender::new(dims, [0, 0]);
+        for (n, p) in grid.all().into_iter().enumerate() {
+            let off = if n % 2 == 0 { 0.1 } else { -0.1 };
+            let s = grid.shape();
+            let mut v = vec![0f32; 3 * s.iter().product::<usize>()];
+            for k in 0..s[0] {
+                for j in 0..s[1] {
+                    for i in 0..s[2] {
+                        let (jj, ii) = ((p.origin[1] + j) as f32, (p.origin[2] + i) as f32);
+                        let c = 3 * ((k * s[1] + j) * s[2] + i);
+                        v[c] = 0.01 * ii + off;
+                        v[c + 1] = 0.01 * jj;
+                        v[c + 2] = 0.0;
+                    }
+                }
+            }
+            b.add(&grid, taper, p, &v);
+        }
+        let f = b.finish(&solid);
+        let s = predict::seam_metric(&f, dims, &grid, &solid);
+        eprintln!("synthetic {taper:?}: {s:?}");
+        ratios.push(s.ratio);
+    }
+    assert!(ratios[0] < 1.5, "blended {}", ratios[0]);
+    assert!(ratios[1] > 5.0, "hard cut {}", ratios[1]);
+}
+
+#[test]
+fn planner_loader_accepts_nan_only_when_marked() {
+    use geowind::windfield::{GridWind, Interpolation, WindField};
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("w.npy");
+    let h = random_city(10, 90, 80);
+    let w = wind(4.0, 270.0);
+    let c = Corridor::new([30.0, 40.0, 20.0], [330.0, 120.0, 30.0], 0.2, BAND).unwrap();
+    let region = Region::Corridor(c);
+    let p = run(&h, w, region.clone(), Taper::RaisedCosine);
+    assert!(p.predicted_cells() < p.grid.len());
+    geowind::cli::predict::save(&out, &p, &w, Path::new(MODEL), &region).unwrap();
+    let f = GridWind::from_npy(&out, &p.grid, Interpolation::CatmullRom).unwrap();
+    assert!(f.value([180.0, 80.0, 25.0]).iter().all(|v| v.is_finite()));
+    // Without the marker the same NaNs are refused.
+    let side = dir.path().join("w.json");
+    let mut j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&side).unwrap()).unwrap();
+    j.as_object_mut().unwrap().remove("outside_prediction");
+    std::fs::write(&side, j.to_string()).unwrap();
+    let e = GridWind::from_npy(&out, &p.grid, Interpolation::CatmullRom).unwrap_err();
+    assert!(e.to_string().contains("NaN"), "{e}");
+}
+
+fn cli(args: &[&str]) -> (bool, String) {
+    let o = Command::new(env!("CARGO_BIN_EXE_geowind"))
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        o.status.success(),
+        String::from_utf8_lossy(&o.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn cli_writes_a_field_and_explains_bad_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let city = dir.path().join("c.npy");
+    random_city(11, 60, 50)
+        .save(&city, serde_json::Map::new())
+        .unwrap();
+    let out = dir.path().join("w.npy");
+    let out_s = out.to_str().unwrap();
+    let city_s = city.to_str().unwrap();
+    let base = [
+        "predict", "--city", city_s, "--wind", "4,250", "--model", MODEL, "--out", out_s,
+    ];
+    let (ok, err) = cli(&[
+        &base[..],
+        &["--start", "20,20,50", "--goal", "200,180,60", "--timings"],
+    ]
+    .concat());
+    assert!(ok, "{err}");
+    assert!(err.contains("FNO") && err.contains("patches"), "{err}");
+    let side: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("w.json")).unwrap()).unwrap();
+    assert_eq!(side["source"], "fno");
+    assert_eq!(side["region"]["kind"], "corridor");
+    assert_eq!(side["region"]["r"], 0.2);
+    assert!(side["patches"].as_u64().unwrap() > 0);
+    let hdr = geowind::io::npy::read_header(&out).unwrap();
+    assert_eq!(hdr.shape, vec![100, 50, 60, 3]);
+
+    let cases: [(&[&str], &str); 4] = [
+        (&["--start", "-5,20,50", "--goal", "200,180,60"], "--start"),
+        (
+            &[
+                "--start",
+                "20,20,50",
+                "--goal",
+                "200,180,60",
+                "--corridor",
+                "0",
+            ],
+            "--corridor",
+        ),
+        (&["--full", "--start", "20,20,50"], "--full"),
+        (&["--start", "20,20,50"], "--goal"),
+    ];
+    for (extra, flag) in cases {
+        let mut args: Vec<&str> = base.to_vec();
+        args.extend_from_slice(extra);
+        let (ok, err) = cli(&args);
+        assert!(!ok, "{extra:?} should fail");
+        assert!(
+            err.contains(flag) && err.contains("fix"),
+            "{extra:?}: {err}"
+        );
+    }
+    let (_, err) = cli(&[
+        "predict",
+        "--city",
+        city_s,
+        "--wind",
+        "4,250",
+        "--out",
+        out_s,
+        "--full",
+        "--model",
+        "no/such/model",
+    ]);
+    assert!(
+        err.contains("no/such/model") && err.contains("train"),
+        "{err}"
+    );
+}
