@@ -407,7 +407,13 @@ fn save_field(dir: &Path, name: &str, h: &HeightMap, f: impl Fn([f64; 3]) -> [f6
 }
 
 fn run_plan(args: &[&str]) -> (i32, String, String) {
-    let out = bin().arg("plan").args(args).output().unwrap();
+    // These tests predate the predicted default (ours, which needs a trained model); without a
+    // --planning-wind they plan with the power-law profile.
+    let mut args = args.to_vec();
+    if !args.contains(&"--planning-wind") {
+        args.extend_from_slice(&["--planning-wind", "profile"]);
+    }
+    let out = bin().arg("plan").args(&args).output().unwrap();
     let (so, se) = (
         String::from_utf8_lossy(&out.stdout).to_string(),
         String::from_utf8_lossy(&out.stderr).to_string(),
@@ -530,6 +536,7 @@ fn cli_plan_is_the_same_for_one_and_two_workers() {
                 "1100,600,75",
             ])
             .args(["--inits", "3", "--seed", "42", "--json"])
+            .args(["--planning-wind", "profile"])
             .output()
             .unwrap();
         assert!(

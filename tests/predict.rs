@@ -464,3 +464,117 @@ fn cli_writes_a_field_and_explains_bad_input() {
         "{err}"
     );
 }
+
+#[test]
+fn plan_uses_the_prediction_and_compares_methods() {
+    let dir = tempfile::tempdir().unwrap();
+    let city = dir.path().join("c.npy");
+    let mut h = HeightMap::new(70, 60, 4.0, 4.0);
+    // Two low blocks beside the route.
+    for j in 10..20 {
+        for i in 20..30 {
+            h.heights[j * 70 + i] = 20.0;
+        }
+    }
+    h.save(&city, serde_json::Map::new()).unwrap();
+    let out = dir.path().join("plan.json");
+    let o = Command::new(env!("CARGO_BIN_EXE_geowind"))
+        .args(["plan", "--city", city.to_str().unwrap(), "--wind", "4,250"])
+        .args([
+            "--start",
+            "20,120,60",
+            "--goal",
+            "260,120,60",
+            "--inits",
+            "2",
+        ])
+        .args([
+            "--model",
+            MODEL,
+            "--compare",
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    let (stdout, stderr) = (
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr),
+    );
+    assert!(o.status.success(), "{stderr}");
+    for m in ["ours", "profile", "agnostic"] {
+        assert!(stdout.contains(m), "{stdout}");
+        let p = dir.path().join(format!("plan.{m}.json"));
+        let doc: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
+        assert_eq!(doc["method"], m);
+        // Every method plans in the same corridor (r = 0.2 by default).
+        assert_eq!(doc["corridor"]["vertices"].as_array().unwrap().len(), 4);
+        if m == "ours" {
+            assert!(doc["prediction"]["patches"].as_u64().unwrap() > 0);
+        }
+        if m == "profile" {
+            assert_eq!(doc["profile"]["source"], "power-law");
+        }
+    }
+    // A model folder with profile.json: `profile` plans with that table (speed U·u_over_uref).
+    let m2 = dir.path().join("model");
+    std::fs::create_dir(&m2).unwrap();
+    for f in ["config.json", "weights.safetensors"] {
+        std::fs::copy(Path::new(MODEL).join(f), m2.join(f)).unwrap();
+    }
+    std::fs::write(
+        m2.join("profile.json"),
+        r#"{"format":"geowind-profile/1","u_ref":4.0,"dir_ref":270.0,"z_m":[0.75,30,60,90,150],"u_over_uref":[0.1,0.6,0.8,0.9,1.0]}"#,
+    )
+    .unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_geowind"))
+        .args(["plan", "--city", city.to_str().unwrap(), "--wind", "8,270"])
+        .args([
+            "--start",
+            "20,120,60",
+            "--goal",
+            "260,120,60",
+            "--inits",
+            "1",
+        ])
+        .args([
+            "--planning-wind",
+            "profile",
+            "--model",
+            m2.to_str().unwrap(),
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let doc: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(doc["profile"]["source"], "table");
+    // At 60 m the table gives 8 · 0.8 = 6.4 m/s toward +x: airspeed = |v − (6.4, 0, 0)|.
+    for n in doc["nodes"].as_array().unwrap() {
+        let (p, v) = (&n["pos"], &n["vel"]);
+        if (p[2].as_f64().unwrap() - 60.0).abs() < 1e-6 {
+            let va = [
+                v[0].as_f64().unwrap() - 6.4,
+                v[1].as_f64().unwrap(),
+                v[2].as_f64().unwrap(),
+            ];
+            let a = (va[0] * va[0] + va[1] * va[1] + va[2] * va[2]).sqrt();
+            assert!((a - n["airspeed"].as_f64().unwrap()).abs() < 1e-6);
+        }
+    }
+
+    // The default planning wind is ours; with no model folder the error says how to get one.
+    let o = Command::new(env!("CARGO_BIN_EXE_geowind"))
+        .current_dir(dir.path())
+        .args(["plan", "--city", city.to_str().unwrap(), "--wind", "4,250"])
+        .args(["--start", "20,120,60", "--goal", "260,120,60"])
+        .output()
+        .unwrap();
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(
+        e.contains("--model") && e.contains("data/models/default"),
+        "{e}"
+    );
+}

@@ -29,9 +29,14 @@ R RRT warm starts (--inits) in the flight band are each refined by a trapezoidal
 (Ipopt) that minimizes the rotor energy under the planning wind; the lowest-energy candidate that \
 Ipopt solved and that passes a dense post-check (clearance, limits) is returned. Warm starts run \
 in --threads worker processes; the result does not depend on their number.\n\n\
-Planning winds: agnostic (no wind), profile (the power-law inflow profile of --wind along its \
-direction), or a gridded field FILE.npy (nz, ny, nx, 3) on the city grid (e.g. CFD). --cfd \
-re-evaluates the chosen trajectory's energy under a reference field (same nodes and time step).\n\n\
+Planning winds: ours (the default: the neural operator's prediction for the mission corridor, \
+`geowind predict`, with RRT and the optimizer restricted to that corridor; --full predicts the \
+whole domain and leaves the planner unrestricted), profile (the model folder's profile.json \
+table when it has one, else the power-law inflow profile of --wind, along its direction), \
+agnostic (no wind), or a gridded field FILE.npy (nz, ny, nx, 3) on the city grid (e.g. CFD). \
+--cfd re-evaluates the chosen trajectory's energy under a reference field (same nodes and time \
+step). --compare plans the mission with ours, profile, agnostic (and the --cfd field) on the \
+same warm starts and corridor and prints one table.\n\n\
 Output: a summary on stdout (or JSON with --json); --out writes plan.json (docs/plan-format.md). \
 Exit status 1 when no feasible trajectory is found."
 )]
@@ -48,13 +53,23 @@ pub struct PlanArgs {
     /// Goal position x,y,z in metres.
     #[arg(long, value_name = "X,Y,Z", allow_hyphen_values = true)]
     pub goal: String,
-    /// Wind the planner optimizes against: agnostic, profile, or a field FILE.npy.
+    /// Wind the planner optimizes against: ours (predicted), profile, agnostic, or FILE.npy.
     #[arg(
         long,
-        value_name = "agnostic|profile|FILE.npy",
-        default_value = "profile"
+        value_name = "ours|profile|agnostic|FILE.npy",
+        default_value = "ours"
     )]
     pub planning_wind: String,
+    /// Model folder for --planning-wind ours (and its profile.json for profile).
+    #[arg(long, value_name = "DIR", default_value = crate::predict::DEFAULT_MODEL)]
+    pub model: PathBuf,
+    /// With ours: predict the whole domain and do not restrict the planner to a corridor.
+    #[arg(long)]
+    pub full: bool,
+    /// Plan with ours, profile, agnostic (and --cfd) on the same warm starts; one table; with
+    /// --out plan.json each plan goes to plan.METHOD.json.
+    #[arg(long)]
+    pub compare: bool,
     /// Reference wind field (.npy, (nz, ny, nx, 3)) to re-evaluate the chosen trajectory under.
     #[arg(long, value_name = "FILE.npy")]
     pub cfd: Option<PathBuf>,
@@ -64,7 +79,8 @@ pub struct PlanArgs {
     /// Seed of the RRT warm starts; warm start r uses stream r of it.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Restrict the planner to the corridor of total width R·d_sg around the start–goal line.
+    /// Restrict the planner to the corridor of total width R·d_sg around the start–goal line
+    /// (default 0.2 with --planning-wind ours or --compare, none otherwise).
     #[arg(long, value_name = "R", allow_hyphen_values = true)]
     pub corridor: Option<f64>,
     /// Write the plan as JSON to this file.
@@ -95,18 +111,22 @@ pub enum PlanningWind {
     Agnostic,
     Profile,
     Field(PathBuf),
+    /// The neural operator's prediction (`geowind predict`), written by the parent process to
+    /// the file here so that worker processes load it instead of predicting again.
+    Ours(Option<PathBuf>),
 }
 
 impl PlanningWind {
     pub fn parse(text: &str) -> Result<Self> {
         match text {
             "agnostic" | "zero" => Ok(PlanningWind::Agnostic),
+            "ours" => Ok(PlanningWind::Ours(None)),
             "profile" => Ok(PlanningWind::Profile),
             f if f.ends_with(".npy") => Ok(PlanningWind::Field(PathBuf::from(f))),
             other => Err(Error::bad_arg(
                 "--planning-wind",
-                format!("'{other}' is neither agnostic, profile nor a .npy field"),
-                "give --planning-wind agnostic, --planning-wind profile or --planning-wind FIELD.npy",
+                format!("'{other}' is neither ours, profile, agnostic nor a .npy field"),
+                "give --planning-wind ours, profile, agnostic or FIELD.npy",
             )),
         }
     }
@@ -117,6 +137,7 @@ impl PlanningWind {
             PlanningWind::Agnostic => "agnostic",
             PlanningWind::Profile => "profile",
             PlanningWind::Field(_) => "field",
+            PlanningWind::Ours(_) => "ours",
         }
     }
 }
@@ -134,6 +155,8 @@ struct Spec {
     vehicle: Option<PathBuf>,
     corridor: Option<f64>,
     seed: u64,
+    /// Model folder (ours, and profile.json for profile).
+    model: PathBuf,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -165,6 +188,8 @@ struct Setup {
     x_range: [f64; 2],
     y_range: [f64; 2],
     corridor: Option<Polygon>,
+    /// Which height profile `profile` used: the model's profile.json table or the power law.
+    profile: Option<serde_json::Value>,
     notes: Vec<String>,
     times: SetupTimes,
 }
@@ -209,10 +234,21 @@ impl Setup {
         let geometry_s = t.elapsed().as_secs_f64();
         let t = Instant::now();
         let mut notes = notes;
+        let mut profile = None;
         let wind: Box<dyn WindField> = match &spec.planning {
             PlanningWind::Agnostic => Box::new(ZeroWind),
-            PlanningWind::Profile => Box::new(ProfileWind::power_law(spec.wind)),
+            PlanningWind::Profile => {
+                let (w, source) = profile_wind(&spec.model, spec.wind)?;
+                profile = Some(source);
+                Box::new(w)
+            }
             PlanningWind::Field(p) => Box::new(load_field(p, &grid, &spec.wind, &mut notes)?),
+            PlanningWind::Ours(Some(p)) => Box::new(load_field(p, &grid, &spec.wind, &mut notes)?),
+            PlanningWind::Ours(None) => {
+                return Err(Error::Numerical(
+                    "internal: the predicted field was not written before planning".into(),
+                ));
+            }
         };
         let planning_wind_s = t.elapsed().as_secs_f64();
         let e = grid.extent();
@@ -237,6 +273,7 @@ impl Setup {
             x_range,
             y_range,
             corridor,
+            profile,
             notes,
             times: SetupTimes {
                 load_city_s,
@@ -273,6 +310,52 @@ impl Setup {
             })
             .collect()
     }
+}
+
+/// The profile planning wind: the model folder's `profile.json` table (the mean streamwise
+/// profile of the training CFD at U_ref, docs/plan-format.md) when there is one, else the
+/// power law of DESIGN.md §2; with a description for plan.json.
+fn profile_wind(model: &Path, wind: Wind) -> Result<(ProfileWind, serde_json::Value)> {
+    let path = model.join("profile.json");
+    if !path.is_file() {
+        return Ok((
+            ProfileWind::power_law(wind),
+            json!({"source": "power-law", "alpha": crate::wind::PROFILE_ALPHA, "z_ref_m": crate::wind::Z_REF}),
+        ));
+    }
+    #[derive(Deserialize)]
+    struct ProfileFile {
+        format: String,
+        u_ref: f64,
+        #[serde(default)]
+        dir_ref: Option<f64>,
+        z_m: Vec<f64>,
+        u_over_uref: Vec<f64>,
+    }
+    let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
+    let bad = |problem: String| {
+        Error::bad_file(
+            &path,
+            problem,
+            "write it as {\"format\":\"geowind-profile/1\",\"u_ref\":4,\"dir_ref\":270,\"z_m\":[...],\"u_over_uref\":[...]} (docs/plan-format.md), or remove it to use the power law",
+        )
+    };
+    let f: ProfileFile =
+        serde_json::from_str(&text).map_err(|e| bad(format!("is not a profile file ({e})")))?;
+    if f.format != "geowind-profile/1" {
+        return Err(bad(format!("has format '{}'", f.format)));
+    }
+    if !(f.u_ref.is_finite() && f.u_ref > 0.0) {
+        return Err(bad(format!("u_ref = {} is not a positive speed", f.u_ref)));
+    }
+    // u_over_uref is speed / u_ref: a table at reference speed 1 scaled by U.
+    let table = crate::windfield::Profile::table(f.z_m.clone(), f.u_over_uref.clone())
+        .map_err(|e| bad(e.to_string()))?;
+    let w = ProfileWind::table(wind, table, 1.0)?;
+    Ok((
+        w,
+        json!({"source": "table", "file": path, "u_ref": f.u_ref, "dir_ref": f.dir_ref, "points": f.z_m.len()}),
+    ))
 }
 
 /// A gridded wind field on the city grid, with a note when its sidecar says it was made for
@@ -394,7 +477,17 @@ pub fn run(a: PlanArgs, threads: Option<usize>) -> Result<()> {
             "give --inits 1 or more (default 10)",
         ));
     }
-    let spec = Spec {
+    // Corridor: ours plans in the corridor it predicted (default r = 0.2, DESIGN.md §5); a
+    // comparison uses that corridor for every method, so all share the same warm starts.
+    let uses_ours = a.compare || matches!(planning, PlanningWind::Ours(_));
+    let corridor = if a.full {
+        a.corridor
+    } else if uses_ours {
+        Some(a.corridor.unwrap_or(0.2))
+    } else {
+        a.corridor
+    };
+    let base = Spec {
         city: a.city.clone(),
         cell: a.cell,
         wind,
@@ -403,20 +496,249 @@ pub fn run(a: PlanArgs, threads: Option<usize>) -> Result<()> {
         planning: planning.clone(),
         config: a.config.clone(),
         vehicle: a.vehicle.clone(),
-        corridor: a.corridor,
+        corridor,
         seed: a.seed,
+        model: a.model.clone(),
     };
     // The number of warm starts comes from the config unless given; read it cheaply first.
-    let inits = match a.inits {
-        Some(r) => r,
-        None => match &a.config {
-            Some(p) => PlannerConfig::load(p)?.rrt.inits,
-            None => PlannerConfig::default().rrt.inits,
-        },
+    let cfg = match &a.config {
+        Some(p) => PlannerConfig::load(p)?,
+        None => PlannerConfig::default(),
     };
+    let inits = a.inits.unwrap_or(cfg.rrt.inits);
     let workers = threads
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
         .clamp(1, inits.max(1));
+
+    // Predict once here; worker processes load the file.
+    let tmp = TempDir::new()?;
+    let mut predict_s = None;
+    let predicted = if uses_ours {
+        let t = Instant::now();
+        let model = crate::predict::load_model(&a.model)?;
+        let fp = crate::features::FeatureParams::default();
+        let (c, _) = city::load(&a.city, a.cell, fp.dz_m)?;
+        let grid = city::to_voxels(&c, fp.dz_m, fp.top_m)?.grid;
+        let region = match corridor {
+            Some(r) if !a.full => {
+                super::predict::check_inside("--start", start, &grid)?;
+                super::predict::check_inside("--goal", goal, &grid)?;
+                crate::predict::Region::Corridor(crate::predict::Corridor::new(
+                    start,
+                    goal,
+                    r,
+                    [cfg.z_min, cfg.z_max],
+                )?)
+            }
+            _ => crate::predict::Region::Full,
+        };
+        let p = crate::predict::predict(
+            &c,
+            &wind,
+            &model,
+            &fp,
+            &crate::predict::Options::new(region.clone()),
+        )?;
+        let path = tmp.path().join("ours.npy");
+        super::predict::save(&path, &p, &wind, &a.model, &region)?;
+        predict_s = Some((t.elapsed().as_secs_f64(), p.timings.clone(), p.patches_run));
+        Some(path)
+    } else {
+        None
+    };
+    let ours = PlanningWind::Ours(predicted.clone());
+    let mut methods: Vec<(String, PlanningWind)> = if a.compare {
+        let mut m = vec![
+            ("ours".to_string(), ours.clone()),
+            ("profile".to_string(), PlanningWind::Profile),
+            ("agnostic".to_string(), PlanningWind::Agnostic),
+        ];
+        if let Some(c) = &a.cfd {
+            m.push(("cfd".to_string(), PlanningWind::Field(c.clone())));
+        }
+        m
+    } else {
+        let p = match planning {
+            PlanningWind::Ours(_) => ours.clone(),
+            other => other,
+        };
+        vec![(p.method().to_string(), p)]
+    };
+    let mut rows = Vec::new();
+    let mut failure = None;
+    for (label, planning) in methods.drain(..) {
+        let spec = Spec {
+            planning,
+            ..base.clone()
+        };
+        let (mut doc, feasible, times, candidates, why) =
+            match execute(&a, &spec, inits, workers, t_total) {
+                Ok(r) => r,
+                Err(e) if a.compare => {
+                    rows.push((label, None, e.to_string()));
+                    continue;
+                }
+                Err(e) => return Err(e),
+            };
+        if let (PlanningWind::Ours(_), Some((s, tm, n))) = (&spec.planning, &predict_s) {
+            doc["prediction"] = json!({
+                "model": a.model,
+                "patches": n,
+                "seconds": s,
+                "timings": tm,
+                "corridor_r": if a.full { None } else { corridor },
+            });
+        }
+        if let Some(out) = &a.out {
+            let path = if a.compare {
+                method_path(out, &label)
+            } else {
+                out.clone()
+            };
+            let text = serde_json::to_string_pretty(&doc).expect("plans serialize");
+            std::fs::write(&path, text + "\n").map_err(|e| Error::io(&path, e))?;
+        }
+        if a.compare {
+            rows.push((label, Some(doc), why.unwrap_or_default()));
+            continue;
+        }
+        if a.json {
+            println!(
+                "{}",
+                serde_json::to_string_pretty(&doc).expect("plans serialize")
+            );
+        } else {
+            print_summary(&doc, &times);
+        }
+        if a.timings {
+            if let Some((s, tm, n)) = &predict_s {
+                eprintln!(
+                    "prediction: {s:.3} s ({n} patches; rotate {:.3} s, features {:.3} s, FNO {:.3} s, blend {:.3} s, resample {:.3} s)",
+                    tm.rotate, tm.features, tm.fno, tm.blend, tm.resample
+                );
+            }
+            eprint!("{}", times.detail(&candidates));
+        }
+        if !feasible {
+            failure = why;
+        }
+    }
+    if a.compare {
+        print_compare(&rows, a.cfd.is_some());
+        if rows
+            .iter()
+            .all(|(_, d, _)| d.as_ref().is_none_or(|d| d["feasible"] != true))
+        {
+            return Err(Error::Numerical(
+                "no method found a feasible trajectory".into(),
+            ));
+        }
+        return Ok(());
+    }
+    if let Some(why) = failure {
+        return Err(Error::Numerical(why));
+    }
+    Ok(())
+}
+
+/// A private folder under the system temp dir for the predicted field the workers read,
+/// removed when the plan ends.
+struct TempDir(PathBuf);
+
+impl TempDir {
+    fn new() -> Result<TempDir> {
+        let nanos = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos());
+        let p = std::env::temp_dir().join(format!("geowind-plan-{}-{nanos}", std::process::id()));
+        std::fs::create_dir_all(&p).map_err(|e| Error::io(&p, e))?;
+        Ok(TempDir(p))
+    }
+
+    fn path(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// plan.json → plan.METHOD.json.
+fn method_path(out: &Path, method: &str) -> PathBuf {
+    let stem = out
+        .file_stem()
+        .map_or("plan".into(), |s| s.to_string_lossy().into_owned());
+    let ext = out
+        .extension()
+        .map_or("json".into(), |s| s.to_string_lossy().into_owned());
+    out.with_file_name(format!("{stem}.{method}.{ext}"))
+}
+
+fn print_compare(rows: &[(String, Option<serde_json::Value>, String)], cfd: bool) {
+    println!(
+        "{:<9} {:>8} {:>13} {:>10} {:>10} {:>10} {:>11}",
+        "method",
+        "feasible",
+        "planning",
+        if cfd { "CFD" } else { "" },
+        "length",
+        "duration",
+        "mean alt."
+    );
+    println!(
+        "{:<9} {:>8} {:>13} {:>10} {:>10} {:>10} {:>11}",
+        "",
+        "",
+        "Wh/km",
+        if cfd { "Wh/km" } else { "" },
+        "m",
+        "s",
+        "m"
+    );
+    for (label, doc, err) in rows {
+        let Some(d) = doc else {
+            println!("{label:<9} failed: {err}");
+            continue;
+        };
+        let f = |k: &str| d[k].as_f64().unwrap_or(f64::NAN);
+        let cfd_col = if cfd {
+            format!("{:>10.3}", f("cfd_wh_per_km"))
+        } else {
+            format!("{:>10}", "")
+        };
+        println!(
+            "{label:<9} {:>8} {:>13.3} {cfd_col} {:>10.1} {:>10.1} {:>11.1}",
+            if d["feasible"] == true { "yes" } else { "no" },
+            f("wh_per_km"),
+            f("length_m"),
+            f("duration_s"),
+            f("mean_altitude_m"),
+        );
+    }
+}
+
+/// Plan one mission: warm starts over the worker processes, the chosen candidate, its --cfd
+/// energy. Returns plan.json, whether it is feasible, the times, the candidates, and why it is
+/// not feasible.
+#[allow(clippy::type_complexity)]
+fn execute(
+    a: &PlanArgs,
+    spec: &Spec,
+    inits: usize,
+    workers: usize,
+    t_total: Instant,
+) -> Result<(
+    serde_json::Value,
+    bool,
+    Times,
+    Vec<Candidate>,
+    Option<String>,
+)> {
+    let (start, goal) = (spec.start, spec.goal);
+    let spec = spec.clone();
     let shares: Vec<Vec<usize>> = (0..workers)
         .map(|w| (0..inits).filter(|r| r % workers == w).collect())
         .collect();
@@ -509,32 +831,17 @@ pub fn run(a: PlanArgs, threads: Option<usize>) -> Result<()> {
     };
     let doc = plan_json(&spec, &setup, &candidates, k, cfd.as_ref(), &times);
     let feasible = cand.feasible();
-    if let Some(out) = &a.out {
-        let text = serde_json::to_string_pretty(&doc).expect("plans serialize");
-        std::fs::write(out, text + "\n").map_err(|e| Error::io(out, e))?;
-    }
-    if a.json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&doc).expect("plans serialize")
-        );
-    } else {
-        print_summary(&doc, &times);
-    }
-    if a.timings {
-        eprint!("{}", times.detail(&candidates));
-    }
-    if !feasible {
-        return Err(Error::Numerical(format!(
+    let why = (!feasible).then(|| {
+        format!(
             "no feasible trajectory: the best solved candidate (warm start {}) fails the post-check: {}",
             cand.index,
             cand.check
                 .as_ref()
                 .map(|c| c.violations.join("; "))
                 .unwrap_or_default()
-        )));
-    }
-    Ok(())
+        )
+    });
+    Ok((doc, feasible, times, candidates, why))
 }
 
 fn kill_all(children: Vec<Child>) {
@@ -721,6 +1028,9 @@ fn plan_json(
         "timings": times.json(),
         "nodes": nodes,
     });
+    if let Some(p) = &setup.profile {
+        doc["profile"] = p.clone();
+    }
     if let Some((path, e)) = cfd {
         doc["cfd"] = json!(path);
         doc["cfd_energy_wh"] = json!(e / 3600.0);
