@@ -218,7 +218,9 @@ fn yaw_covariance_at_a_general_angle_within_interpolation_error() {
         den2 += (*x as f64).powi(2);
     }
     let rel_other = (num2 / den2).sqrt();
-    eprintln!("general-angle yaw covariance: relative L2 {rel:.4}; DIR 250 vs 200: {rel_other:.4}");
+    eprintln!(
+        "general-angle yaw covariance: relative L2 {rel:.2e}; DIR 250 vs 200: {rel_other:.3}"
+    );
     assert!(rel < 0.1, "relative L2 {rel}");
     assert!(rel < 0.5 * rel_other, "{rel} vs {rel_other}");
 }
@@ -255,7 +257,7 @@ fn corridor_and_full_agree_inside_the_corridor() {
         let (mut inside, mut worst) = (0usize, 0f32);
         for k in 0..g.nz {
             let z = g.centre(k, 0, 0)[2];
-            if z < BAND[0] || z > BAND[1] {
+            if !(BAND[0]..=BAND[1]).contains(&z) {
                 continue;
             }
             for j in 0..g.ny {

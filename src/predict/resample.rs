@@ -102,8 +102,8 @@ pub fn to_city(
                                 continue;
                             }
                             let src = 3 * g.idx(k, jj, ii);
-                            for d in 0..3 {
-                                v[d] += w * field.data[src + d];
+                            for (vd, &fd) in v.iter_mut().zip(&field.data[src..src + 3]) {
+                                *vd += w * fd;
                             }
                         }
                         // Q_θᵀ (u, v) = (c u + s v, −s u + c v).
