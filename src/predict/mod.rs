@@ -33,8 +33,8 @@ const BATCH: usize = 8;
 pub enum Region {
     /// Every patch: the whole domain.
     Full,
-    /// The patches that meet Q_θ Ω_task(r), horizontally dilated by `dilate_cells`, and the
-    /// flight band vertically.
+    /// The patches that meet Q_θ Ω_task(r) horizontally and the flight band vertically, both
+    /// dilated by `Options::dilate_cells`.
     Corridor(Corridor),
 }
 
@@ -43,8 +43,8 @@ pub enum Region {
 pub struct Options {
     pub region: Region,
     pub taper: Taper,
-    /// Horizontal dilation of the corridor (cells) when selecting patches, so that the
-    /// planner's 4×4×4 interpolation stencil at the corridor edge reads predicted cells.
+    /// Dilation of the corridor and the flight band (cells) when selecting patches, so that
+    /// the planner's 4×4×4 interpolation stencil at the corridor edge reads predicted cells.
     pub dilate_cells: f64,
     /// Keep the blended reference-frame field in [`Prediction::reference`] (tests).
     pub keep_reference: bool,
@@ -171,7 +171,10 @@ pub fn predict(
                         full.origin[1] + j0 as f64 * full.dy - dy,
                         full.origin[1] + (j0 + shape[1]) as f64 * full.dy + dy,
                     ];
-                    z[1] > c.band[0] && z[0] < c.band[1] && corridor::convex_meets_box(&poly, x, y)
+                    let dz = opts.dilate_cells * full.dz;
+                    z[1] > c.band[0] - dz
+                        && z[0] < c.band[1] + dz
+                        && corridor::convex_meets_box(&poly, x, y)
                 })
                 .collect()
         }
