@@ -45,6 +45,10 @@ fn city_and_cfd(dir: &Path) -> (PathBuf, PathBuf) {
     (city, cfd)
 }
 
+fn fixture_model() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/fno/patch16")
+}
+
 fn rows(dir: &Path) -> Vec<Value> {
     std::fs::read_to_string(dir.join("missions.jsonl"))
         .unwrap()
@@ -75,8 +79,10 @@ fn eval_plans_every_method_resumes_and_is_deterministic() {
             "--inits",
             "2",
             "--quiet",
-            "--city",
         ])
+        .arg("--model")
+        .arg(fixture_model())
+        .arg("--city")
         .arg(&city)
         .arg("--cfd")
         .arg(&cfd)
@@ -89,11 +95,12 @@ fn eval_plans_every_method_resumes_and_is_deterministic() {
     let md = String::from_utf8_lossy(&o.stdout);
     assert!(md.contains("## Energy per km"), "{md}");
     let ra = rows(&a);
-    assert_eq!(ra.len(), 9, "3 missions × 3 methods");
+    assert_eq!(ra.len(), 12, "3 missions × 4 methods");
     for (i, r) in ra.iter().enumerate() {
-        assert_eq!(r["mission"], i / 3);
-        assert_eq!(r["method"], ["gt", "profile", "agnostic"][i % 3]);
-        if r["feasible"] == true {
+        assert_eq!(r["mission"], i / 4);
+        assert_eq!(r["method"], ["gt", "ours", "profile", "agnostic"][i % 4]);
+        // ours runs a random-weight fixture model here: its plans need not be sensible.
+        if r["feasible"] == true && r["method"] != "ours" {
             let e = r["cfd_wh_per_km"].as_f64().unwrap();
             assert!(e > 5.0 && e < 40.0, "{e} Wh/km");
             let d = r["distance_m"].as_f64().unwrap();
@@ -117,7 +124,13 @@ fn eval_plans_every_method_resumes_and_is_deterministic() {
         sum("agnostic")
     );
     let csv = std::fs::read_to_string(a.join("summary.csv")).unwrap();
-    assert_eq!(csv.lines().count(), 1 + 4 * 3);
+    assert_eq!(csv.lines().count(), 1 + 4 * 4);
+    // The prediction ours planned in, and its timing.
+    assert!(a.join("ours_full.npy").is_file());
+    let info: Value =
+        serde_json::from_slice(&std::fs::read(a.join("prediction.json")).unwrap()).unwrap();
+    assert!(info["full"]["patches"].as_u64().unwrap() >= 1);
+    assert_eq!(info["corridor"]["r"], 0.2);
 
     // Same inputs, another folder: identical rows.
     let b = tmp.path().join("b");

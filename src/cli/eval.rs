@@ -14,8 +14,8 @@ use std::path::PathBuf;
     long_about = "The paper's decision-level evaluation (DESIGN.md §8).\n\n\
 Samples missions (start and goal in free space near the horizontal domain boundary at 75 m, \
 missions shorter than half the shorter side dropped; seeded), plans each with every method on \
-the same warm starts (gt: the CFD field, profile: the inflow profile along the wind, agnostic: \
-zero wind), flies every chosen trajectory through the CFD field with the same nodes and Δt, and \
+the same warm starts (gt: the CFD field, ours: the model's predicted field, profile: the model's height-only \
+profile, agnostic: zero wind), flies every chosen trajectory through the CFD field with the same nodes and Δt, and \
 groups the missions by the relative wind angle ψ (tail |ψ| ≤ 45°, head |ψ − 180°| ≤ 45°, cross).\n\n\
 Writes OUT/missions.jsonl (one line per mission × method), OUT/summary.md and OUT/summary.csv \
 (Wh/km per regime and method, overhead vs gt, saving vs agnostic, share of the gt saving, flight \
@@ -43,9 +43,13 @@ pub struct EvalArgs {
     /// "full" for the whole domain.
     #[arg(long, value_name = "R|full", default_value = "0.2")]
     pub corridor: String,
-    /// Methods, comma-separated: gt, profile, agnostic.
-    #[arg(long, value_name = "LIST", default_value = "gt,profile,agnostic")]
+    /// Methods, comma-separated: gt (the CFD), ours (the model's prediction), profile (the
+    /// model's profile.json, else the power law), agnostic (zero wind).
+    #[arg(long, value_name = "LIST", default_value = "gt,ours,profile,agnostic")]
     pub methods: String,
+    /// Model folder for ours and profile.
+    #[arg(long, value_name = "DIR", default_value = crate::predict::DEFAULT_MODEL)]
+    pub model: PathBuf,
     /// Seed of the mission sampler and the warm starts.
     #[arg(long, value_name = "N", default_value_t = 0)]
     pub seed: u64,
@@ -107,6 +111,10 @@ pub fn run(a: EvalArgs, threads: Option<usize>) -> Result<()> {
         seed: a.seed,
         config: a.config,
         vehicle: a.vehicle,
+        ours_field: methods
+            .contains(&Method::Ours)
+            .then(|| a.out.join("ours_full.npy")),
+        model: a.model,
     };
     let planner = match &spec.config {
         Some(p) => crate::planner::PlannerConfig::load(p)?,

@@ -88,7 +88,10 @@ pub fn evaluate(spec: &EvalSpec, opts: &EvalOptions) -> Result<(Vec<Mission>, Ve
         crate::io::write_atomic(&id_path, text.as_bytes())?;
     }
     // Loading here checks every input before any worker starts.
-    let setup = Setup::prepare(spec)?;
+    let setup = Setup::prepare(&EvalSpec {
+        ours_field: None,
+        ..spec.clone()
+    })?;
     let (xr, yr) = setup.ranges();
     let missions = missions::sample(
         opts.missions,
@@ -122,6 +125,9 @@ pub fn evaluate(spec: &EvalSpec, opts: &EvalOptions) -> Result<(Vec<Mission>, Ve
         .collect();
     // A mission with only some methods written (impossible unless edited) is redone whole.
     rows.retain(|r| have.get(&r.mission).copied().unwrap_or(0) >= n_methods);
+    if spec.methods.contains(&run::Method::Ours) {
+        predict_ours(spec, opts, &missions)?;
+    }
     if !pending.is_empty() {
         drop(setup);
         let done = run_pending(spec, opts, &pending, &rows_path)?;
@@ -219,3 +225,59 @@ fn run_pending(
     bar.finish_and_clear();
     Ok(out)
 }
+
+/// The full-field prediction `ours` plans in, once per evaluation (skipped when present), and
+/// the inference time of the corridor predictions of the first few missions at this run's
+/// corridor width, recorded in OUT/prediction.json.
+fn predict_ours(spec: &EvalSpec, opts: &EvalOptions, missions: &[Mission]) -> Result<()> {
+    use crate::predict::{self, Options, Region, corridor::Corridor};
+    let field = spec
+        .ours_field
+        .as_ref()
+        .expect("the CLI sets ours_field when ours is evaluated");
+    let info_path = opts.out.join("prediction.json");
+    if field.exists() && info_path.exists() {
+        return Ok(());
+    }
+    let params = crate::features::FeatureParams::default();
+    let (c, _) = crate::city::load(&spec.city, None, params.dz_m)?;
+    let model = predict::load_model(&spec.model)?;
+    let t = std::time::Instant::now();
+    let full = predict::predict(&c, &spec.wind, &model, &params, &Options::new(Region::Full))?;
+    let full_s = t.elapsed().as_secs_f64();
+    crate::cli::predict::save(field, &full, &spec.wind, &spec.model, &Region::Full)?;
+    let mut corridor = serde_json::Value::Null;
+    if let Some(r) = spec.corridor {
+        let cfg = crate::planner::PlannerConfig::default();
+        let (mut secs, mut patches) = (Vec::new(), Vec::new());
+        for m in missions.iter().take(CORRIDOR_TIMING_MISSIONS) {
+            let region =
+                Region::Corridor(Corridor::new(m.start, m.goal, r, [cfg.z_min, cfg.z_max])?);
+            let t = std::time::Instant::now();
+            let p = predict::predict(&c, &spec.wind, &model, &params, &Options::new(region))?;
+            secs.push(t.elapsed().as_secs_f64());
+            patches.push(p.patches_run);
+        }
+        let n = secs.len().max(1) as f64;
+        corridor = serde_json::json!({
+            "r": r,
+            "missions_timed": secs.len(),
+            "mean_s": secs.iter().sum::<f64>() / n,
+            "mean_patches": patches.iter().sum::<usize>() as f64 / n,
+            "seconds": secs,
+            "patches": patches,
+        });
+    }
+    let info = serde_json::json!({
+        "model": spec.model,
+        "threads": rayon::current_num_threads(),
+        "full": {"seconds": full_s, "patches": full.patches_run, "timings": full.timings},
+        "corridor": corridor,
+        "note": "ours plans in the full-field prediction; inside the corridor it equals the corridor prediction exactly (tests/predict.rs), so one prediction serves every mission",
+    });
+    let text = serde_json::to_string_pretty(&info).expect("json");
+    crate::io::write_atomic(&info_path, text.as_bytes())
+}
+
+/// Missions whose corridor prediction is timed for prediction.json.
+const CORRIDOR_TIMING_MISSIONS: usize = 5;

@@ -24,6 +24,8 @@ use std::time::Instant;
 pub enum Method {
     /// The CFD field itself: the ground truth.
     Gt,
+    /// The neural operator's prediction (`geowind predict`).
+    Ours,
     /// Height-only profile along the wind.
     Profile,
     /// Zero wind.
@@ -38,18 +40,12 @@ impl Method {
                 "gt" => Method::Gt,
                 "profile" => Method::Profile,
                 "agnostic" => Method::Agnostic,
-                "ours" => {
-                    return Err(Error::bad_arg(
-                        "--methods",
-                        "'ours' needs the predicted wind, which eval cannot make yet",
-                        "use --methods gt,profile,agnostic",
-                    ));
-                }
+                "ours" => Method::Ours,
                 other => {
                     return Err(Error::bad_arg(
                         "--methods",
                         format!("'{other}' is not a method"),
-                        "give a comma-separated list of gt, profile, agnostic",
+                        "give a comma-separated list of gt, ours, profile, agnostic",
                     ));
                 }
             };
@@ -63,6 +59,7 @@ impl Method {
     pub fn name(self) -> &'static str {
         match self {
             Method::Gt => "gt",
+            Method::Ours => "ours",
             Method::Profile => "profile",
             Method::Agnostic => "agnostic",
         }
@@ -82,6 +79,11 @@ pub struct EvalSpec {
     pub seed: u64,
     pub config: Option<PathBuf>,
     pub vehicle: Option<PathBuf>,
+    /// Model folder: its weights for `ours`, its profile.json for `profile`.
+    pub model: PathBuf,
+    /// The full-field prediction `ours` plans in (written by the parent before the workers
+    /// start; inside a corridor it equals the corridor prediction exactly, tests/predict.rs).
+    pub ours_field: Option<PathBuf>,
 }
 
 /// One line of missions.jsonl: one mission planned with one method.
@@ -128,7 +130,10 @@ pub struct Setup {
     pub grid: Grid3,
     pub sdf: Option<GridScalar>,
     cfd: GridWind,
+    ours: Option<GridWind>,
     profile: ProfileWind,
+    /// How the profile was made (profile.json or the power law).
+    pub profile_source: serde_json::Value,
 }
 
 impl Setup {
@@ -152,6 +157,12 @@ impl Setup {
             None
         };
         let cfd = GridWind::from_npy(&spec.cfd, &grid, Interpolation::CatmullRom)?;
+        let ours = match &spec.ours_field {
+            Some(p) => Some(GridWind::from_npy(p, &grid, Interpolation::CatmullRom)?),
+            None => None,
+        };
+        let (profile, profile_source) =
+            crate::windfield::profile_from_model(&spec.model, spec.wind)?;
         Ok(Setup {
             spec: spec.clone(),
             cfg,
@@ -159,7 +170,9 @@ impl Setup {
             grid,
             sdf,
             cfd,
-            profile: ProfileWind::power_law(spec.wind),
+            ours,
+            profile,
+            profile_source,
         })
     }
 
@@ -178,6 +191,10 @@ impl Setup {
     fn wind_of(&self, m: Method) -> &dyn WindField {
         match m {
             Method::Gt => &self.cfd,
+            Method::Ours => self
+                .ours
+                .as_ref()
+                .expect("evaluate() predicts the field before planning with ours"),
             Method::Profile => &self.profile,
             Method::Agnostic => &ZeroWind,
         }

@@ -16,6 +16,9 @@
 //! evaluations finite and consistent (value and derivative describe the same function); the
 //! planner's box bounds are what keep trajectories inside the domain.
 
+pub mod model_profile;
+pub use model_profile::profile_from_model;
+
 use crate::error::{Error, Result};
 use crate::grid::Grid3;
 use crate::io::npy;
