@@ -23,22 +23,24 @@ pub struct Sampler<'a> {
 }
 
 impl Sampler<'_> {
-    /// The inflow value if `p` lies beyond an inflow side, else None.
+    /// Whether `p` lies beyond an inflow side.
     #[inline]
-    fn beyond_inflow(&self, c: Comp, p: [f64; 3]) -> Option<f64> {
+    fn is_beyond_inflow(&self, p: [f64; 3]) -> bool {
         let g = self.grid;
         let lx = g.nx as f64 * g.dx;
         let ly = g.ny as f64 * g.dy;
         let enters = |side: usize| g.sides[side] == SideKind::Inflow;
-        if (p[0] < 0.0 && enters(WEST))
+        (p[0] < 0.0 && enters(WEST))
             || (p[0] > lx && enters(EAST))
             || (p[1] < 0.0 && enters(SOUTH))
             || (p[1] > ly && enters(NORTH))
-        {
-            Some(self.inflow.value_at(c, p[2]))
-        } else {
-            None
-        }
+    }
+
+    /// The inflow value if `p` lies beyond an inflow side, else None.
+    #[inline]
+    fn beyond_inflow(&self, c: Comp, p: [f64; 3]) -> Option<f64> {
+        self.is_beyond_inflow(p)
+            .then(|| self.inflow.value_at(c, p[2]))
     }
 
     #[inline]
@@ -68,13 +70,15 @@ impl Sampler<'_> {
         cubic_3d(data, dims, self.index_of(c, p))
     }
 
+    /// Trilinear velocity at `p`. Same values as `linear` per component; the inflow test,
+    /// which does not depend on the component, is made once.
     #[inline]
     pub fn velocity(&self, p: [f64; 3]) -> [f64; 3] {
-        [
-            self.linear(Comp::U, p),
-            self.linear(Comp::V, p),
-            self.linear(Comp::W, p),
-        ]
+        if self.is_beyond_inflow(p) {
+            return Comp::ALL.map(|c| self.inflow.value_at(c, p[2]));
+        }
+        let g = self.grid;
+        Comp::ALL.map(|c| linear_3d(self.vel.comp(c), g.dims(c), self.index_of(c, p)))
     }
 }
 

@@ -11,6 +11,29 @@
 /// Monotone cubic through f0..f3 at unit spacing, evaluated at t ∈ [0, 1] between f1 and f2.
 #[inline]
 pub fn monotone_cubic(f0: f64, f1: f64, f2: f64, f3: f64, t: f64) -> f64 {
+    monotone_cubic_w([f0, f1, f2, f3], &hermite(t))
+}
+
+/// The cubic Hermite basis (h00, h10, h01, h11) at t. The tensor-product kernel evaluates
+/// 16 row cubics at the same t, so it computes the basis once per axis; the products and
+/// sums below are the same operations in the same order as evaluating it per cubic, so the
+/// result is bit-identical.
+#[inline(always)]
+fn hermite(t: f64) -> [f64; 4] {
+    let t2 = t * t;
+    let t3 = t2 * t;
+    [
+        2.0 * t3 - 3.0 * t2 + 1.0,
+        t3 - 2.0 * t2 + t,
+        -2.0 * t3 + 3.0 * t2,
+        t3 - t2,
+    ]
+}
+
+/// Monotone cubic through f[0..4] with the Hermite basis `h` of the evaluation point.
+#[inline(always)]
+fn monotone_cubic_w(f: [f64; 4], h: &[f64; 4]) -> f64 {
+    let [f0, f1, f2, f3] = f;
     let d0 = f1 - f0;
     let d1 = f2 - f1;
     let d2 = f3 - f2;
@@ -27,13 +50,7 @@ pub fn monotone_cubic(f0: f64, f1: f64, f2: f64, f3: f64, t: f64) -> f64 {
         m1 *= tau;
         m2 *= tau;
     }
-    let t2 = t * t;
-    let t3 = t2 * t;
-    let h00 = 2.0 * t3 - 3.0 * t2 + 1.0;
-    let h10 = t3 - 2.0 * t2 + t;
-    let h01 = -2.0 * t3 + 3.0 * t2;
-    let h11 = t3 - t2;
-    h00 * f1 + h10 * m1 + h01 * f2 + h11 * m2
+    h[0] * f1 + h[1] * m1 + h[2] * f2 + h[3] * m2
 }
 
 /// Split a continuous index into the bracketing base sample and the fraction, for an axis of
@@ -64,22 +81,43 @@ fn stencil(base: usize, n: usize) -> [usize; 4] {
 /// continuous index (fi, fj, fk).
 #[inline]
 pub fn cubic_3d(data: &[f64], dims: [usize; 3], f: [f64; 3]) -> f64 {
-    let (bi, ti) = bracket(f[0], dims[0]);
-    let (bj, tj) = bracket(f[1], dims[1]);
-    let (bk, tk) = bracket(f[2], dims[2]);
-    let si = stencil(bi, dims[0]);
-    let sj = stencil(bj, dims[1]).map(|j| j * dims[0]);
-    let sk = stencil(bk, dims[2]).map(|k| k * dims[0] * dims[1]);
+    let [ni, nj, nk] = dims;
+    let (bi, ti) = bracket(f[0], ni);
+    let (bj, tj) = bracket(f[1], nj);
+    let (bk, tk) = bracket(f[2], nk);
+    let (hi, hj, hk) = (hermite(ti), hermite(tj), hermite(tk));
     let mut planes = [0.0; 4];
-    for (p, &k) in planes.iter_mut().zip(&sk) {
-        let mut rows = [0.0; 4];
-        for (r, &j) in rows.iter_mut().zip(&sj) {
-            let row = &data[k + j..];
-            *r = monotone_cubic(row[si[0]], row[si[1]], row[si[2]], row[si[3]], ti);
+    if bi >= 1 && bi + 2 < ni && bj >= 1 && bj + 2 < nj && bk >= 1 && bk + 2 < nk {
+        // Interior fast path: no stencil index is clamped, so the 4 × 4 × 4 samples are rows
+        // of 4 consecutive values starting at `base`, one plane (ni·nj) and one row (ni)
+        // apart. One bounds check for the whole block, one per row of 4.
+        let (row, plane) = (ni, ni * nj);
+        let base = ((bk - 1) * nj + (bj - 1)) * ni + (bi - 1);
+        let block = &data[base..base + 3 * plane + 3 * row + 4];
+        for (a, p) in planes.iter_mut().enumerate() {
+            let mut rows = [0.0; 4];
+            for (b, r) in rows.iter_mut().enumerate() {
+                let o = a * plane + b * row;
+                let s: [f64; 4] = block[o..o + 4].try_into().expect("4 samples");
+                *r = monotone_cubic_w(s, &hi);
+            }
+            *p = monotone_cubic_w(rows, &hj);
         }
-        *p = monotone_cubic(rows[0], rows[1], rows[2], rows[3], tj);
+    } else {
+        // Near the domain edges the stencil is clamped (zero normal gradient).
+        let si = stencil(bi, ni);
+        let sj = stencil(bj, nj).map(|j| j * ni);
+        let sk = stencil(bk, nk).map(|k| k * ni * nj);
+        for (p, &k) in planes.iter_mut().zip(&sk) {
+            let mut rows = [0.0; 4];
+            for (r, &j) in rows.iter_mut().zip(&sj) {
+                let row = &data[k + j..];
+                *r = monotone_cubic_w([row[si[0]], row[si[1]], row[si[2]], row[si[3]]], &hi);
+            }
+            *p = monotone_cubic_w(rows, &hj);
+        }
     }
-    monotone_cubic(planes[0], planes[1], planes[2], planes[3], tk)
+    monotone_cubic_w(planes, &hk)
 }
 
 /// Trilinear interpolation of `data` (dims (ni, nj, nk)), used for the smooth back-tracing
@@ -132,6 +170,47 @@ mod tests {
             let want = 0.5 + 1.25 * f[0] - 0.75 * f[1] + 2.0 * f[2];
             assert!((cubic_3d(&field, dims, f) - want).abs() < 1e-12);
             assert!((linear_3d(&field, dims, f) - want).abs() < 1e-12);
+        }
+    }
+
+    /// The kernel as first written: every row cubic through `monotone_cubic` on clamped
+    /// stencils. The fast kernel (shared Hermite basis, unclamped interior path) must give
+    /// the same bits everywhere, including near the edges.
+    fn cubic_3d_reference(data: &[f64], dims: [usize; 3], f: [f64; 3]) -> f64 {
+        let (bi, ti) = bracket(f[0], dims[0]);
+        let (bj, tj) = bracket(f[1], dims[1]);
+        let (bk, tk) = bracket(f[2], dims[2]);
+        let si = stencil(bi, dims[0]);
+        let sj = stencil(bj, dims[1]).map(|j| j * dims[0]);
+        let sk = stencil(bk, dims[2]).map(|k| k * dims[0] * dims[1]);
+        let mut planes = [0.0; 4];
+        for (p, &k) in planes.iter_mut().zip(&sk) {
+            let mut rows = [0.0; 4];
+            for (r, &j) in rows.iter_mut().zip(&sj) {
+                let row = &data[k + j..];
+                *r = monotone_cubic(row[si[0]], row[si[1]], row[si[2]], row[si[3]], ti);
+            }
+            *p = monotone_cubic(rows[0], rows[1], rows[2], rows[3], tj);
+        }
+        monotone_cubic(planes[0], planes[1], planes[2], planes[3], tk)
+    }
+
+    #[test]
+    fn fast_kernel_is_bit_identical_to_the_reference() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let dims = [7, 6, 9];
+        // Rough data with plateaus (d1 = 0) and sign changes, so every limiter branch runs.
+        let data: Vec<f64> = (0..dims[0] * dims[1] * dims[2])
+            .map(|_| {
+                let v: f64 = rng.r#gen::<f64>() * 4.0 - 2.0;
+                if v.abs() < 0.4 { 0.0 } else { v }
+            })
+            .collect();
+        for _ in 0..20_000 {
+            let f = [0, 1, 2].map(|a| rng.r#gen::<f64>() * (dims[a] as f64 + 2.0) - 1.0);
+            let (fast, slow) = (cubic_3d(&data, dims, f), cubic_3d_reference(&data, dims, f));
+            assert_eq!(fast.to_bits(), slow.to_bits(), "at {f:?}: {fast} vs {slow}");
         }
     }
 

@@ -31,10 +31,34 @@ const COARSEST_SWEEPS: usize = 40;
 const COARSEST_CELLS: usize = 512;
 const CHUNK: usize = 4096;
 
+/// Open-face bits of a fine-level cell, in the order the neighbour sum visits them.
+const XP: u8 = 1;
+const XM: u8 = 2;
+const YP: u8 = 4;
+const YM: u8 = 8;
+const ZP: u8 = 16;
+const ZM: u8 = 32;
+
+/// The fine-level operator in compact form. On the finest level every face conductance is
+/// either 1/h² of its axis (open face between two fluid cells) or 0, so one byte per cell with
+/// a bit per open face replaces the three f64 conductance arrays, cutting the memory traffic
+/// of relaxation and matrix–vector products (they are bandwidth-bound) from 6 to about 3
+/// words per cell. A closed face's term in the f64 form is 0·x = ±0, and adding ±0 to the
+/// partial sum (which starts at +0 and so is never −0) leaves it unchanged, so skipping those
+/// terms gives bit-identical results.
+struct FaceMask {
+    bits: Vec<u8>,
+    /// 1/h² along x, y, z.
+    g: [f64; 3],
+}
+
 struct Level {
     n: [usize; 3],
-    /// Conductance to the +x, +y, +z neighbour of each cell (0 on the last layer).
+    /// Conductance to the +x, +y, +z neighbour of each cell (0 on the last layer). Emptied on
+    /// the finest level once the hierarchy is built; `mask` holds that operator.
     c: [Vec<f64>; 3],
+    /// The compact operator of the finest level (None on coarse levels).
+    mask: Option<FaceMask>,
     /// Dirichlet (outflow) diagonal contributions from x and y sides.
     ex: Vec<f64>,
     ey: Vec<f64>,
@@ -87,6 +111,30 @@ impl Level {
         let [nx, ny, nz] = self.n;
         let c = (k * ny + j) * nx + i;
         let layer = nx * ny;
+        if let Some(m) = &self.mask {
+            // Same terms in the same order as below, closed faces skipped (see FaceMask).
+            let b = m.bits[c];
+            let mut s = 0.0;
+            if b & XP != 0 {
+                s += m.g[0] * x[c + 1];
+            }
+            if b & XM != 0 {
+                s += m.g[0] * x[c - 1];
+            }
+            if b & YP != 0 {
+                s += m.g[1] * x[c + nx];
+            }
+            if b & YM != 0 {
+                s += m.g[1] * x[c - nx];
+            }
+            if b & ZP != 0 {
+                s += m.g[2] * x[c + layer];
+            }
+            if b & ZM != 0 {
+                s += m.g[2] * x[c - layer];
+            }
+            return s;
+        }
         let mut s = 0.0;
         if i + 1 < nx {
             s += self.c[0][c] * x[c + 1];
@@ -152,13 +200,52 @@ impl Level {
         self.x = x;
     }
 
+    /// r = b − A x in one pass (the same operations as `apply` followed by the subtraction).
     fn residual(&mut self) {
+        let [nx, ny, _] = self.n;
         let mut r = std::mem::take(&mut self.r);
-        self.apply(&self.x, &mut r);
-        r.par_iter_mut()
-            .zip(self.b.par_iter())
-            .for_each(|(r, b)| *r = b - *r);
+        let this = &*self;
+        r.par_chunks_mut(nx * ny)
+            .enumerate()
+            .for_each(|(k, plane)| {
+                for j in 0..ny {
+                    for i in 0..nx {
+                        let c = (k * ny + j) * nx + i;
+                        let ax = if this.diag[c] > 0.0 {
+                            this.diag[c] * this.x[c] - this.neighbour_sum(&this.x, k, j, i)
+                        } else {
+                            0.0
+                        };
+                        plane[j * nx + i] = this.b[c] - ax;
+                    }
+                }
+            });
         self.r = r;
+    }
+
+    /// The first half sweep (colour 0) of a relaxation that starts from x = 0: every
+    /// neighbour of a colour-0 cell is still 0, so its sum is +0 and the update is
+    /// (b + 0) / diag, written without reading the neighbours (bit-identical to
+    /// `relax_colour(0)` on a zero x). Colour-1 cells stay 0.
+    fn relax_first_from_zero(&mut self) {
+        let [nx, ny, _] = self.n;
+        let mut x = std::mem::take(&mut self.x);
+        let this = &*self;
+        x.par_chunks_mut(nx * ny)
+            .enumerate()
+            .for_each(|(k, plane)| {
+                for j in 0..ny {
+                    for i in 0..nx {
+                        let c = (k * ny + j) * nx + i;
+                        plane[j * nx + i] = if (i + j + k) % 2 == 0 && this.diag[c] > 0.0 {
+                            (this.b[c] + 0.0) / this.diag[c]
+                        } else {
+                            0.0
+                        };
+                    }
+                }
+            });
+        self.x = x;
     }
 }
 
@@ -237,6 +324,7 @@ fn coarsen(f: &Level) -> Option<Level> {
     let mut l = Level {
         n,
         c,
+        mask: None,
         ex,
         ey,
         diag: Vec::new(),
@@ -354,6 +442,7 @@ impl Poisson {
         let mut fine = Level {
             n: [nx, ny, nz],
             c,
+            mask: None,
             ex,
             ey,
             diag: Vec::new(),
@@ -376,6 +465,43 @@ impl Poisson {
                 None => break,
             }
         }
+        // Replace the finest level's conductance arrays by the compact face mask.
+        let fine = &mut levels[0];
+        let layer = nx * ny;
+        let mut bits = vec![0u8; len];
+        for k in 0..nz {
+            for j in 0..ny {
+                for i in 0..nx {
+                    let c = g.cell(k, j, i);
+                    let open = |v: f64| v != 0.0;
+                    let mut b = 0u8;
+                    if i + 1 < nx && open(fine.c[0][c]) {
+                        b |= XP;
+                    }
+                    if i > 0 && open(fine.c[0][c - 1]) {
+                        b |= XM;
+                    }
+                    if j + 1 < ny && open(fine.c[1][c]) {
+                        b |= YP;
+                    }
+                    if j > 0 && open(fine.c[1][c - nx]) {
+                        b |= YM;
+                    }
+                    if k + 1 < nz && open(fine.c[2][c]) {
+                        b |= ZP;
+                    }
+                    if k > 0 && open(fine.c[2][c - layer]) {
+                        b |= ZM;
+                    }
+                    bits[c] = b;
+                }
+            }
+        }
+        fine.mask = Some(FaceMask {
+            bits,
+            g: [ix2, iy2, iz2],
+        });
+        fine.c = [Vec::new(), Vec::new(), Vec::new()];
         Poisson {
             levels,
             r: vec![0.0; len],
@@ -404,9 +530,11 @@ impl Poisson {
     fn vcycle(&mut self, l: usize) {
         let (head, tail) = self.levels.split_at_mut(l + 1);
         let level = &mut head[l];
-        level.x.iter_mut().for_each(|v| *v = 0.0);
+        // x = 0, then the first half sweep (colour 0) from it.
+        level.relax_first_from_zero();
         if tail.is_empty() {
-            for _ in 0..COARSEST_SWEEPS {
+            level.relax_colour(1);
+            for _ in 1..COARSEST_SWEEPS {
                 level.relax_colour(0);
                 level.relax_colour(1);
             }
@@ -416,7 +544,8 @@ impl Poisson {
             }
             return;
         }
-        for _ in 0..PRE_SWEEPS {
+        level.relax_colour(1);
+        for _ in 1..PRE_SWEEPS {
             level.relax_colour(0);
             level.relax_colour(1);
         }
@@ -471,11 +600,20 @@ impl Poisson {
             x.par_iter_mut()
                 .zip(self.p.par_iter())
                 .for_each(|(x, p)| *x += alpha * p);
-            self.r
-                .par_iter_mut()
-                .zip(self.q.par_iter())
-                .for_each(|(r, q)| *r -= alpha * q);
-            res = max_abs(&self.r);
+            // r −= α q and max |r| in one pass (max is exact, so chunking does not matter).
+            res = self
+                .r
+                .par_chunks_mut(CHUNK)
+                .zip(self.q.par_chunks(CHUNK))
+                .map(|(r, q)| {
+                    let mut m = 0.0f64;
+                    for (r, q) in r.iter_mut().zip(q) {
+                        *r -= alpha * q;
+                        m = m.max(r.abs());
+                    }
+                    m
+                })
+                .reduce(|| 0.0, f64::max);
             if res <= tol {
                 return Ok(SolveStats {
                     iterations: it,
