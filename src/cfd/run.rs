@@ -318,7 +318,7 @@ pub fn execute(domain: &Domain, wind: Wind, cfg: &RunConfig) -> Result<Summary> 
         }
         writeln!(
             log,
-            "{},{:.4},{},{},{:.3e},{:.3e},{:.4},{},{:.3},{:.3},{:.3}",
+            "{},{:.4},{},{},{:.3e},{:.3e},{:.4},{},{:.3},{:.3},{:.3},{:.2},{:.2},{:.2}",
             ctr.step,
             ctr.time,
             if averaging { "average" } else { "spinup" },
@@ -330,6 +330,9 @@ pub fn execute(domain: &Domain, wind: Wind, cfg: &RunConfig) -> Result<Summary> 
             rep.seconds[0],
             rep.seconds[1],
             rep.seconds[2],
+            rep.cpu_seconds[0],
+            rep.cpu_seconds[1],
+            rep.cpu_seconds[2],
         )
         .and_then(|_| log.flush())
         .map_err(|e| Error::io(&log_path, e))?;
@@ -457,7 +460,7 @@ fn open_log(path: &Path, append: bool) -> Result<std::io::BufWriter<std::fs::Fil
     if !append {
         writeln!(
             w,
-            "step,time_s,phase,poisson_iterations,max_div_dx_over_U,outflow_correction_m_s,max_speed_m_s,window_mean_change,advect_s,les_s,project_s"
+            "step,time_s,phase,poisson_iterations,max_div_dx_over_U,outflow_correction_m_s,max_speed_m_s,window_mean_change,advect_s,les_s,project_s,advect_cpu_s,les_cpu_s,project_cpu_s"
         )
         .map_err(|e| Error::io(path, e))?;
     }

@@ -46,6 +46,30 @@ pub struct StepReport {
     pub max_speed: f64,
     /// Wall seconds in advection, LES + diffusion, and projection.
     pub seconds: [f64; 3],
+    /// CPU seconds of the whole process (all threads) in the same three phases; NaN where
+    /// the process CPU clock cannot be read. Unlike wall time, these hardly depend on what
+    /// else runs on the machine.
+    pub cpu_seconds: [f64; 3],
+}
+
+/// CPU seconds (user + system, all threads) this process has used, from /proc/self/stat
+/// (Linux, proc(5): fields 14 and 15, in clock ticks of 1/USER_HZ = 1/100 s on every Linux
+/// ABI); NaN elsewhere.
+pub fn process_cpu_seconds() -> f64 {
+    let Ok(stat) = std::fs::read_to_string("/proc/self/stat") else {
+        return f64::NAN;
+    };
+    // The command name (field 2) is in parentheses and may contain spaces; fields from 3 on
+    // follow the last ')'.
+    let Some(rest) = stat.rsplit_once(')').map(|(_, r)| r) else {
+        return f64::NAN;
+    };
+    let fields: Vec<&str> = rest.split_whitespace().collect();
+    let tick = |n: usize| fields.get(n - 3).and_then(|v| v.parse::<u64>().ok());
+    match (tick(14), tick(15)) {
+        (Some(u), Some(s)) => (u + s) as f64 / 100.0,
+        _ => f64::NAN,
+    }
 }
 
 fn divergence_tol_abs(s: &SolverSettings, wind: &Wind, g: &MacGrid) -> f64 {
@@ -154,11 +178,13 @@ impl Simulation {
 
     pub fn step(&mut self) -> Result<StepReport> {
         let g = &self.grid;
+        let c0 = process_cpu_seconds();
         let t0 = Instant::now();
         self.inflow.advance(self.step, self.dt);
         self.inflow.apply(g, &mut self.vel);
         advect(g, &self.vel, &self.inflow, self.dt, &mut self.scratch);
         let t1 = Instant::now();
+        let c1 = process_cpu_seconds();
         let capped = les::eddy_viscosity(g, &self.scratch, &self.les, self.dt, &mut self.nu);
         les::diffuse(
             g,
@@ -170,6 +196,7 @@ impl Simulation {
         );
         let outflow_correction = boundary::correct_outflow_mass(g, &mut self.vel);
         let t2 = Instant::now();
+        let c2 = process_cpu_seconds();
         let tol = self.divergence_tol_abs();
         let poisson = self
             .projection
@@ -178,6 +205,7 @@ impl Simulation {
                 Error::Numerical(format!("step {} (t = {:.1} s): {e}", self.step, self.time))
             })?;
         let t3 = Instant::now();
+        let c3 = process_cpu_seconds();
         let max_speed = self.max_speed();
         if !max_speed.is_finite() || max_speed > DIVERGED_FACTOR * self.top_speed {
             return Err(Error::Numerical(format!(
@@ -199,6 +227,7 @@ impl Simulation {
                 (t2 - t1).as_secs_f64(),
                 (t3 - t2).as_secs_f64(),
             ],
+            cpu_seconds: [c1 - c0, c2 - c1, c3 - c2],
         })
     }
 
