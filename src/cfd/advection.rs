@@ -24,7 +24,7 @@ pub struct Sampler<'a> {
 
 impl Sampler<'_> {
     /// Whether `p` lies beyond an inflow side.
-    #[inline]
+    #[inline(always)]
     fn is_beyond_inflow(&self, p: [f64; 3]) -> bool {
         let g = self.grid;
         let lx = g.nx as f64 * g.dx;
@@ -37,20 +37,20 @@ impl Sampler<'_> {
     }
 
     /// The inflow value if `p` lies beyond an inflow side, else None.
-    #[inline]
+    #[inline(always)]
     fn beyond_inflow(&self, c: Comp, p: [f64; 3]) -> Option<f64> {
         self.is_beyond_inflow(p)
             .then(|| self.inflow.value_at(c, p[2]))
     }
 
-    #[inline]
+    #[inline(always)]
     fn index_of(&self, c: Comp, p: [f64; 3]) -> [f64; 3] {
         let o = c.offset();
         let h = self.grid.spacing();
         [p[0] / h[0] - o[0], p[1] / h[1] - o[1], p[2] / h[2] - o[2]]
     }
 
-    #[inline]
+    #[inline(always)]
     pub fn linear(&self, c: Comp, p: [f64; 3]) -> f64 {
         if let Some(v) = self.beyond_inflow(c, p) {
             return v;
@@ -60,7 +60,7 @@ impl Sampler<'_> {
         linear_3d(data, dims, self.index_of(c, p))
     }
 
-    #[inline]
+    #[inline(always)]
     pub fn cubic(&self, c: Comp, p: [f64; 3]) -> f64 {
         if let Some(v) = self.beyond_inflow(c, p) {
             return v;
@@ -72,13 +72,21 @@ impl Sampler<'_> {
 
     /// Trilinear velocity at `p`. Same values as `linear` per component; the inflow test,
     /// which does not depend on the component, is made once.
-    #[inline]
+    #[inline(always)]
     pub fn velocity(&self, p: [f64; 3]) -> [f64; 3] {
         if self.is_beyond_inflow(p) {
             return Comp::ALL.map(|c| self.inflow.value_at(c, p[2]));
         }
         let g = self.grid;
-        Comp::ALL.map(|c| linear_3d(self.vel.comp(c), g.dims(c), self.index_of(c, p)))
+        // p / h is the same for the three components (only the staggering offset differs):
+        // divide once instead of three times; `index_of` computes the same p / h − offset.
+        let h = g.spacing();
+        let q = [p[0] / h[0], p[1] / h[1], p[2] / h[2]];
+        Comp::ALL.map(|c| {
+            let o = c.offset();
+            let f = [q[0] - o[0], q[1] - o[1], q[2] - o[2]];
+            linear_3d(self.vel.comp(c), g.dims(c), f)
+        })
     }
 }
 

@@ -55,13 +55,14 @@ fn monotone_cubic_w(f: [f64; 4], h: &[f64; 4]) -> f64 {
 
 /// Split a continuous index into the bracketing base sample and the fraction, for an axis of
 /// n ≥ 1 samples; positions outside are clamped to the end samples.
-#[inline]
+#[inline(always)]
 pub fn bracket(f: f64, n: usize) -> (usize, f64) {
     if n == 1 {
         return (0, 0.0);
     }
     let f = f.clamp(0.0, (n - 1) as f64);
-    let base = (f.floor() as usize).min(n - 2);
+    // f ≥ 0 here, so truncation is the floor (and avoids a libm call per axis).
+    let base = (f as usize).min(n - 2);
     (base, f - base as f64)
 }
 
@@ -79,7 +80,7 @@ fn stencil(base: usize, n: usize) -> [usize; 4] {
 
 /// Tensor-product monotone cubic of a C-order array `data` with dims (ni, nj, nk) at
 /// continuous index (fi, fj, fk).
-#[inline]
+#[inline(always)]
 pub fn cubic_3d(data: &[f64], dims: [usize; 3], f: [f64; 3]) -> f64 {
     let [ni, nj, nk] = dims;
     let (bi, ti) = bracket(f[0], ni);
@@ -122,7 +123,7 @@ pub fn cubic_3d(data: &[f64], dims: [usize; 3], f: [f64; 3]) -> f64 {
 
 /// Trilinear interpolation of `data` (dims (ni, nj, nk)), used for the smooth back-tracing
 /// velocity.
-#[inline]
+#[inline(always)]
 pub fn linear_3d(data: &[f64], dims: [usize; 3], f: [f64; 3]) -> f64 {
     let (bi, ti) = bracket(f[0], dims[0]);
     let (bj, tj) = bracket(f[1], dims[1]);

@@ -106,32 +106,38 @@ impl Level {
     }
 
     /// Σ_neighbours conductance · value, at cell (k, j, i).
-    #[inline]
+    #[inline(always)]
     fn neighbour_sum(&self, x: &[f64], k: usize, j: usize, i: usize) -> f64 {
         let [nx, ny, nz] = self.n;
         let c = (k * ny + j) * nx + i;
         let layer = nx * ny;
         if let Some(m) = &self.mask {
             // Same terms in the same order as below, closed faces skipped (see FaceMask).
+            assert!(x.len() == m.bits.len() && c < x.len());
             let b = m.bits[c];
+            // SAFETY: a face bit is set only where the neighbour across that face exists
+            // (checked when the mask is built: i + 1 < nx for XP, i > 0 for XM, and so on), so
+            // every index read below is a cell of this level, and x has one value per cell
+            // (asserted above).
+            let at = |n: usize| unsafe { *x.get_unchecked(n) };
             let mut s = 0.0;
             if b & XP != 0 {
-                s += m.g[0] * x[c + 1];
+                s += m.g[0] * at(c + 1);
             }
             if b & XM != 0 {
-                s += m.g[0] * x[c - 1];
+                s += m.g[0] * at(c - 1);
             }
             if b & YP != 0 {
-                s += m.g[1] * x[c + nx];
+                s += m.g[1] * at(c + nx);
             }
             if b & YM != 0 {
-                s += m.g[1] * x[c - nx];
+                s += m.g[1] * at(c - nx);
             }
             if b & ZP != 0 {
-                s += m.g[2] * x[c + layer];
+                s += m.g[2] * at(c + layer);
             }
             if b & ZM != 0 {
-                s += m.g[2] * x[c - layer];
+                s += m.g[2] * at(c - layer);
             }
             return s;
         }
@@ -563,9 +569,13 @@ impl Poisson {
 
     /// z = M⁻¹ r (one V-cycle from zero).
     fn precondition(&mut self) {
-        self.levels[0].b.copy_from_slice(&self.r);
+        // Lend r to the fine level as its right-hand side (the V-cycle only reads it) and take
+        // its x as z; the next V-cycle overwrites every value of the fine x before reading it
+        // (`relax_first_from_zero`). Swaps instead of two copies per CG iteration.
+        std::mem::swap(&mut self.levels[0].b, &mut self.r);
         self.vcycle(0);
-        self.z.copy_from_slice(&self.levels[0].x);
+        std::mem::swap(&mut self.levels[0].b, &mut self.r);
+        std::mem::swap(&mut self.z, &mut self.levels[0].x);
     }
 
     /// Solve A x = b from the initial guess in `x` until max |b − A x| ≤ `tol`.
