@@ -76,6 +76,11 @@ impl Level {
         self.n[0] * self.n[1] * self.n[2]
     }
 
+    /// Whether passes over this level are worth splitting across threads.
+    fn par(&self) -> bool {
+        self.len() >= PAR_MIN_CELLS
+    }
+
     fn finish(&mut self) {
         let [nx, ny, nz] = self.n;
         let len = self.len();
@@ -166,20 +171,18 @@ impl Level {
     /// out = A x.
     fn apply(&self, x: &[f64], out: &mut [f64]) {
         let [nx, ny, _] = self.n;
-        out.par_chunks_mut(nx * ny)
-            .enumerate()
-            .for_each(|(k, plane)| {
-                for j in 0..ny {
-                    for i in 0..nx {
-                        let c = (k * ny + j) * nx + i;
-                        plane[j * nx + i] = if self.diag[c] > 0.0 {
-                            self.diag[c] * x[c] - self.neighbour_sum(x, k, j, i)
-                        } else {
-                            0.0
-                        };
-                    }
+        for_planes(out, nx * ny, self.par(), |k, plane| {
+            for j in 0..ny {
+                for i in 0..nx {
+                    let c = (k * ny + j) * nx + i;
+                    plane[j * nx + i] = if self.diag[c] > 0.0 {
+                        self.diag[c] * x[c] - self.neighbour_sum(x, k, j, i)
+                    } else {
+                        0.0
+                    };
                 }
-            });
+            }
+        });
     }
 
     /// One Gauss–Seidel half sweep over the cells of colour (i + j + k) mod 2 = `colour`.
@@ -189,7 +192,7 @@ impl Level {
         let mut x = std::mem::take(&mut self.x);
         let shared = SharedSlice::new(&mut x);
         let this = &*self;
-        (0..this.n[2]).into_par_iter().for_each(|k| {
+        let sweep = |k: usize| {
             for j in 0..ny {
                 let start = (colour + j + k) % 2;
                 for i in (start..nx).step_by(2) {
@@ -202,7 +205,12 @@ impl Level {
                     }
                 }
             }
-        });
+        };
+        if this.par() {
+            (0..this.n[2]).into_par_iter().for_each(sweep);
+        } else {
+            (0..this.n[2]).for_each(sweep);
+        }
         self.x = x;
     }
 
@@ -211,21 +219,19 @@ impl Level {
         let [nx, ny, _] = self.n;
         let mut r = std::mem::take(&mut self.r);
         let this = &*self;
-        r.par_chunks_mut(nx * ny)
-            .enumerate()
-            .for_each(|(k, plane)| {
-                for j in 0..ny {
-                    for i in 0..nx {
-                        let c = (k * ny + j) * nx + i;
-                        let ax = if this.diag[c] > 0.0 {
-                            this.diag[c] * this.x[c] - this.neighbour_sum(&this.x, k, j, i)
-                        } else {
-                            0.0
-                        };
-                        plane[j * nx + i] = this.b[c] - ax;
-                    }
+        for_planes(&mut r, nx * ny, this.par(), |k, plane| {
+            for j in 0..ny {
+                for i in 0..nx {
+                    let c = (k * ny + j) * nx + i;
+                    let ax = if this.diag[c] > 0.0 {
+                        this.diag[c] * this.x[c] - this.neighbour_sum(&this.x, k, j, i)
+                    } else {
+                        0.0
+                    };
+                    plane[j * nx + i] = this.b[c] - ax;
                 }
-            });
+            }
+        });
         self.r = r;
     }
 
@@ -237,21 +243,42 @@ impl Level {
         let [nx, ny, _] = self.n;
         let mut x = std::mem::take(&mut self.x);
         let this = &*self;
-        x.par_chunks_mut(nx * ny)
-            .enumerate()
-            .for_each(|(k, plane)| {
-                for j in 0..ny {
-                    for i in 0..nx {
-                        let c = (k * ny + j) * nx + i;
-                        plane[j * nx + i] = if (i + j + k) % 2 == 0 && this.diag[c] > 0.0 {
-                            (this.b[c] + 0.0) / this.diag[c]
-                        } else {
-                            0.0
-                        };
-                    }
+        for_planes(&mut x, nx * ny, this.par(), |k, plane| {
+            for j in 0..ny {
+                for i in 0..nx {
+                    let c = (k * ny + j) * nx + i;
+                    plane[j * nx + i] = if (i + j + k) % 2 == 0 && this.diag[c] > 0.0 {
+                        (this.b[c] + 0.0) / this.diag[c]
+                    } else {
+                        0.0
+                    };
                 }
-            });
+            }
+        });
         self.x = x;
+    }
+}
+
+/// Levels with fewer cells than this run their sweeps on the calling thread. A V-cycle makes
+/// about 200 passes over the coarse levels (160 of them on the coarsest), and each parallel
+/// pass over a few hundred cells costs more in thread hand-over (and, on a loaded machine, in
+/// waiting for a descheduled worker) than its work. Same operations either way, so the result
+/// does not depend on it.
+const PAR_MIN_CELLS: usize = 1 << 15;
+
+/// Run `f(k, plane_k)` over the planes of `data`, in parallel when `par`.
+fn for_planes<F>(data: &mut [f64], plane: usize, par: bool, f: F)
+where
+    F: Fn(usize, &mut [f64]) + Sync + Send,
+{
+    if par {
+        data.par_chunks_mut(plane)
+            .enumerate()
+            .for_each(|(k, p)| f(k, p));
+    } else {
+        data.chunks_mut(plane)
+            .enumerate()
+            .for_each(|(k, p)| f(k, p));
     }
 }
 
@@ -349,21 +376,18 @@ fn restrict(f: &Level, coarse: &mut Level) {
     let [cnx, cny, _] = coarse.n;
     let [fnx, fny, fnz] = f.n;
     let fac = f.factor;
-    coarse
-        .b
-        .par_chunks_mut(cnx * cny)
-        .enumerate()
-        .for_each(|(kc, plane)| {
-            plane.iter_mut().for_each(|v| *v = 0.0);
-            for k in kc * fac[2]..((kc + 1) * fac[2]).min(fnz) {
-                for j in 0..fny {
-                    let jc = j / fac[1];
-                    for i in 0..fnx {
-                        plane[jc * cnx + i / fac[0]] += f.r[(k * fny + j) * fnx + i];
-                    }
+    let par = coarse.par();
+    for_planes(&mut coarse.b, cnx * cny, par, |kc, plane| {
+        plane.iter_mut().for_each(|v| *v = 0.0);
+        for k in kc * fac[2]..((kc + 1) * fac[2]).min(fnz) {
+            for j in 0..fny {
+                let jc = j / fac[1];
+                for i in 0..fnx {
+                    plane[jc * cnx + i / fac[0]] += f.r[(k * fny + j) * fnx + i];
                 }
             }
-        });
+        }
+    });
 }
 
 /// Fine x += coarse x (injection), on active fine cells only.
@@ -371,19 +395,18 @@ fn prolong_add(coarse: &Level, f: &mut Level) {
     let [cnx, cny, _] = coarse.n;
     let [fnx, fny, _] = f.n;
     let fac = f.factor;
+    let par = f.par();
     let diag = &f.diag;
-    f.x.par_chunks_mut(fnx * fny)
-        .enumerate()
-        .for_each(|(k, plane)| {
-            let kc = k / fac[2];
-            for j in 0..fny {
-                for i in 0..fnx {
-                    if diag[(k * fny + j) * fnx + i] > 0.0 {
-                        plane[j * fnx + i] += coarse.x[(kc * cny + j / fac[1]) * cnx + i / fac[0]];
-                    }
+    for_planes(&mut f.x, fnx * fny, par, |k, plane| {
+        let kc = k / fac[2];
+        for j in 0..fny {
+            for i in 0..fnx {
+                if diag[(k * fny + j) * fnx + i] > 0.0 {
+                    plane[j * fnx + i] += coarse.x[(kc * cny + j / fac[1]) * cnx + i / fac[0]];
                 }
             }
-        });
+        }
+    });
 }
 
 /// Outcome of one pressure solve.
