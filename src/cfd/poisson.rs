@@ -31,10 +31,34 @@ const COARSEST_SWEEPS: usize = 40;
 const COARSEST_CELLS: usize = 512;
 const CHUNK: usize = 4096;
 
+/// Open-face bits of a fine-level cell, in the order the neighbour sum visits them.
+const XP: u8 = 1;
+const XM: u8 = 2;
+const YP: u8 = 4;
+const YM: u8 = 8;
+const ZP: u8 = 16;
+const ZM: u8 = 32;
+
+/// The fine-level operator in compact form. On the finest level every face conductance is
+/// either 1/h² of its axis (open face between two fluid cells) or 0, so one byte per cell with
+/// a bit per open face replaces the three f64 conductance arrays, cutting the memory traffic
+/// of relaxation and matrix–vector products (they are bandwidth-bound) from 6 to about 3
+/// words per cell. A closed face's term in the f64 form is 0·x = ±0, and adding ±0 to the
+/// partial sum (which starts at +0 and so is never −0) leaves it unchanged, so skipping those
+/// terms gives bit-identical results.
+struct FaceMask {
+    bits: Vec<u8>,
+    /// 1/h² along x, y, z.
+    g: [f64; 3],
+}
+
 struct Level {
     n: [usize; 3],
-    /// Conductance to the +x, +y, +z neighbour of each cell (0 on the last layer).
+    /// Conductance to the +x, +y, +z neighbour of each cell (0 on the last layer). Emptied on
+    /// the finest level once the hierarchy is built; `mask` holds that operator.
     c: [Vec<f64>; 3],
+    /// The compact operator of the finest level (None on coarse levels).
+    mask: Option<FaceMask>,
     /// Dirichlet (outflow) diagonal contributions from x and y sides.
     ex: Vec<f64>,
     ey: Vec<f64>,
@@ -50,6 +74,11 @@ struct Level {
 impl Level {
     fn len(&self) -> usize {
         self.n[0] * self.n[1] * self.n[2]
+    }
+
+    /// Whether passes over this level are worth splitting across threads.
+    fn par(&self) -> bool {
+        self.len() >= PAR_MIN_CELLS
     }
 
     fn finish(&mut self) {
@@ -82,11 +111,41 @@ impl Level {
     }
 
     /// Σ_neighbours conductance · value, at cell (k, j, i).
-    #[inline]
+    #[inline(always)]
     fn neighbour_sum(&self, x: &[f64], k: usize, j: usize, i: usize) -> f64 {
         let [nx, ny, nz] = self.n;
         let c = (k * ny + j) * nx + i;
         let layer = nx * ny;
+        if let Some(m) = &self.mask {
+            // Same terms in the same order as below, closed faces skipped (see FaceMask).
+            assert!(x.len() == m.bits.len() && c < x.len());
+            let b = m.bits[c];
+            // SAFETY: a face bit is set only where the neighbour across that face exists
+            // (checked when the mask is built: i + 1 < nx for XP, i > 0 for XM, and so on), so
+            // every index read below is a cell of this level, and x has one value per cell
+            // (asserted above).
+            let at = |n: usize| unsafe { *x.get_unchecked(n) };
+            let mut s = 0.0;
+            if b & XP != 0 {
+                s += m.g[0] * at(c + 1);
+            }
+            if b & XM != 0 {
+                s += m.g[0] * at(c - 1);
+            }
+            if b & YP != 0 {
+                s += m.g[1] * at(c + nx);
+            }
+            if b & YM != 0 {
+                s += m.g[1] * at(c - nx);
+            }
+            if b & ZP != 0 {
+                s += m.g[2] * at(c + layer);
+            }
+            if b & ZM != 0 {
+                s += m.g[2] * at(c - layer);
+            }
+            return s;
+        }
         let mut s = 0.0;
         if i + 1 < nx {
             s += self.c[0][c] * x[c + 1];
@@ -112,20 +171,18 @@ impl Level {
     /// out = A x.
     fn apply(&self, x: &[f64], out: &mut [f64]) {
         let [nx, ny, _] = self.n;
-        out.par_chunks_mut(nx * ny)
-            .enumerate()
-            .for_each(|(k, plane)| {
-                for j in 0..ny {
-                    for i in 0..nx {
-                        let c = (k * ny + j) * nx + i;
-                        plane[j * nx + i] = if self.diag[c] > 0.0 {
-                            self.diag[c] * x[c] - self.neighbour_sum(x, k, j, i)
-                        } else {
-                            0.0
-                        };
-                    }
+        for_planes(out, nx * ny, self.par(), |k, plane| {
+            for j in 0..ny {
+                for i in 0..nx {
+                    let c = (k * ny + j) * nx + i;
+                    plane[j * nx + i] = if self.diag[c] > 0.0 {
+                        self.diag[c] * x[c] - self.neighbour_sum(x, k, j, i)
+                    } else {
+                        0.0
+                    };
                 }
-            });
+            }
+        });
     }
 
     /// One Gauss–Seidel half sweep over the cells of colour (i + j + k) mod 2 = `colour`.
@@ -135,7 +192,7 @@ impl Level {
         let mut x = std::mem::take(&mut self.x);
         let shared = SharedSlice::new(&mut x);
         let this = &*self;
-        (0..this.n[2]).into_par_iter().for_each(|k| {
+        let sweep = |k: usize| {
             for j in 0..ny {
                 let start = (colour + j + k) % 2;
                 for i in (start..nx).step_by(2) {
@@ -148,17 +205,80 @@ impl Level {
                     }
                 }
             }
-        });
+        };
+        if this.par() {
+            (0..this.n[2]).into_par_iter().for_each(sweep);
+        } else {
+            (0..this.n[2]).for_each(sweep);
+        }
         self.x = x;
     }
 
+    /// r = b − A x in one pass (the same operations as `apply` followed by the subtraction).
     fn residual(&mut self) {
+        let [nx, ny, _] = self.n;
         let mut r = std::mem::take(&mut self.r);
-        self.apply(&self.x, &mut r);
-        r.par_iter_mut()
-            .zip(self.b.par_iter())
-            .for_each(|(r, b)| *r = b - *r);
+        let this = &*self;
+        for_planes(&mut r, nx * ny, this.par(), |k, plane| {
+            for j in 0..ny {
+                for i in 0..nx {
+                    let c = (k * ny + j) * nx + i;
+                    let ax = if this.diag[c] > 0.0 {
+                        this.diag[c] * this.x[c] - this.neighbour_sum(&this.x, k, j, i)
+                    } else {
+                        0.0
+                    };
+                    plane[j * nx + i] = this.b[c] - ax;
+                }
+            }
+        });
         self.r = r;
+    }
+
+    /// The first half sweep (colour 0) of a relaxation that starts from x = 0: every
+    /// neighbour of a colour-0 cell is still 0, so its sum is +0 and the update is
+    /// (b + 0) / diag, written without reading the neighbours (bit-identical to
+    /// `relax_colour(0)` on a zero x). Colour-1 cells stay 0.
+    fn relax_first_from_zero(&mut self) {
+        let [nx, ny, _] = self.n;
+        let mut x = std::mem::take(&mut self.x);
+        let this = &*self;
+        for_planes(&mut x, nx * ny, this.par(), |k, plane| {
+            for j in 0..ny {
+                for i in 0..nx {
+                    let c = (k * ny + j) * nx + i;
+                    plane[j * nx + i] = if (i + j + k) % 2 == 0 && this.diag[c] > 0.0 {
+                        (this.b[c] + 0.0) / this.diag[c]
+                    } else {
+                        0.0
+                    };
+                }
+            }
+        });
+        self.x = x;
+    }
+}
+
+/// Levels with fewer cells than this run their sweeps on the calling thread. A V-cycle makes
+/// about 200 passes over the coarse levels (160 of them on the coarsest), and each parallel
+/// pass over a few hundred cells costs more in thread hand-over (and, on a loaded machine, in
+/// waiting for a descheduled worker) than its work. Same operations either way, so the result
+/// does not depend on it.
+const PAR_MIN_CELLS: usize = 1 << 15;
+
+/// Run `f(k, plane_k)` over the planes of `data`, in parallel when `par`.
+fn for_planes<F>(data: &mut [f64], plane: usize, par: bool, f: F)
+where
+    F: Fn(usize, &mut [f64]) + Sync + Send,
+{
+    if par {
+        data.par_chunks_mut(plane)
+            .enumerate()
+            .for_each(|(k, p)| f(k, p));
+    } else {
+        data.chunks_mut(plane)
+            .enumerate()
+            .for_each(|(k, p)| f(k, p));
     }
 }
 
@@ -237,6 +357,7 @@ fn coarsen(f: &Level) -> Option<Level> {
     let mut l = Level {
         n,
         c,
+        mask: None,
         ex,
         ey,
         diag: Vec::new(),
@@ -255,21 +376,18 @@ fn restrict(f: &Level, coarse: &mut Level) {
     let [cnx, cny, _] = coarse.n;
     let [fnx, fny, fnz] = f.n;
     let fac = f.factor;
-    coarse
-        .b
-        .par_chunks_mut(cnx * cny)
-        .enumerate()
-        .for_each(|(kc, plane)| {
-            plane.iter_mut().for_each(|v| *v = 0.0);
-            for k in kc * fac[2]..((kc + 1) * fac[2]).min(fnz) {
-                for j in 0..fny {
-                    let jc = j / fac[1];
-                    for i in 0..fnx {
-                        plane[jc * cnx + i / fac[0]] += f.r[(k * fny + j) * fnx + i];
-                    }
+    let par = coarse.par();
+    for_planes(&mut coarse.b, cnx * cny, par, |kc, plane| {
+        plane.iter_mut().for_each(|v| *v = 0.0);
+        for k in kc * fac[2]..((kc + 1) * fac[2]).min(fnz) {
+            for j in 0..fny {
+                let jc = j / fac[1];
+                for i in 0..fnx {
+                    plane[jc * cnx + i / fac[0]] += f.r[(k * fny + j) * fnx + i];
                 }
             }
-        });
+        }
+    });
 }
 
 /// Fine x += coarse x (injection), on active fine cells only.
@@ -277,19 +395,18 @@ fn prolong_add(coarse: &Level, f: &mut Level) {
     let [cnx, cny, _] = coarse.n;
     let [fnx, fny, _] = f.n;
     let fac = f.factor;
+    let par = f.par();
     let diag = &f.diag;
-    f.x.par_chunks_mut(fnx * fny)
-        .enumerate()
-        .for_each(|(k, plane)| {
-            let kc = k / fac[2];
-            for j in 0..fny {
-                for i in 0..fnx {
-                    if diag[(k * fny + j) * fnx + i] > 0.0 {
-                        plane[j * fnx + i] += coarse.x[(kc * cny + j / fac[1]) * cnx + i / fac[0]];
-                    }
+    for_planes(&mut f.x, fnx * fny, par, |k, plane| {
+        let kc = k / fac[2];
+        for j in 0..fny {
+            for i in 0..fnx {
+                if diag[(k * fny + j) * fnx + i] > 0.0 {
+                    plane[j * fnx + i] += coarse.x[(kc * cny + j / fac[1]) * cnx + i / fac[0]];
                 }
             }
-        });
+        }
+    });
 }
 
 /// Outcome of one pressure solve.
@@ -354,6 +471,7 @@ impl Poisson {
         let mut fine = Level {
             n: [nx, ny, nz],
             c,
+            mask: None,
             ex,
             ey,
             diag: Vec::new(),
@@ -376,6 +494,43 @@ impl Poisson {
                 None => break,
             }
         }
+        // Replace the finest level's conductance arrays by the compact face mask.
+        let fine = &mut levels[0];
+        let layer = nx * ny;
+        let mut bits = vec![0u8; len];
+        for k in 0..nz {
+            for j in 0..ny {
+                for i in 0..nx {
+                    let c = g.cell(k, j, i);
+                    let open = |v: f64| v != 0.0;
+                    let mut b = 0u8;
+                    if i + 1 < nx && open(fine.c[0][c]) {
+                        b |= XP;
+                    }
+                    if i > 0 && open(fine.c[0][c - 1]) {
+                        b |= XM;
+                    }
+                    if j + 1 < ny && open(fine.c[1][c]) {
+                        b |= YP;
+                    }
+                    if j > 0 && open(fine.c[1][c - nx]) {
+                        b |= YM;
+                    }
+                    if k + 1 < nz && open(fine.c[2][c]) {
+                        b |= ZP;
+                    }
+                    if k > 0 && open(fine.c[2][c - layer]) {
+                        b |= ZM;
+                    }
+                    bits[c] = b;
+                }
+            }
+        }
+        fine.mask = Some(FaceMask {
+            bits,
+            g: [ix2, iy2, iz2],
+        });
+        fine.c = [Vec::new(), Vec::new(), Vec::new()];
         Poisson {
             levels,
             r: vec![0.0; len],
@@ -404,9 +559,11 @@ impl Poisson {
     fn vcycle(&mut self, l: usize) {
         let (head, tail) = self.levels.split_at_mut(l + 1);
         let level = &mut head[l];
-        level.x.iter_mut().for_each(|v| *v = 0.0);
+        // x = 0, then the first half sweep (colour 0) from it.
+        level.relax_first_from_zero();
         if tail.is_empty() {
-            for _ in 0..COARSEST_SWEEPS {
+            level.relax_colour(1);
+            for _ in 1..COARSEST_SWEEPS {
                 level.relax_colour(0);
                 level.relax_colour(1);
             }
@@ -416,7 +573,8 @@ impl Poisson {
             }
             return;
         }
-        for _ in 0..PRE_SWEEPS {
+        level.relax_colour(1);
+        for _ in 1..PRE_SWEEPS {
             level.relax_colour(0);
             level.relax_colour(1);
         }
@@ -434,9 +592,13 @@ impl Poisson {
 
     /// z = M⁻¹ r (one V-cycle from zero).
     fn precondition(&mut self) {
-        self.levels[0].b.copy_from_slice(&self.r);
+        // Lend r to the fine level as its right-hand side (the V-cycle only reads it) and take
+        // its x as z; the next V-cycle overwrites every value of the fine x before reading it
+        // (`relax_first_from_zero`). Swaps instead of two copies per CG iteration.
+        std::mem::swap(&mut self.levels[0].b, &mut self.r);
         self.vcycle(0);
-        self.z.copy_from_slice(&self.levels[0].x);
+        std::mem::swap(&mut self.levels[0].b, &mut self.r);
+        std::mem::swap(&mut self.z, &mut self.levels[0].x);
     }
 
     /// Solve A x = b from the initial guess in `x` until max |b − A x| ≤ `tol`.
@@ -471,11 +633,20 @@ impl Poisson {
             x.par_iter_mut()
                 .zip(self.p.par_iter())
                 .for_each(|(x, p)| *x += alpha * p);
-            self.r
-                .par_iter_mut()
-                .zip(self.q.par_iter())
-                .for_each(|(r, q)| *r -= alpha * q);
-            res = max_abs(&self.r);
+            // r −= α q and max |r| in one pass (max is exact, so chunking does not matter).
+            res = self
+                .r
+                .par_chunks_mut(CHUNK)
+                .zip(self.q.par_chunks(CHUNK))
+                .map(|(r, q)| {
+                    let mut m = 0.0f64;
+                    for (r, q) in r.iter_mut().zip(q) {
+                        *r -= alpha * q;
+                        m = m.max(r.abs());
+                    }
+                    m
+                })
+                .reduce(|| 0.0, f64::max);
             if res <= tol {
                 return Ok(SolveStats {
                     iterations: it,
