@@ -1,5 +1,6 @@
 //! The `geowind` command line: one subcommand per pipeline stage.
 
+pub mod accuracy;
 pub mod cfd;
 pub mod cfd_validate;
 pub mod city;
@@ -52,6 +53,8 @@ pub enum Command {
     PlanWorker,
     /// Simulate the building-resolved mean wind of a city (LES), the ground truth.
     Cfd(cfd::CfdArgs),
+    /// Score predicted wind (ours, profile, zero) against a CFD field: relative L2 errors.
+    Accuracy(accuracy::AccuracyArgs),
     /// Evaluate planning methods on sampled missions under the CFD wind (the paper's tables).
     Eval(eval::EvalArgs),
     /// Internal: plan missions for `eval` (spec, then one mission per line on stdin).
@@ -102,6 +105,7 @@ pub fn main() -> i32 {
         Command::Cfd(a) => cfd::run(a),
         Command::Dataset(c) => dataset::run(c),
         Command::Eval(a) => eval::run(a, cli.threads),
+        Command::Accuracy(a) => accuracy::run(a),
         Command::EvalWorker => crate::eval::run::worker(),
         Command::Export(c) => export::run(c),
         Command::CfdValidate(c) => cfd_validate::run(c),

@@ -220,6 +220,11 @@ pub fn build(cfg: &DatasetConfig, opts: &BuildOptions) -> Result<Vec<CityRecord>
         );
         records[idx] = Some(rec);
         write_manifest(&opts.out, cfg, &records)?;
+        // The baseline of the cities so far, so a partly built set has one too.
+        let done: Vec<CityRecord> = records.iter().flatten().cloned().collect();
+        if done.iter().any(|r| r.spec.split == "train") {
+            baseline_profile(cfg, &done, params.dz_m)?.save(&opts.out.join("profile.json"))?;
+        }
     }
     write_manifest(&opts.out, cfg, &records)?;
     let done: Vec<CityRecord> = records.into_iter().flatten().collect();

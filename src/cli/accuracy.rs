@@ -1,0 +1,201 @@
+//! `geowind accuracy`: how close predicted wind is to a CFD field (model card,
+//! docs/accuracy.md): ours (the FNO pipeline), the height-only profile and zero wind, by the
+//! relative L2 error of velocity and of wind speed over the CFD's fluid cells of the flight band.
+
+use crate::accuracy::{FieldError, Selection, field_error};
+use crate::city;
+use crate::error::{Error, Result};
+use crate::features::FeatureParams;
+use crate::predict::{self, Options, Region, corridor::Corridor};
+use crate::wind::Wind;
+use crate::windfield::WindField;
+use clap::Args;
+use std::path::PathBuf;
+
+#[derive(Args, Debug)]
+#[command(
+    long_about = "Compare predicted wind with a CFD field of the same city and wind.\n\n\
+Methods: ours (the neural-operator pipeline of `geowind predict`), profile (the model's \
+height-only profile.json along the wind, else the power law) and zero. Cells: fluid in the CFD, \
+centre in the band (default the flight band 30–120 m), and, with --start/--goal, inside the \
+corridor's columns and predicted by ours; every method is scored on the same cells. Prints a \
+table; --json writes it."
+)]
+pub struct AccuracyArgs {
+    /// City height map (.npy).
+    #[arg(long, value_name = "F.npy")]
+    pub city: PathBuf,
+    /// CFD field of the city at --wind (.npy (nz, ny, nx, 3) + sidecar).
+    #[arg(long, value_name = "F_cfd.npy")]
+    pub cfd: PathBuf,
+    /// Background wind SPEED,DIR (m/s at 10 m, degrees the wind comes from).
+    #[arg(long, value_name = "SPEED,DIR", allow_hyphen_values = true)]
+    pub wind: String,
+    /// Model folder.
+    #[arg(long, value_name = "DIR", default_value = predict::DEFAULT_MODEL)]
+    pub model: PathBuf,
+    /// Mission start X,Y,Z (m): score only the corridor of this mission.
+    #[arg(
+        long,
+        value_name = "X,Y,Z",
+        allow_hyphen_values = true,
+        requires = "goal"
+    )]
+    pub start: Option<String>,
+    /// Mission goal X,Y,Z (m).
+    #[arg(
+        long,
+        value_name = "X,Y,Z",
+        allow_hyphen_values = true,
+        requires = "start"
+    )]
+    pub goal: Option<String>,
+    /// Corridor width ratio r.
+    #[arg(long, value_name = "R", default_value_t = 0.2)]
+    pub corridor: f64,
+    /// Height band of the scored cells, LO,HI in metres.
+    #[arg(long, value_name = "LO,HI", default_value = "30,120")]
+    pub band: String,
+    /// Write the results as JSON here.
+    #[arg(long, value_name = "FILE")]
+    pub json: Option<PathBuf>,
+}
+
+fn parse_pair(flag: &str, text: &str) -> Result<[f64; 2]> {
+    let v: Vec<f64> = text
+        .split(',')
+        .filter_map(|s| s.trim().parse().ok())
+        .collect();
+    if v.len() != 2 || !v.iter().all(|x| x.is_finite()) || v[0] >= v[1] {
+        return Err(Error::bad_arg(
+            flag,
+            format!("'{text}' is not LO,HI with LO < HI"),
+            format!("give e.g. {flag} 30,120"),
+        ));
+    }
+    Ok([v[0], v[1]])
+}
+
+pub fn run(a: AccuracyArgs) -> Result<()> {
+    let wind = Wind::parse("--wind", &a.wind)?;
+    let band = parse_pair("--band", &a.band)?;
+    let params = FeatureParams::default();
+    let (c, notes) = city::load(&a.city, None, params.dz_m)?;
+    for n in notes {
+        eprintln!("note: {n}");
+    }
+    let vox = city::to_voxels(&c, params.dz_m, params.top_m)?;
+    let grid = vox.grid;
+    let reference = crate::io::npy::read_vector_field(&a.cfd, "the CFD field")?;
+    if reference.shape[..3] != [grid.nz, grid.ny, grid.nx] {
+        return Err(Error::bad_file(
+            &a.cfd,
+            format!(
+                "has shape {:?} but the city grid is {} × {} × {} (nz, ny, nx)",
+                reference.shape, grid.nz, grid.ny, grid.nx
+            ),
+            "give the CFD field of this city (geowind cfd --city ... --top 150)",
+        ));
+    }
+    let reference: Vec<f32> = reference.data.iter().map(|&v| v as f32).collect();
+    let model = predict::load_model(&a.model)?;
+    let region = match (&a.start, &a.goal) {
+        (Some(s), Some(g)) => {
+            let s = crate::cli::plan::parse_point("--start", s)?;
+            let g = crate::cli::plan::parse_point("--goal", g)?;
+            Region::Corridor(Corridor::new(s, g, a.corridor, band)?)
+        }
+        _ => Region::Full,
+    };
+    let corridor_poly = match &region {
+        Region::Corridor(c) => Some(c.polygon.clone()),
+        Region::Full => None,
+    };
+    let t = std::time::Instant::now();
+    let ours = predict::predict(&c, &wind, &model, &params, &Options::new(region))?;
+    let predict_s = t.elapsed().as_secs_f64();
+    // Columns scored: inside the corridor (if any); cells: also predicted by ours.
+    let columns: Option<Vec<u8>> = corridor_poly.map(|poly| {
+        let mut m = vec![0u8; grid.nx * grid.ny];
+        for j in 0..grid.ny {
+            for i in 0..grid.nx {
+                let x = grid.origin[0] + (i as f64 + 0.5) * grid.dx;
+                let y = grid.origin[1] + (j as f64 + 0.5) * grid.dy;
+                m[j * grid.nx + i] = u8::from(poly.contains([x, y]));
+            }
+        }
+        m
+    });
+    let mut scored_ref = reference.clone();
+    for (r, p) in scored_ref
+        .chunks_exact_mut(3)
+        .zip(ours.data.chunks_exact(3))
+    {
+        if p.iter().any(|v| !v.is_finite()) {
+            r.fill(0.0); // not predicted: leave it out for every method
+        }
+    }
+    let sel = Selection {
+        dims: [grid.nz, grid.ny, grid.nx],
+        dz: grid.dz,
+        band,
+        columns: columns.as_deref(),
+    };
+    let (profile, profile_desc) = crate::windfield::profile_from_model(&a.model, wind)?;
+    let mut prof = vec![0f32; reference.len()];
+    for k in 0..grid.nz {
+        for j in 0..grid.ny {
+            for i in 0..grid.nx {
+                let p = [
+                    grid.origin[0] + (i as f64 + 0.5) * grid.dx,
+                    grid.origin[1] + (j as f64 + 0.5) * grid.dy,
+                    grid.origin[2] + (k as f64 + 0.5) * grid.dz,
+                ];
+                let w = profile.value(p);
+                let c = 3 * grid.idx(k, j, i);
+                for a in 0..3 {
+                    prof[c + a] = w[a] as f32;
+                }
+            }
+        }
+    }
+    let zero = vec![0f32; reference.len()];
+    let rows: Vec<(&str, FieldError)> = vec![
+        ("ours", field_error(&ours.data, &scored_ref, &sel)),
+        ("profile", field_error(&prof, &scored_ref, &sel)),
+        ("zero", field_error(&zero, &scored_ref, &sel)),
+    ];
+    println!(
+        "accuracy of {} against {} at {} m/s from {}° ({} cells, {}–{} m{})",
+        a.model.display(),
+        a.cfd.display(),
+        wind.speed,
+        wind.dir_deg,
+        rows[0].1.cells,
+        band[0],
+        band[1],
+        if columns.is_some() { ", corridor" } else { "" }
+    );
+    println!("| method | rel. L2 velocity | rel. L2 speed | RMSE (m/s) |");
+    println!("|---|---:|---:|---:|");
+    for (m, e) in &rows {
+        println!(
+            "| {m} | {:.4} | {:.4} | {:.3} |",
+            e.rel_l2_velocity, e.rel_l2_speed, e.rmse
+        );
+    }
+    eprintln!("predicted {} patches in {predict_s:.2} s", ours.patches_run);
+    if let Some(p) = &a.json {
+        let doc = serde_json::json!({
+            "city": a.city, "cfd": a.cfd, "model": a.model, "wind": wind, "band_m": band,
+            "corridor": a.start.as_ref().map(|_| a.corridor),
+            "profile": profile_desc, "predict_s": predict_s, "patches": ours.patches_run,
+            "methods": rows.iter().map(|(m, e)| serde_json::json!({"method": m, "error": e})).collect::<Vec<_>>(),
+        });
+        crate::io::write_atomic(
+            p,
+            serde_json::to_string_pretty(&doc).expect("json").as_bytes(),
+        )?;
+    }
+    Ok(())
+}

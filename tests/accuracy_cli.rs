@@ -1,0 +1,122 @@
+//! `geowind accuracy` on a small city with a short CFD and the random-weight fixture model.
+
+use std::path::Path;
+use std::process::Command;
+
+fn geowind() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_geowind"))
+}
+
+#[test]
+fn scores_ours_profile_and_zero_on_the_same_cells() {
+    let tmp = tempfile::tempdir().unwrap();
+    let city = tmp.path().join("c.npy");
+    let cfd = tmp.path().join("c_cfd.npy");
+    let run = |c: &mut Command| {
+        let o = c.output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        o
+    };
+    run(geowind()
+        .args([
+            "city", "synth", "--style", "suburban", "--size", "160", "--seed", "3", "--out",
+        ])
+        .arg(&city));
+    run(geowind()
+        .args([
+            "cfd",
+            "--wind",
+            "4,270",
+            "--spinup",
+            "10",
+            "--average",
+            "10",
+        ])
+        .args([
+            "--max-average",
+            "10",
+            "--mean-tol",
+            "1",
+            "--quiet",
+            "--city",
+        ])
+        .arg(&city)
+        .arg("--out")
+        .arg(&cfd));
+    let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/fno/patch16");
+    let json = tmp.path().join("acc.json");
+    let o = run(geowind()
+        .args(["accuracy", "--wind", "4,270", "--city"])
+        .arg(&city)
+        .arg("--cfd")
+        .arg(&cfd)
+        .arg("--model")
+        .arg(&model)
+        .arg("--json")
+        .arg(&json));
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(out.contains("| zero | 1.0000 | 1.0000 |"), "{out}");
+    let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    let m = doc["methods"].as_array().unwrap();
+    assert_eq!(m.len(), 3);
+    let cells: Vec<u64> = m
+        .iter()
+        .map(|e| e["error"]["cells"].as_u64().unwrap())
+        .collect();
+    assert!(
+        cells[0] > 1000 && cells.iter().all(|&c| c == cells[0]),
+        "{cells:?}"
+    );
+    // The power-law profile is a fair first guess above a suburb: far better than zero.
+    let prof = m[1]["error"]["rel_l2_velocity"].as_f64().unwrap();
+    assert!(prof < 0.5, "profile rel-L2 {prof}");
+
+    // A corridor scores fewer cells.
+    let o = run(geowind()
+        .args([
+            "accuracy",
+            "--wind",
+            "4,270",
+            "--start",
+            "20,80,75",
+            "--goal",
+            "140,80,75",
+        ])
+        .arg("--city")
+        .arg(&city)
+        .arg("--cfd")
+        .arg(&cfd)
+        .arg("--model")
+        .arg(&model));
+    let out = String::from_utf8_lossy(&o.stdout);
+    let n: u64 = out
+        .split(" cells")
+        .next()
+        .and_then(|s| s.rsplit('(').next())
+        .and_then(|s| s.trim().parse().ok())
+        .unwrap();
+    assert!(n < cells[0], "{n} vs {}", cells[0]);
+
+    // Bad input.
+    let o = geowind()
+        .args(["accuracy", "--wind", "4,270", "--band", "120,30", "--city"])
+        .arg(&city)
+        .arg("--cfd")
+        .arg(&cfd)
+        .arg("--model")
+        .arg(&model)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--band"));
+    let o = geowind()
+        .args(["accuracy", "--wind", "4,270", "--cfd"])
+        .arg(&city)
+        .arg("--city")
+        .arg(&city)
+        .arg("--model")
+        .arg(&model)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1), "a height map is not a wind field");
+}
