@@ -418,6 +418,12 @@ pub fn run(a: PlanArgs, threads: Option<usize>) -> Result<()> {
     let start = parse_point("--start", &a.start)?;
     let goal = parse_point("--goal", &a.goal)?;
     let planning = PlanningWind::parse(&a.planning_wind)?;
+    // Output folders are made as needed (the README's quick start writes into out/).
+    for p in [a.out.as_ref(), a.png.as_ref()].into_iter().flatten() {
+        if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+        }
+    }
     if let Some(png) = &a.png {
         crate::render::check_png_out("--png", png)?;
     }
