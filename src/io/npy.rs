@@ -10,6 +10,7 @@ use std::path::Path;
 /// Element type of a loaded array, as numpy names it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Kind {
+    F16,
     F32,
     F64,
     U8,
@@ -48,6 +49,7 @@ fn kind_of(dtype: &DType) -> (Kind, String) {
     match dtype {
         DType::Plain(ts) => {
             let k = match (ts.type_char(), ts.size_field()) {
+                (TypeChar::Float, 2) => Kind::F16,
                 (TypeChar::Float, 4) => Kind::F32,
                 (TypeChar::Float, 8) => Kind::F64,
                 (TypeChar::Uint, 1) => Kind::U8,
@@ -151,11 +153,18 @@ pub fn read_float(path: &Path, ranks: &[usize], what: &str) -> Result<Array<f64>
             .into_iter()
             .map(f64::from)
             .collect(),
+        // Half precision: compact reference fields (e.g. the CI city's committed CFD).
+        Kind::F16 => npy
+            .into_vec::<half::f16>()
+            .map_err(read_err)?
+            .into_iter()
+            .map(f64::from)
+            .collect(),
         _ => {
             return Err(Error::bad_file(
                 path,
                 format!(
-                    "has dtype {} but {what} must be float32 or float64",
+                    "has dtype {} but {what} must be float16, float32 or float64",
                     h.descr
                 ),
                 "convert it with array.astype(numpy.float32) before saving",
