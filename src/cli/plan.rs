@@ -199,41 +199,14 @@ struct Setup {
 
 impl Setup {
     fn prepare(spec: &Spec) -> Result<Setup> {
-        let cfg = match &spec.config {
-            Some(p) => PlannerConfig::load(p)?,
-            None => PlannerConfig::default(),
-        };
-        let vehicle = match &spec.vehicle {
-            Some(p) => Vehicle::load(p)?,
-            None => Vehicle::default(),
-        };
+        let (cfg, vehicle) =
+            planner::mission::settings(spec.config.as_deref(), spec.vehicle.as_deref())?;
         let fp = crate::features::FeatureParams::default();
         let t = Instant::now();
         let (c, notes) = city::load(&spec.city, spec.cell, fp.dz_m)?;
         let load_city_s = t.elapsed().as_secs_f64();
         let t = Instant::now();
-        // The city grid is the feature grid (dz 1.5 m to 150 m), the grid wind fields of the
-        // pipeline live on; the flight band must lie inside it.
-        let vox = city::to_voxels(&c, fp.dz_m, fp.top_m)?;
-        let grid = vox.grid;
-        let top = grid.origin[2] + grid.extent()[2];
-        if cfg.z_max > top {
-            return Err(Error::bad_arg(
-                "--config",
-                format!(
-                    "the flight band reaches z_max = {} m but the city grid ends at {top} m",
-                    cfg.z_max
-                ),
-                "lower z_max in the planner file",
-            ));
-        }
-        let sdf = if vox.solid.iter().any(|&s| s != 0) {
-            let d = crate::features::sdf::signed_distance(&vox);
-            Some(GridScalar::new(grid, d, Interpolation::CatmullRom)?)
-        } else {
-            // No buildings: no clearance constraints at all (the SDF would be +∞).
-            None
-        };
+        let (grid, sdf) = planner::mission::geometry(&c, &cfg)?;
         let geometry_s = t.elapsed().as_secs_f64();
         let t = Instant::now();
         let mut notes = notes;

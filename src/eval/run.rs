@@ -138,24 +138,11 @@ pub struct Setup {
 
 impl Setup {
     pub fn prepare(spec: &EvalSpec) -> Result<Setup> {
-        let cfg = match &spec.config {
-            Some(p) => PlannerConfig::load(p)?,
-            None => PlannerConfig::default(),
-        };
-        let vehicle = match &spec.vehicle {
-            Some(p) => Vehicle::load(p)?,
-            None => Vehicle::default(),
-        };
+        let (cfg, vehicle) =
+            planner::mission::settings(spec.config.as_deref(), spec.vehicle.as_deref())?;
         let fp = crate::features::FeatureParams::default();
         let (c, _notes) = city::load(&spec.city, None, fp.dz_m)?;
-        let vox = city::to_voxels(&c, fp.dz_m, fp.top_m)?;
-        let grid = vox.grid;
-        let sdf = if vox.solid.iter().any(|&s| s != 0) {
-            let d = crate::features::sdf::signed_distance(&vox);
-            Some(GridScalar::new(grid, d, Interpolation::CatmullRom)?)
-        } else {
-            None
-        };
+        let (grid, sdf) = planner::mission::geometry(&c, &cfg)?;
         let cfd = GridWind::from_npy(&spec.cfd, &grid, Interpolation::CatmullRom)?;
         let ours = match &spec.ours_field {
             Some(p) => Some(GridWind::from_npy(p, &grid, Interpolation::CatmullRom)?),

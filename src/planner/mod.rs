@@ -32,6 +32,7 @@ use serde::{Deserialize, Serialize};
 use std::path::Path;
 
 pub mod check;
+pub mod mission;
 pub mod rrt;
 
 pub use check::{CheckReport, CheckSettings};
