@@ -543,7 +543,13 @@ pub fn run(a: PlanArgs, threads: Option<usize>) -> Result<()> {
             } else {
                 png.clone()
             };
-            crate::render::top::render_plan(&doc, &a.city, a.cell, &path)?;
+            // Context wind under every method's picture: the CFD when given, else ours.
+            let context = match (&a.cfd, &predicted) {
+                (Some(c), _) => Some((c.as_path(), "CFD")),
+                (None, Some(p)) => Some((p.as_path(), "ours (predicted)")),
+                _ => None,
+            };
+            crate::render::top::render_plan(&doc, &a.city, a.cell, context, &path)?;
         }
         if a.compare {
             rows.push((label, Some(doc), why.unwrap_or_default()));

@@ -447,19 +447,25 @@ pub fn render_plan(
     doc: &serde_json::Value,
     city: &Path,
     cell: Option<f64>,
+    context: Option<(&Path, &str)>,
     png: &Path,
 ) -> Result<()> {
     let plan = PlanDoc::from_value(Path::new("plan"), doc.clone())?;
     let (heights, _) = Heights::load(city, cell)?;
-    let field: Option<PathBuf> = doc
+    // The wind drawn under the plan: the caller's context field (the CFD, or the predicted
+    // field), else the plan's own planning field file, if any.
+    let own: Option<PathBuf> = doc
         .get("planning_wind")
         .filter(|w| w.get("kind").and_then(|k| k.as_str()) == Some("field"))
         .and_then(|w| w.get("file"))
         .and_then(|f| f.as_str())
         .map(PathBuf::from);
+    let field: Option<(PathBuf, String)> = context
+        .map(|(p, label)| (p.to_path_buf(), label.to_string()))
+        .or_else(|| own.map(|p| (p, "planning field".to_string())));
     let z = plan.nodes.iter().map(|n| n.pos[2]).sum::<f64>() / plan.nodes.len() as f64;
     let slice = match &field {
-        Some(f) => Some(wind_slice(f, &heights, z)?),
+        Some((f, _)) => Some(wind_slice(f, &heights, z)?),
         None => None,
     };
     let plans = [plan];
@@ -469,10 +475,13 @@ pub fn render_plan(
         plans: &plans,
         color_by: ColorBy::Method,
         title: format!(
-            "{}: {} plan, {:.2} Wh/km",
+            "{}: {} plan, {:.2} Wh/km{}",
             city.display(),
             plans[0].method,
-            plans[0].wh_per_km.unwrap_or(f64::NAN)
+            plans[0].wh_per_km.unwrap_or(f64::NAN),
+            field
+                .as_ref()
+                .map_or(String::new(), |(_, l)| format!("; wind: {l} at {z:.0} m"))
         ),
     };
     render(&view, png, 720)?;
