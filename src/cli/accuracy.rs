@@ -61,24 +61,9 @@ pub struct AccuracyArgs {
     pub json: Option<PathBuf>,
 }
 
-fn parse_pair(flag: &str, text: &str) -> Result<[f64; 2]> {
-    let v: Vec<f64> = text
-        .split(',')
-        .filter_map(|s| s.trim().parse().ok())
-        .collect();
-    if v.len() != 2 || !v.iter().all(|x| x.is_finite()) || v[0] >= v[1] {
-        return Err(Error::bad_arg(
-            flag,
-            format!("'{text}' is not LO,HI with LO < HI"),
-            format!("give e.g. {flag} 30,120"),
-        ));
-    }
-    Ok([v[0], v[1]])
-}
-
 pub fn run(a: AccuracyArgs) -> Result<()> {
     let wind = Wind::parse("--wind", &a.wind)?;
-    let band = parse_pair("--band", &a.band)?;
+    let band = super::parse_band("--band", &a.band)?;
     let params = FeatureParams::default();
     let (c, notes) = city::load(&a.city, None, params.dz_m)?;
     for n in notes {

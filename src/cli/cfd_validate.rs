@@ -105,25 +105,7 @@ fn read_field(path: &Path) -> Result<(Field, f64)> {
 }
 
 fn compare(args: CompareArgs) -> Result<()> {
-    let bad_band = || {
-        Error::bad_arg(
-            "--band",
-            format!("{:?} is not LO,HI in metres with LO < HI", args.band),
-            "e.g. --band 30,120",
-        )
-    };
-    let parts: Vec<f64> = args
-        .band
-        .split(',')
-        .map(|s| s.trim().parse::<f64>())
-        .collect::<std::result::Result<_, _>>()
-        .map_err(|_| bad_band())?;
-    let [lo, hi] = parts[..] else {
-        return Err(bad_band());
-    };
-    if !(lo.is_finite() && hi.is_finite() && lo < hi) {
-        return Err(bad_band());
-    }
+    let [lo, hi] = super::parse_band("--band", &args.band)?;
     let (a, u_a) = read_field(&args.a)?;
     let (b, u_b) = read_field(&args.b)?;
     let a = validate::rotate_field_quarter(&a, -args.a_quarter_turns);

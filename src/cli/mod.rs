@@ -13,7 +13,28 @@ pub mod plan;
 pub mod predict;
 pub mod render;
 
+use crate::error::{Error, Result};
 use clap::{Parser, Subcommand};
+
+/// A height band `LO,HI` in metres with LO < HI (`--band` of `accuracy` and `cfd-validate`).
+pub(crate) fn parse_band(flag: &str, text: &str) -> Result<[f64; 2]> {
+    let bad = || {
+        Error::bad_arg(
+            flag,
+            format!("{text:?} is not LO,HI in metres with LO < HI"),
+            format!("e.g. {flag} 30,120"),
+        )
+    };
+    let parts: Vec<f64> = text
+        .split(',')
+        .map(|s| s.trim().parse::<f64>())
+        .collect::<std::result::Result<_, _>>()
+        .map_err(|_| bad())?;
+    match parts[..] {
+        [lo, hi] if lo.is_finite() && hi.is_finite() && lo < hi => Ok([lo, hi]),
+        _ => Err(bad()),
+    }
+}
 
 #[derive(Parser, Debug)]
 #[command(

@@ -106,8 +106,8 @@ pub struct PlanArgs {
     pub png: Option<PathBuf>,
 }
 
-/// The wind the planner optimizes against. A later issue adds the trained height profile and
-/// the neural operator's prediction ("ours") as further variants here.
+/// The wind the planner optimizes against: the neural operator's prediction (the default),
+/// the height profile (the model's profile.json, else the power law), zero, or a field file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case", tag = "kind", content = "file")]
 pub enum PlanningWind {

@@ -132,8 +132,6 @@ pub struct Setup {
     cfd: GridWind,
     ours: Option<GridWind>,
     profile: ProfileWind,
-    /// How the profile was made (profile.json or the power law).
-    pub profile_source: serde_json::Value,
 }
 
 impl Setup {
@@ -148,8 +146,7 @@ impl Setup {
             Some(p) => Some(GridWind::from_npy(p, &grid, Interpolation::CatmullRom)?),
             None => None,
         };
-        let (profile, profile_source) =
-            crate::windfield::profile_from_model(&spec.model, spec.wind)?;
+        let (profile, _) = crate::windfield::profile_from_model(&spec.model, spec.wind)?;
         Ok(Setup {
             spec: spec.clone(),
             cfg,
@@ -159,7 +156,6 @@ impl Setup {
             cfd,
             ours,
             profile,
-            profile_source,
         })
     }
 
