@@ -25,13 +25,23 @@ pub const TOP_OVER_HMAX: f64 = 4.0;
 /// exponent 1/ln(z_ref/z₀) = 0.15 at z_ref = 10 m, matching the inflow profile.
 pub const Z0_M: f64 = 0.0127;
 
+/// Default building-free fetch added around the city on every side, m (docs/cfd.md, "Grid and
+/// domain"). Without it a building on the city's edge meets the prescribed inflow head-on, and
+/// a notch between such a building and the edge becomes a dead end that the inflow must leave
+/// upward as a jet (seen: 42 m/s in a 4 m/s wind). COST 732 (Franke et al. 2007) recommends
+/// 5 H of fetch; 40 m (10 cells) is our cost compromise that removes the jets.
+pub const DEFAULT_MARGIN_M: f64 = 40.0;
+
 /// The simulation domain for one city.
 #[derive(Clone, Debug)]
 pub struct Domain {
-    /// (nx, ny, nz) of the simulated grid.
+    /// (nx, ny, nz) of the simulated grid, margins included.
     pub dims: [usize; 3],
     pub spacing: [f64; 3],
+    /// South-west-bottom corner of the simulated grid (the city's origin minus the margin).
     pub origin: [f64; 3],
+    /// Building-free cells added on each horizontal side: [west and east, south and north].
+    pub margin: [usize; 2],
     /// C-order [nz][ny][nx], 1 = building.
     pub solid: Vec<u8>,
     /// Layers of the delivered field (its top is `delivered_nz · dz`).
@@ -41,9 +51,20 @@ pub struct Domain {
 
 impl Domain {
     /// Extend the city's voxels with air up to the domain top: max(`top`, 4·H_max), where `top`
-    /// (≥ 150 m is not required) is the height the delivered field reaches.
-    pub fn from_voxels(v: &Voxels, top: f64) -> Result<Domain> {
+    /// (≥ 150 m is not required) is the height the delivered field reaches, and with
+    /// `margin_m` of open ground on every horizontal side (rounded up to whole cells).
+    pub fn from_voxels(v: &Voxels, top: f64, margin_m: f64) -> Result<Domain> {
         let g = v.grid;
+        if !(margin_m.is_finite() && margin_m >= 0.0) {
+            return Err(Error::bad_arg(
+                "--margin",
+                format!("{margin_m} is not a length of 0 m or more"),
+                format!(
+                    "give the fetch around the city in metres, e.g. --margin {DEFAULT_MARGIN_M}"
+                ),
+            ));
+        }
+        let margin = margin_cells(margin_m, [g.dx, g.dy]);
         let layer = g.nx * g.ny;
         let top_solid_layer = (0..g.nz)
             .rev()
@@ -63,18 +84,37 @@ impl Domain {
         }
         let delivered_nz = crate::city::voxel::layers_for(top, g.dz);
         let nz = domain_layers(top, h_max, g.dz).max(g.nz.min(delivered_nz));
-        ensure_fits(g.nx, g.ny, nz)?;
-        let mut solid = vec![0u8; g.nx * g.ny * nz];
-        let keep = g.nz.min(nz) * layer;
-        solid[..keep].copy_from_slice(&v.solid[..keep]);
+        let (nx, ny) = (g.nx + 2 * margin[0], g.ny + 2 * margin[1]);
+        ensure_fits(nx, ny, nz)?;
+        let mut solid = vec![0u8; nx * ny * nz];
+        for k in 0..g.nz.min(nz) {
+            for j in 0..g.ny {
+                let src = &v.solid[k * layer + j * g.nx..][..g.nx];
+                let dst = (k * ny + j + margin[1]) * nx + margin[0];
+                solid[dst..dst + g.nx].copy_from_slice(src);
+            }
+        }
         Ok(Domain {
-            dims: [g.nx, g.ny, nz],
+            dims: [nx, ny, nz],
             spacing: [g.dx, g.dy, g.dz],
-            origin: g.origin,
+            origin: [
+                g.origin[0] - margin[0] as f64 * g.dx,
+                g.origin[1] - margin[1] as f64 * g.dy,
+                g.origin[2],
+            ],
+            margin,
             solid,
             delivered_nz,
             h_max,
         })
+    }
+
+    /// (nx, ny) of the city inside the margins: the delivered field's horizontal size.
+    pub fn city_dims(&self) -> [usize; 2] {
+        [
+            self.dims[0] - 2 * self.margin[0],
+            self.dims[1] - 2 * self.margin[1],
+        ]
     }
 
     pub fn n_cells(&self) -> usize {
@@ -99,6 +139,12 @@ pub fn ensure_fits(nx: usize, ny: usize, nz: usize) -> Result<()> {
         cells.saturating_mul(bytes_per_cell()),
         "crop the city, or use coarser cells (--cell, --dz)",
     )
+}
+
+/// Margin cells [x, y] for a fetch of `margin_m` metres on cells of `spacing` [dx, dy].
+pub fn margin_cells(margin_m: f64, spacing: [f64; 2]) -> [usize; 2] {
+    // The small slack keeps 40 m on 4 m cells at exactly 10 cells despite rounding.
+    spacing.map(|d| ((margin_m / d) - 1e-9).ceil().max(0.0) as usize)
 }
 
 /// Layers of the simulated domain for a city of tallest building `h_max` and delivered `top`.
@@ -393,7 +439,7 @@ pub fn execute(domain: &Domain, wind: Wind, cfg: &RunConfig) -> Result<Summary> 
         "cfl": cfg.solver.cfl,
         "seed": cfg.solver.seed,
         "threads": rayon::current_num_threads(),
-        "domain": {"dims_xyz": domain.dims, "top_m": domain.dims[2] as f64 * domain.spacing[2], "delivered_top_m": domain.delivered_nz as f64 * domain.spacing[2], "h_max_m": domain.h_max},
+        "domain": {"dims_xyz": domain.dims, "margin_cells_xy": domain.margin, "margin_m": domain.margin[0] as f64 * domain.spacing[0], "top_m": domain.dims[2] as f64 * domain.spacing[2], "delivered_top_m": domain.delivered_nz as f64 * domain.spacing[2], "h_max_m": domain.h_max},
         "simulated": {"dt_s": sim.dt, "steps": ctr.step, "time_s": ctr.time, "spinup_s": steps.spinup as f64 * sim.dt, "averaged_s": averaged_s, "samples": avg.samples, "window_s": steps.window as f64 * sim.dt, "windows": ctr.windows},
         "convergence": {
             "mean_change_final": change,
@@ -545,10 +591,19 @@ fn restore(
 /// The mean field, (nz, ny, nx, 3) f32 at cell centres up to the delivered top, written to a
 /// temporary name with its sidecar and then renamed over the output.
 fn write_output(domain: &Domain, avg: &Averager, wind: Wind, out: &Path, cfd: Value) -> Result<()> {
-    let [nx, ny, _] = domain.dims;
+    let [full_nx, full_ny, _] = domain.dims;
+    let [nx, ny] = domain.city_dims();
+    let [mx, my] = domain.margin;
     let nz = domain.delivered_nz.min(domain.dims[2]);
     let mean = avg.mean();
-    let field: Vec<f32> = mean[..3 * nx * ny * nz].iter().map(|&v| v as f32).collect();
+    // Crop the margins: the field lies on the city's own grid.
+    let mut field: Vec<f32> = Vec::with_capacity(3 * nx * ny * nz);
+    for k in 0..nz {
+        for j in 0..ny {
+            let row = 3 * ((k * full_ny + j + my) * full_nx + mx);
+            field.extend(mean[row..row + 3 * nx].iter().map(|&v| v as f32));
+        }
+    }
     if field.iter().any(|v| !v.is_finite()) {
         return Err(Error::Numerical(
             "the mean field contains NaN or infinity".into(),
@@ -562,7 +617,11 @@ fn write_output(domain: &Domain, avg: &Averager, wind: Wind, out: &Path, cfd: Va
         dx: Some(domain.spacing[0]),
         dy: Some(domain.spacing[1]),
         dz: Some(domain.spacing[2]),
-        origin: Some(domain.origin.to_vec()),
+        origin: Some(vec![
+            domain.origin[0] + mx as f64 * domain.spacing[0],
+            domain.origin[1] + my as f64 * domain.spacing[1],
+            domain.origin[2],
+        ]),
         wind: Some(wind),
         source: Some("cfd".into()),
         extra,

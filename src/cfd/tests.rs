@@ -140,6 +140,7 @@ fn resumed_run_is_bit_identical() {
         dims,
         spacing,
         origin: [0.0; 3],
+        margin: [0, 0],
         solid,
         delivered_nz: dims[2],
         h_max: 28.0,
@@ -219,4 +220,50 @@ fn wake_behind_a_tower_fluctuates() {
         wake > 4.0 * free,
         "wake {wake:.3} vs free stream {free:.3} m/s"
     );
+}
+
+/// A building on the city's inflow edge with a notch open only to the inflow and the sky.
+/// Without open ground in front, the prescribed inflow enters the notch and must leave it
+/// upward as a jet; the default fetch lets it go around. The field is cropped back to the
+/// city's grid and origin.
+#[test]
+fn fetch_margin_removes_the_inflow_jet_of_an_edge_building() {
+    use super::run::{DEFAULT_MARGIN_M, Domain};
+    let mut city = crate::city::HeightMap::new(16, 16, 4.0, 4.0);
+    for j in 2..14 {
+        for i in 0..6 {
+            // The notch: columns 0–2 of rows 6–9 stay open.
+            if !((6..10).contains(&j) && i < 3) {
+                city.heights[j * 16 + i] = 30.0;
+            }
+        }
+    }
+    let vox = crate::city::voxel::voxelize(&city, 1.5, 60.0).unwrap();
+    let wind = Wind {
+        speed: 4.0,
+        dir_deg: 270.0,
+    };
+    let max_speed = |margin_m: f64| {
+        let d = Domain::from_voxels(&vox, 60.0, margin_m).unwrap();
+        let mut sim = Simulation::new(d.dims, d.spacing, &d.solid, wind, settings(3)).unwrap();
+        (0..20)
+            .map(|_| sim.step().unwrap().max_speed)
+            .fold(0.0, f64::max)
+    };
+    let top_speed = wind.profile_speed(120.0);
+    let (without, with) = (max_speed(0.0), max_speed(DEFAULT_MARGIN_M));
+    assert!(
+        without > 3.0 * top_speed,
+        "no jet without a margin: {without:.1} m/s"
+    );
+    assert!(with < 2.0 * top_speed, "jet with a margin: {with:.1} m/s");
+
+    let d = Domain::from_voxels(&vox, 60.0, DEFAULT_MARGIN_M).unwrap();
+    assert_eq!(d.margin, [10, 10]);
+    assert_eq!(d.city_dims(), [16, 16]);
+    assert_eq!(&d.origin[..2], &[-40.0, -40.0]);
+    // The city's solid cells sit inside the margin: row 3, column 0 is built.
+    let nx = d.dims[0];
+    assert_eq!(d.solid[(10 + 3) * nx + 10], 1);
+    assert_eq!(d.solid[(10 + 3) * nx + 9], 0);
 }

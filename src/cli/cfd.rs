@@ -13,7 +13,7 @@ use std::path::PathBuf;
     long_about = "Simulate the wind through a city with a large-eddy simulation and write \
 its time mean.\n\n\
 The city is voxelized (dz = 1.5 m by default) and simulated on its own grid up to \
-max(--top, 4 × the tallest building). The wind enters through every side it blows into with the \
+max(--top, 4 × the tallest building), with --margin of open ground around it. The wind enters through every side it blows into with the \
 profile U(z) = SPEED·(z/10 m)^0.15 and leaves through the others. After a spin-up the velocity \
 is averaged until its running mean changes by less than --mean-tol between windows.\n\n\
 Output: OUT.npy float32 (nz, ny, nx, 3) with (u east, v north, w up) in m/s at cell centres up \
@@ -78,6 +78,11 @@ pub struct CfdArgs {
     /// Vertical cell size in metres, for height-map cities.
     #[arg(long, value_name = "METRES", default_value_t = crate::grid::DEFAULT_DZ, allow_hyphen_values = true)]
     pub dz: f64,
+    /// Building-free ground added around the city on every side, metres, so buildings on the
+    /// city's edge do not meet the prescribed inflow head-on; the output is cropped back to the
+    /// city's grid.
+    #[arg(long, value_name = "METRES", default_value_t = run::DEFAULT_MARGIN_M, allow_hyphen_values = true)]
+    pub margin: f64,
     /// Continue an interrupted run from OUT.ckpt.
     #[arg(long)]
     pub resume: bool,
@@ -139,10 +144,11 @@ pub fn run(a: CfdArgs) -> Result<()> {
     if let city::City::Heights(h) = &c {
         // Check the whole solver's memory before voxelizing, which allocates a grid itself.
         let nz = run::domain_layers(a.top, h.max_height() as f64, a.dz);
-        run::ensure_fits(h.nx, h.ny, nz)?;
+        let [mx, my] = run::margin_cells(a.margin.max(0.0), [h.dx, h.dy]);
+        run::ensure_fits(h.nx + 2 * mx, h.ny + 2 * my, nz)?;
     }
     let vox = city::to_voxels(&c, a.dz, a.top)?;
-    let domain = Domain::from_voxels(&vox, a.top)?;
+    let domain = Domain::from_voxels(&vox, a.top, a.margin)?;
     let mut schedule = Schedule::defaults(&domain, &wind);
     if let Some(s) = a.spinup {
         schedule.spinup_s = s;
@@ -165,10 +171,12 @@ pub fn run(a: CfdArgs) -> Result<()> {
     };
     let [nx, ny, nz] = domain.dims;
     eprintln!(
-        "cfd: {nx} × {ny} × {nz} cells ({:.0} × {:.0} × {:.0} m), tallest building {:.1} m, {} threads",
+        "cfd: {nx} × {ny} × {nz} cells ({:.0} × {:.0} × {:.0} m, city plus {:.0} m of open ground \
+         on each side), tallest building {:.1} m, {} threads",
         nx as f64 * domain.spacing[0],
         ny as f64 * domain.spacing[1],
         nz as f64 * domain.spacing[2],
+        domain.margin[0] as f64 * domain.spacing[0],
         domain.h_max,
         rayon::current_num_threads()
     );

@@ -45,6 +45,8 @@ pub struct DatasetConfig {
     pub cfd_seed: u64,
     /// CFL number of the CFD time step.
     pub cfl: f64,
+    /// Building-free fetch the CFD adds around every city, m (docs/cfd.md).
+    pub margin_m: f64,
     /// Spin-up, minimum and maximum averaging, in flow-through times (docs/cfd.md).
     pub spinup_flow_throughs: f64,
     pub average_flow_throughs: f64,
@@ -93,6 +95,15 @@ impl DatasetConfig {
             ("max_average_flow_throughs", self.max_average_flow_throughs),
             ("mean_tol", self.mean_tol),
         ];
+        if !(self.margin_m.is_finite() && self.margin_m >= 0.0) {
+            return bad(
+                format!(
+                    "[dataset] margin_m = {} is not a length of 0 m or more",
+                    self.margin_m
+                ),
+                "give the CFD fetch around each city in metres, e.g. margin_m = 40.0",
+            );
+        }
         for (name, v) in positive {
             if !(v.is_finite() && v > 0.0) {
                 return bad(
@@ -172,7 +183,7 @@ mod tests {
 
     fn cfg(cities: &str) -> String {
         format!(
-            "[dataset]\ncell_m = 4.0\ncfd_seed = 0\ncfl = 1.5\nspinup_flow_throughs = 1.0\n\
+            "[dataset]\ncell_m = 4.0\ncfd_seed = 0\ncfl = 1.5\nmargin_m = 40.0\nspinup_flow_throughs = 1.0\n\
              average_flow_throughs = 1.0\nmax_average_flow_throughs = 5.0\nmean_tol = 0.01\n\
              interior_edge_fraction = 0.2\ncities = [{cities}]\n[trainer]\nlr = 0.01\n"
         )

@@ -55,6 +55,7 @@ fn settings(cfg: &DatasetConfig, params: &FeatureParams) -> Value {
         "cell_m": cfg.cell_m,
         "cfd_seed": cfg.cfd_seed,
         "cfl": cfg.cfl,
+        "margin_m": cfg.margin_m,
         "spinup_flow_throughs": cfg.spinup_flow_throughs,
         "average_flow_throughs": cfg.average_flow_throughs,
         "max_average_flow_throughs": cfg.max_average_flow_throughs,
@@ -109,7 +110,7 @@ fn cfd_setup(
     params: &FeatureParams,
 ) -> Result<(Domain, Schedule, SolverSettings)> {
     let vox = city::to_voxels(&city::City::Heights(hm.clone()), params.dz_m, params.top_m)?;
-    let domain = Domain::from_voxels(&vox, params.top_m)?;
+    let domain = Domain::from_voxels(&vox, params.top_m, cfg.margin_m)?;
     let wind = reference_wind();
     let t = domain.flow_through_s(&wind);
     let mut schedule = Schedule::defaults(&domain, &wind);
