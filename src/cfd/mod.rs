@@ -11,6 +11,12 @@
 //! - [`checkpoint`]: resumable state; [`run`]: spin-up, averaging, output.
 //! - [`validate`]: yaw-symmetry and speed-similarity comparisons of finished fields.
 
+/// Version of the solver's numerics. Bump it with any change that alters results (a refactor
+/// that stays bit-identical keeps it): the training-set builder records it and refuses to mix
+/// labels of different versions, and every CFD sidecar carries it.
+/// 2: 40 m open-ground margin around the city (1: none).
+pub const SOLVER_VERSION: u32 = 2;
+
 pub mod advection;
 pub mod averaging;
 pub mod boundary;

@@ -430,6 +430,7 @@ pub fn execute(domain: &Domain, wind: Wind, cfg: &RunConfig) -> Result<Summary> 
     let averaged_s = (ctr.step - steps.spinup) as f64 * sim.dt;
     let cell_updates_per_s = (steps_this_session as f64 * domain.n_cells() as f64) / wall_s;
     let summary_json = json!({
+        "solver_version": super::SOLVER_VERSION,
         "method": "LES, incompressible Navier–Stokes on a MAC grid (docs/cfd.md)",
         "advection": "semi-Lagrangian, RK2 back-trace, monotone cubic (Fritsch–Carlson) interpolation",
         "turbulence": {"model": "Smagorinsky", "C_s": cfg.solver.smagorinsky, "wall_damping": "mixing length min(C_s Δ, κ d_wall), κ = 0.41"},

@@ -62,6 +62,7 @@ fn settings(cfg: &DatasetConfig, params: &FeatureParams) -> Value {
         "mean_tol": cfg.mean_tol,
         "interior_edge_fraction": cfg.interior_edge_fraction,
         "features_version": FEATURES_VERSION,
+        "cfd_solver_version": crate::cfd::SOLVER_VERSION,
         "features": params,
         "synth_generator_version": synth::GENERATOR_VERSION,
         "wind": {"speed": U_REF, "dir_deg": DIR_REF},

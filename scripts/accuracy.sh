@@ -1,0 +1,73 @@
+#!/usr/bin/env bash
+# Accuracy of the predicted wind against CFD on held-out cities at non-reference winds (issue 7,
+# docs/accuracy.md): for each case CITY_SPEED_DIR, the CFD field (shared with the benchmark
+# suite's cache, reused when present, resumed from its checkpoint when interrupted), then
+# `geowind accuracy` for ours, profile and zero over the flight band (30–120 m) in the corridor of
+# a diagonal mission (start and goal 10 % of the side inside opposite corners, 75 m) and over the
+# whole field; finally a Markdown table in OUT/REPORT.md.
+#
+#   bash scripts/accuracy.sh                                   # the CI city, 5 winds (~1.5 h)
+#   CASES="A_4_225 A_4_300" bash scripts/accuracy.sh           # sample city A (many hours)
+#
+# Environment: CASES (space-separated CITY_SPEED_DIR, CITY one of data/cities/*), MODEL
+# (data/models/default), CFD_DIR (results/suite/cfd), OUT (results/accuracy), THREADS.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+CASES=${CASES:-"ci_4_270 ci_4_225 ci_4_300 ci_2_270 ci_8_270"}
+MODEL=${MODEL:-data/models/default}
+CFD_DIR=${CFD_DIR:-results/suite/cfd}
+OUT=${OUT:-results/accuracy}
+T=()
+[ -n "${THREADS:-}" ] && T=(--threads "$THREADS")
+G=${GEOWIND:-target/release/geowind}
+[ -n "${GEOWIND:-}" ] || cargo build --release --quiet
+mkdir -p "$CFD_DIR" "$OUT"
+stamp() { date -u +%FT%TZ; }
+
+for c in $CASES; do
+  IFS=_ read -r city speed dir <<<"$c"
+  f="$CFD_DIR/$c.npy"
+  if [ ! -f "$f" ]; then
+    resume=()
+    [ -f "$CFD_DIR/$c.ckpt" ] && resume=(--resume)
+    echo "accuracy: cfd $c start $(stamp)"
+    "$G" "${T[@]}" cfd --city "data/cities/$city.npy" --wind "$speed,$dir" --out "$f" \
+      "${resume[@]}" --quiet
+    echo "accuracy: cfd $c end $(stamp)"
+  fi
+  # Diagonal mission from the city's extent (sidecar dx, dy and the height map's shape).
+  read -r sx sy gx gy < <(python3 - "data/cities/$city.npy" <<'PY'
+import json, sys, numpy as np
+p = sys.argv[1]
+h = np.load(p, mmap_mode="r")
+meta = json.load(open(p[:-4] + ".json"))
+ox, oy = (meta.get("origin") or [0, 0])[:2]
+w, l = h.shape[1] * meta.get("dx", 4.0), h.shape[0] * meta.get("dy", 4.0)
+print(ox + 0.1 * w, oy + 0.1 * l, ox + 0.9 * w, oy + 0.9 * l)
+PY
+  )
+  "$G" "${T[@]}" accuracy --city "data/cities/$city.npy" --cfd "$f" --wind "$speed,$dir" \
+    --model "$MODEL" --start "$sx,$sy,75" --goal "$gx,$gy,75" --json "$OUT/${c}_corridor.json" \
+    > /dev/null
+  "$G" "${T[@]}" accuracy --city "data/cities/$city.npy" --cfd "$f" --wind "$speed,$dir" \
+    --model "$MODEL" --json "$OUT/${c}_full.json" > /dev/null
+  echo "accuracy: scored $c $(stamp)"
+done
+
+python3 - "$OUT" $CASES > "$OUT/REPORT.md" <<'PY'
+import json, sys
+out, cases = sys.argv[1], sys.argv[2:]
+print("| city | wind | region | cells | ours | profile | zero | ours / profile |")
+print("|---|---|---|---:|---:|---:|---:|---:|")
+for c in cases:
+    city, speed, d = c.split("_")
+    for region in ("corridor", "full"):
+        r = json.load(open(f"{out}/{c}_{region}.json"))
+        e = {m["method"]: m["error"] for m in r["methods"]}
+        v = {k: e[k]["rel_l2_velocity"] for k in e}
+        print(f"| {city} | {speed} m/s from {d}° | {region} | {e['ours']['cells']} | "
+              f"{v['ours']:.3f} | {v['profile']:.3f} | {v['zero']:.3f} | {v['ours'] / v['profile']:.2f} |")
+print()
+print("Relative L2 of the velocity over fluid cells at 30–120 m; model " + r["model"] + ".")
+PY
+cat "$OUT/REPORT.md"
