@@ -211,6 +211,24 @@ pub fn fluxes(g: &MacGrid, vel: &Velocity) -> Fluxes {
     fl
 }
 
+/// Backflow prevention on outflow faces: an advected or diffused normal velocity that points
+/// into the domain is set to zero (the "inletOutlet" condition of OpenFOAM: zero gradient for
+/// outflow, a fixed zero for inflow). Without it a building wake that reaches the outflow side
+/// draws air in through the p = 0 boundary, and the inflowing air is advected further in, a
+/// feedback seen as −13 m/s on outflow faces in a 4 m/s wind. Returns the faces clamped.
+pub fn prevent_backflow(g: &MacGrid, vel: &mut Velocity) -> usize {
+    let mut inward = Vec::new();
+    for_each_lateral_face(g, |c, n, sign, role, _| {
+        if role == Role::Outflow && sign * vel.comp(c)[n] < 0.0 {
+            inward.push((c, n));
+        }
+    });
+    for &(c, n) in &inward {
+        vel.comp_mut(c)[n] = 0.0;
+    }
+    inward.len()
+}
+
 /// Shift every outflow face's outward velocity by one constant so the net outflow equals the
 /// inflow (an additive correction stays well defined where the outflow has backflow or is
 /// near zero, unlike rescaling). Returns the correction, m/s.
@@ -264,6 +282,39 @@ mod tests {
         assert_eq!(sides(45.0), [Outflow, Inflow, Outflow, Inflow]);
         assert_eq!(sides(300.0), [Inflow, Outflow, Outflow, Inflow]);
         assert_eq!(sides(100.0), [Outflow, Inflow, Inflow, Outflow]);
+    }
+
+    #[test]
+    fn backflow_is_cut_only_on_outflow_faces() {
+        // Wind from the south-west: outflow east (+u outward) and north (+v outward).
+        let (nx, ny, nz) = (4, 3, 2);
+        let g = MacGrid::new(
+            nx,
+            ny,
+            nz,
+            4.0,
+            4.0,
+            1.5,
+            &vec![0; nx * ny * nz],
+            sides(225.0),
+        );
+        let mut vel = Velocity::zeros(&g);
+        let east_in = g.idx(Comp::U, 1, 1, nx); // inward on the east side: −u
+        let east_out = g.idx(Comp::U, 0, 2, nx);
+        let north_in = g.idx(Comp::V, 1, ny, 2);
+        let west_inflow = g.idx(Comp::U, 1, 1, 0); // an inflow face keeps any value
+        let interior = g.idx(Comp::U, 1, 1, 2);
+        vel.u[east_in] = -1.5;
+        vel.u[east_out] = 2.0;
+        vel.v[north_in] = -0.5;
+        vel.u[west_inflow] = -3.0;
+        vel.u[interior] = -4.0;
+        assert_eq!(prevent_backflow(&g, &mut vel), 2);
+        assert_eq!(vel.u[east_in], 0.0);
+        assert_eq!(vel.v[north_in], 0.0);
+        assert_eq!(vel.u[east_out], 2.0);
+        assert_eq!(vel.u[west_inflow], -3.0);
+        assert_eq!(vel.u[interior], -4.0);
     }
 
     #[test]

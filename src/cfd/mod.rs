@@ -14,8 +14,9 @@
 /// Version of the solver's numerics. Bump it with any change that alters results (a refactor
 /// that stays bit-identical keeps it): the training-set builder records it and refuses to mix
 /// labels of different versions, and every CFD sidecar carries it.
-/// 2: 40 m open-ground margin around the city (1: none).
-pub const SOLVER_VERSION: u32 = 2;
+/// 1: the first solver; 2: a 40 m open-ground margin around the city; 3: backflow prevention
+/// on outflow faces.
+pub const SOLVER_VERSION: u32 = 3;
 
 pub mod advection;
 pub mod averaging;

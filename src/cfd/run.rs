@@ -295,6 +295,7 @@ pub fn execute(domain: &Domain, wind: Wind, cfg: &RunConfig) -> Result<Summary> 
     let mut avg = Averager::new(&sim.grid);
     let mut ctr = Counters::default();
     let fingerprint = json!({
+        "solver_version": super::SOLVER_VERSION,
         "dims": domain.dims,
         "spacing": domain.spacing,
         "wind": wind,

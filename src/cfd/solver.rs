@@ -194,6 +194,7 @@ impl Simulation {
             self.dt,
             &mut self.vel,
         );
+        boundary::prevent_backflow(g, &mut self.vel);
         let outflow_correction = boundary::correct_outflow_mass(g, &mut self.vel);
         let t2 = Instant::now();
         let c2 = process_cpu_seconds();

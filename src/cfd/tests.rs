@@ -188,7 +188,16 @@ fn resumed_run_is_bit_identical() {
 #[test]
 #[cfg_attr(debug_assertions, ignore = "slow in debug builds; run with --release")]
 fn wake_behind_a_tower_fluctuates() {
+    // The small city with 10 cells (the default 40 m margin) of open ground downstream, so
+    // the outflow side is not just 6 cells behind the tower.
     let (dims, spacing, solid) = small_city();
+    let extra = 10;
+    let nx = dims[0] + extra;
+    let mut padded = vec![0u8; nx * dims[1] * dims[2]];
+    for (row, src) in solid.chunks(dims[0]).enumerate() {
+        padded[row * nx..row * nx + dims[0]].copy_from_slice(src);
+    }
+    let (dims, solid) = ([nx, dims[1], dims[2]], padded);
     let wind = Wind {
         speed: 4.0,
         dir_deg: 270.0,
@@ -216,8 +225,11 @@ fn wake_behind_a_tower_fluctuates() {
     let free = std(&samples[1]).max(std(&samples[2]));
     eprintln!("u std: wake {wake:.3} m/s, free stream {free:.3} m/s");
     assert!(wake > 0.1 * wind.speed, "wake std {wake:.3} m/s");
+    // Measured (solver version 3): wake 0.449, free stream 0.130 m/s (the 5 % inflow
+    // perturbations). Before the downstream padding and backflow prevention the wake read
+    // 0.587 m/s, inflated by air drawn in through the outflow 6 cells behind the tower.
     assert!(
-        wake > 4.0 * free,
+        wake > 3.0 * free,
         "wake {wake:.3} vs free stream {free:.3} m/s"
     );
 }
