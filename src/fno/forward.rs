@@ -4,7 +4,8 @@
 //! features file's (z, y, x, channel) order.
 
 use super::kernels::{
-    Mat, SharedOut, bias_gelu, gemm, gemm_batched, gemm_wide, mix_mode, mix_mode_f16,
+    Packed, SharedOut, bias_gelu_rows_simd, combine_rows, gemm_batched, gemm_wide, mix_mode,
+    mix_mode_f16, small_gemm,
 };
 use super::model::{Fno, FourierLayer, SpectralWeights};
 use super::plan::Plan;
@@ -44,6 +45,8 @@ thread_local! {
     static HIDDEN: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
     /// One mode's spectral weights widened from f16, per worker thread.
     static MODE_F32: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
+    /// One block's x-inverse spectrum rows, per worker thread.
+    static SPECTRUM_BLOCK: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
 }
 
 /// Patches run together through each Fourier layer by `forward_batch`: the mixing step then
@@ -203,7 +206,7 @@ impl Fno {
             {
                 Some(fused) => {
                     for (input, ws) in inputs.iter().zip(wss.iter_mut()) {
-                        to_internal_order(input, shape, c_in, sized(&mut ws.input, input.len()));
+                        // `lift` left the input in internal order in ws.input.
                         let x = &ws.input[..input.len()];
                         spectral_forward(&plan, c_in, x, &mut ws.s1, &mut ws.s2, &mut ws.s3);
                     }
@@ -226,30 +229,22 @@ impl Fno {
         }
     }
 
-    /// Lifting: per x, the (z, y) rows of the input are strided by nx·C.
+    /// Lifting: the input reordered to the internal point order (kept in `ws.input` for the
+    /// fused layer 0), then one small GEMM per block of points.
     fn lift(&self, input: &[f32], shape: [usize; 3], ws: &mut Workspace) {
-        let [nz, ny, nx] = shape;
+        let n: usize = shape.iter().product();
         let (c_in, w) = (self.config.in_channels, self.config.width);
-        let slab = nz * ny;
-        let h = sized(&mut ws.h, nx * slab * w);
-        h.par_chunks_mut(slab * w).enumerate().for_each(|(x, hx)| {
-            let a = Mat {
-                data: &input[x * c_in..],
-                rs: nx * c_in,
-                cs: 1,
-            };
-            gemm(
-                slab,
-                c_in,
-                w,
-                a,
-                Mat::transposed(&self.lift_w, c_in),
-                0.0,
-                hx,
-                w,
-            );
-        });
-        bias_gelu(h, &self.lift_b, false);
+        to_internal_order(input, shape, c_in, sized(&mut ws.input, input.len()));
+        let x = &ws.input[..input.len()];
+        let h = sized(&mut ws.h, n * w);
+        let lw = Packed::from_linear(&self.lift_w, w, c_in);
+        const ROWS: usize = 256;
+        h.par_chunks_mut(ROWS * w)
+            .zip(x.par_chunks(ROWS * c_in))
+            .for_each(|(hc, xc)| {
+                small_gemm(xc.len() / c_in, xc, c_in, &lw, hc, w, false);
+                bias_gelu_rows_simd(hc, &self.lift_b, false);
+            });
     }
 
     /// Projection per x-slice: (slab × W) -> GELU(slab × hidden) -> (slab × out), then back
@@ -262,34 +257,22 @@ impl Fno {
         let n = slab * nx;
         let h = &ws.h[..n * w];
         let proj = sized(&mut ws.proj, n * c_out);
-        proj.par_chunks_mut(slab * c_out)
-            .enumerate()
-            .for_each(|(x, px)| {
+        let (p1, p2) = (
+            Packed::from_linear(&self.proj1_w, hid, w),
+            Packed::from_linear(&self.proj2_w, c_out, hid),
+        );
+        // Blocks of points small enough that the hidden activations stay in L1.
+        const ROWS: usize = 64;
+        proj.par_chunks_mut(ROWS * c_out)
+            .zip(h.par_chunks(ROWS * w))
+            .for_each(|(pc, hc)| {
                 HIDDEN.with(|cell| {
                     let mut hidden = cell.borrow_mut();
-                    let hidden = sized(&mut hidden, slab * hid);
-                    let hx = &h[x * slab * w..(x + 1) * slab * w];
-                    gemm(
-                        slab,
-                        w,
-                        hid,
-                        Mat::rows(hx, w),
-                        Mat::transposed(&self.proj1_w, w),
-                        0.0,
-                        hidden,
-                        hid,
-                    );
-                    bias_gelu(hidden, &self.proj1_b, true);
-                    gemm(
-                        slab,
-                        hid,
-                        c_out,
-                        Mat::rows(hidden, hid),
-                        Mat::transposed(&self.proj2_w, hid),
-                        0.0,
-                        px,
-                        c_out,
-                    );
+                    let rows = hc.len() / w;
+                    let hidden = sized(&mut hidden, rows * hid);
+                    small_gemm(rows, hc, w, &p1, hidden, hid, false);
+                    bias_gelu_rows_simd(hidden, &self.proj1_b, true);
+                    small_gemm(rows, hidden, hid, &p2, pc, c_out, false);
                 })
             });
         let (mean, std) = match &cfg.output_norm {
@@ -463,25 +446,45 @@ fn spectral_inverse_and_pointwise(
         s1,
     );
 
+    // The pointwise path, the x inverse, bias and GELU fused per block of (z, y) rows: for
+    // every x of the block, h_next = act(W·h + inv_x(x)·s1 + b), while the block's 2·mx
+    // spectrum rows stay in L1.
     let h = &ws.h[..n * w];
+    let s1 = &ws.s1[..2 * mx * p];
     let hn = sized(&mut ws.h_next, n * w);
-    const ROWS: usize = 2048;
-    hn.par_chunks_mut(ROWS * w)
-        .zip(h.par_chunks(ROWS * w))
-        .for_each(|(o, i)| {
-            gemm(
-                i.len() / w,
-                w,
-                w,
-                Mat::rows(i, w),
-                Mat::transposed(&layer.point_w, w),
-                0.0,
-                o,
-                w,
-            );
-        });
-    gemm_wide(nx, 2 * mx, p, &plan.inv_x, &ws.s1[..2 * mx * p], 1.0, hn);
-    bias_gelu(hn, &layer.point_b, activate);
+    let pw = Packed::from_linear(&layer.point_w, w, w);
+    const ROWS: usize = 16;
+    let slab = nz * ny;
+    let out = SharedOut::new(hn);
+    (0..slab.div_ceil(ROWS)).into_par_iter().for_each(|b| {
+        let r0 = b * ROWS;
+        let (c0, len) = (r0 * w, ROWS.min(slab - r0) * w);
+        SPECTRUM_BLOCK.with(|cell| {
+            // The block's 2·mx spectrum rows, gathered once: in place they lie p floats apart,
+            // a multiple of 4 KiB for the usual sizes, and would all contend for one L1 set.
+            let mut sb = cell.borrow_mut();
+            let sb = sized(&mut sb, 2 * mx * len);
+            for (j, row) in sb.chunks_exact_mut(len).enumerate() {
+                row.copy_from_slice(&s1[j * p + c0..j * p + c0 + len]);
+            }
+            for x in 0..nx {
+                // SAFETY: block b writes only columns c0..c0+len of each of the nx rows of the
+                // (nx × p) buffer `hn` (n·w long); blocks cover disjoint column ranges.
+                let o = unsafe { std::slice::from_raw_parts_mut(out.get().add(x * p + c0), len) };
+                small_gemm(
+                    len / w,
+                    &h[x * p + c0..x * p + c0 + len],
+                    w,
+                    &pw,
+                    o,
+                    w,
+                    false,
+                );
+                combine_rows(o, &plan.inv_x[x * 2 * mx..(x + 1) * 2 * mx], sb, len);
+                bias_gelu_rows_simd(o, &layer.point_b, activate);
+            }
+        })
+    });
 }
 
 #[cfg(test)]

@@ -138,6 +138,279 @@ pub fn gemm_batched(m: usize, k: usize, n: usize, a: &[f32], b: &[f32], c: &mut 
         .for_each(|(cb, bb)| gemm(m, k, n, Mat::rows(a, k), Mat::rows(bb, n), 0.0, cb, n));
 }
 
+/// The right-hand matrix of [`small_gemm`]: (k × n) row-major with each row padded with zeros
+/// to `np` columns, a multiple of [`LANES`], so every column block is whole vectors.
+pub struct Packed {
+    pub k: usize,
+    pub n: usize,
+    np: usize,
+    data: Vec<f32>,
+}
+
+/// Vector lanes of a [`small_gemm`] column block (one AVX2 register).
+const LANES: usize = 8;
+
+impl Packed {
+    /// Bᵀ of a row-major (n × k) matrix, e.g. a PyTorch Linear weight with n outputs and k
+    /// inputs, so that x·B is the layer applied to a row x.
+    pub fn from_linear(w: &[f32], n: usize, k: usize) -> Packed {
+        assert_eq!(w.len(), n * k, "Packed::from_linear: weight size");
+        let np = n.div_ceil(LANES) * LANES;
+        let mut data = vec![0f32; k * np];
+        for o in 0..n {
+            for i in 0..k {
+                data[i * np + o] = w[o * k + i];
+            }
+        }
+        Packed { k, n, np, data }
+    }
+}
+
+/// Portable fallback: rows 0..R, vector columns v0..v0+V of C = A·B (+ C) with R·V
+/// accumulators, one broadcast of A and V vector loads of B per k.
+#[inline(always)]
+fn small_block<const R: usize, const V: usize>(
+    a: &[f32],
+    lda: usize,
+    b: &Packed,
+    v0: usize,
+    c: &mut [f32],
+    ldc: usize,
+    accumulate: bool,
+) {
+    let k = b.k;
+    let mut acc = [[[0f32; LANES]; V]; R];
+    let rows: [&[f32]; R] = std::array::from_fn(|r| &a[r * lda..r * lda + k]);
+    let col0 = v0 * LANES;
+    for kk in 0..k {
+        let brow = &b.data[kk * b.np + col0..kk * b.np + col0 + V * LANES];
+        for (acc_r, row) in acc.iter_mut().zip(&rows) {
+            let av = row[kk];
+            for (acc_v, bv) in acc_r.iter_mut().zip(brow.chunks_exact(LANES)) {
+                for (x, &bl) in acc_v.iter_mut().zip(bv) {
+                    *x += av * bl;
+                }
+            }
+        }
+    }
+    let valid = (b.n - col0).min(V * LANES);
+    for (r, acc_r) in acc.iter().enumerate() {
+        let crow = &mut c[r * ldc + col0..r * ldc + col0 + valid];
+        for (j, cv) in crow.iter_mut().enumerate() {
+            let x = acc_r[j / LANES][j % LANES];
+            *cv = if accumulate { *cv + x } else { x };
+        }
+    }
+}
+
+#[inline(always)]
+fn small_rows<const R: usize>(
+    a: &[f32],
+    lda: usize,
+    b: &Packed,
+    c: &mut [f32],
+    ldc: usize,
+    accumulate: bool,
+    vectors: usize,
+) {
+    let mut v0 = 0;
+    while v0 + 3 <= vectors {
+        small_block::<R, 3>(a, lda, b, v0, c, ldc, accumulate);
+        v0 += 3;
+    }
+    match vectors - v0 {
+        2 => small_block::<R, 2>(a, lda, b, v0, c, ldc, accumulate),
+        1 => small_block::<R, 1>(a, lda, b, v0, c, ldc, accumulate),
+        _ => {}
+    }
+}
+
+#[inline(always)]
+fn small_gemm_generic(
+    m: usize,
+    a: &[f32],
+    lda: usize,
+    b: &Packed,
+    c: &mut [f32],
+    ldc: usize,
+    accumulate: bool,
+) {
+    let vectors = b.np / LANES;
+    let mut r = 0;
+    while r + 4 <= m {
+        small_rows::<4>(
+            &a[r * lda..],
+            lda,
+            b,
+            &mut c[r * ldc..],
+            ldc,
+            accumulate,
+            vectors,
+        );
+        r += 4;
+    }
+    while r < m {
+        small_rows::<1>(
+            &a[r * lda..],
+            lda,
+            b,
+            &mut c[r * ldc..],
+            ldc,
+            accumulate,
+            vectors,
+        );
+        r += 1;
+    }
+}
+
+/// [`small_block`] in AVX2/FMA registers: R·V accumulators of 8 lanes.
+///
+/// # Safety
+/// The CPU has AVX2 and FMA; rows r < R of A hold b.k values at `a + r·lda`; rows of C hold
+/// `valid` = min(b.n − 8·v0, 8·V) values from `c + r·ldc + 8·v0`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn small_block_avx2<const R: usize, const V: usize>(
+    a: *const f32,
+    lda: usize,
+    b: &Packed,
+    v0: usize,
+    c: *mut f32,
+    ldc: usize,
+    accumulate: bool,
+) {
+    use std::arch::x86_64::*;
+    let col0 = v0 * LANES;
+    let mut acc = [[_mm256_setzero_ps(); V]; R];
+    // SAFETY (loads): kk < b.k and col0 + 8·V ≤ b.np keep B reads inside b.data; A per the
+    // function's contract.
+    unsafe {
+        let bp = b.data.as_ptr().add(col0);
+        for kk in 0..b.k {
+            let row = bp.add(kk * b.np);
+            let mut bv = [_mm256_setzero_ps(); V];
+            for (v, x) in bv.iter_mut().enumerate() {
+                *x = _mm256_loadu_ps(row.add(v * LANES));
+            }
+            for (r, acc_r) in acc.iter_mut().enumerate() {
+                let av = _mm256_set1_ps(*a.add(r * lda + kk));
+                for v in 0..V {
+                    acc_r[v] = _mm256_fmadd_ps(av, bv[v], acc_r[v]);
+                }
+            }
+        }
+        let valid = (b.n - col0).min(V * LANES);
+        for (r, acc_r) in acc.iter().enumerate() {
+            let cr = c.add(r * ldc + col0);
+            if valid == V * LANES && !accumulate {
+                for (v, x) in acc_r.iter().enumerate() {
+                    _mm256_storeu_ps(cr.add(v * LANES), *x);
+                }
+            } else {
+                let mut tmp = [0f32; 3 * LANES];
+                for (v, x) in acc_r.iter().enumerate() {
+                    _mm256_storeu_ps(tmp.as_mut_ptr().add(v * LANES), *x);
+                }
+                for (j, &t) in tmp.iter().enumerate().take(valid) {
+                    let p = cr.add(j);
+                    *p = if accumulate { *p + t } else { t };
+                }
+            }
+        }
+    }
+}
+
+/// # Safety
+/// As [`small_block_avx2`], for rows of all vector columns.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn small_rows_avx2<const R: usize>(
+    a: *const f32,
+    lda: usize,
+    b: &Packed,
+    c: *mut f32,
+    ldc: usize,
+    accumulate: bool,
+) {
+    let vectors = b.np / LANES;
+    let mut v0 = 0;
+    // SAFETY: forwarded contract; every block stays inside the vector columns.
+    unsafe {
+        while v0 + 3 <= vectors {
+            small_block_avx2::<R, 3>(a, lda, b, v0, c, ldc, accumulate);
+            v0 += 3;
+        }
+        match vectors - v0 {
+            2 => small_block_avx2::<R, 2>(a, lda, b, v0, c, ldc, accumulate),
+            1 => small_block_avx2::<R, 1>(a, lda, b, v0, c, ldc, accumulate),
+            _ => {}
+        }
+    }
+}
+
+/// # Safety
+/// The CPU has AVX2 and FMA; A and C are checked to hold m rows (see [`small_gemm`]).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn small_gemm_avx2(
+    m: usize,
+    a: &[f32],
+    lda: usize,
+    b: &Packed,
+    c: &mut [f32],
+    ldc: usize,
+    accumulate: bool,
+) {
+    let (ap, cp) = (a.as_ptr(), c.as_mut_ptr());
+    let mut r = 0;
+    // SAFETY: rows r..r+4 (or r) are < m, inside A and C by the caller's checks.
+    unsafe {
+        while r + 4 <= m {
+            small_rows_avx2::<4>(ap.add(r * lda), lda, b, cp.add(r * ldc), ldc, accumulate);
+            r += 4;
+        }
+        while r < m {
+            small_rows_avx2::<1>(ap.add(r * lda), lda, b, cp.add(r * ldc), ldc, accumulate);
+            r += 1;
+        }
+    }
+}
+
+/// C (m × b.n, row stride `ldc`) = A (m × b.k, row stride `lda`) · B, plus C when `accumulate`:
+/// the GEMM of the pointwise layers (k, n = the latent width or the projection's hidden
+/// width, a few dozen), where a general GEMM spends most of its time packing. Each output
+/// element is a plain k-ordered sum, as in a textbook product.
+pub fn small_gemm(
+    m: usize,
+    a: &[f32],
+    lda: usize,
+    b: &Packed,
+    c: &mut [f32],
+    ldc: usize,
+    accumulate: bool,
+) {
+    if m == 0 || b.n == 0 {
+        return;
+    }
+    assert!(
+        b.k <= lda && a.len() >= (m - 1) * lda + b.k,
+        "small_gemm: A out of bounds"
+    );
+    assert!(
+        b.n <= ldc && c.len() >= (m - 1) * ldc + b.n,
+        "small_gemm: C out of bounds"
+    );
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the features were just detected; the extents were checked above.
+            return unsafe { small_gemm_avx2(m, a, lda, b, c, ldc, accumulate) };
+        }
+    }
+    small_gemm_generic(m, a, lda, b, c, ldc, accumulate)
+}
+
 /// Run `f` with AVX-512 or AVX2+FMA code generation where the CPU has it (the default x86-64 target only
 /// assumes SSE2); the scalar code below is written so LLVM vectorizes it either way.
 macro_rules! multiversion {
@@ -169,49 +442,32 @@ macro_rules! multiversion {
     };
 }
 
-/// e^x for x ≤ 0 (clamped at -87, where it underflows f32 anyway): 2^n · P(r) with a degree-7
-/// Taylor polynomial on |r| ≤ ln2/2, relative error below 1e-7; branch-free so it vectorizes.
-#[inline(always)]
-fn exp_nonpositive(x: f32) -> f32 {
-    const LOG2E: f32 = std::f32::consts::LOG2_E;
-    const LN2_HI: f32 = 0.693_145_75;
-    const LN2_LO: f32 = 1.428_606_8e-6;
-    const ROUND: f32 = 12_582_912.0; // 1.5·2^23: adding and subtracting it rounds to an integer
-    let x = x.max(-87.0);
-    let n = (x * LOG2E + ROUND) - ROUND;
-    let r = (x - n * LN2_HI) - n * LN2_LO;
-    let mut p = 1.0 / 5040.0;
-    p = p * r + 1.0 / 720.0;
-    p = p * r + 1.0 / 120.0;
-    p = p * r + 1.0 / 24.0;
-    p = p * r + 1.0 / 6.0;
-    p = p * r + 0.5;
-    p = p * r + 1.0;
-    p = p * r + 1.0;
-    // 2^n from the bits: adding 2^23 puts the integer n + 127 (in 1..=127) in the mantissa,
-    // which shifts into the exponent field. A bit cast, unlike `as i32`, vectorizes.
-    let biased = (n + (127.0 + 8_388_608.0)).to_bits() & 0xff;
-    p * f32::from_bits(biased << 23)
-}
-
-/// erf to about 1.2e-7 relative error in erfc: the Chebyshev-fitted erfc of Numerical Recipes
-/// (§6.2), erfc(z) = t·exp(-z² + P(t)), t = 1/(1 + z/2).
+/// erf in f32 as the odd/even rational minimax fit used by Eigen and XLA
+/// (`generic_fast_erf_float`): x clamped to ±4 (beyond which erf is ±1 in f32), then
+/// x·P(x²)/Q(x²) with degrees 6 and 4 in x², exactly ±1 from |x| = 3.9 on. Exp-free, and the
+/// select vectorizes, so it is a dozen FMAs and one division per 16 lanes; the error is a few 1e-7 (`erf_matches_f64_reference`).
 #[inline(always)]
 pub fn erf(x: f32) -> f32 {
-    let z = x.abs();
-    let t = 1.0 / (1.0 + 0.5 * z);
-    let mut p = 0.170_872_77_f32;
-    p = p * t - 0.822_152_23;
-    p = p * t + 1.488_515_9;
-    p = p * t - 1.135_204;
-    p = p * t + 0.278_868_07;
-    p = p * t - 0.186_288_06;
-    p = p * t + 0.096_784_18;
-    p = p * t + 0.374_091_96;
-    p = p * t + 1.000_023_7;
-    p = p * t - 1.265_512_2;
-    let erfc = t * exp_nonpositive(p - z * z);
-    (1.0 - erfc).copysign(x)
+    let x = x.clamp(-4.0, 4.0);
+    let x2 = x * x;
+    let mut p = -2.726_142_3e-10_f32;
+    p = p * x2 + 2.770_681_4e-8;
+    p = p * x2 - 2.101_024e-6;
+    p = p * x2 - 5.692_506_4e-5;
+    p = p * x2 - 7.349_906_3e-4;
+    p = p * x2 - 2.954_600_1e-3;
+    p = p * x2 - 1.609_603_3e-2;
+    let mut q = -1.456_607_2e-5_f32;
+    q = q * x2 - 2.133_740_6e-4;
+    q = q * x2 - 1.682_827e-3;
+    q = q * x2 - 7.373_329_2e-3;
+    q = q * x2 - 1.426_473_9e-2;
+    // From |x| = 3.9 on, 1 − erf(x) < 3e-8 and erf(x) rounds to ±1 exactly.
+    if x.abs() >= 3.9 {
+        1f32.copysign(x)
+    } else {
+        x * p / q
+    }
 }
 
 /// GELU with the exact erf form (PyTorch's default, not the tanh approximation).
@@ -237,13 +493,46 @@ fn bias_gelu_rows_generic(v: &mut [f32], bias: &[f32], activate: bool) {
 }
 multiversion!(bias_gelu_rows_simd, bias_gelu_rows_generic, (v: &mut [f32], bias: &[f32], activate: bool));
 
-/// Add a per-channel bias to every row of a (rows × channels) buffer, then optionally GELU,
-/// in parallel.
-pub fn bias_gelu(v: &mut [f32], bias: &[f32], activate: bool) {
-    let ch = bias.len();
-    let rows_per_task = (16384 / ch).max(1);
-    v.par_chunks_mut(rows_per_task * ch)
-        .for_each(|chunk| bias_gelu_rows_simd(chunk, bias, activate));
+#[inline(always)]
+fn combine_block<const B: usize>(out: &mut [f32], coefs: &[f32], src: &[f32], stride: usize) {
+    let mut acc = [0f32; B];
+    for (j, &cj) in coefs.iter().enumerate() {
+        let row: &[f32; B] = src[j * stride..j * stride + B].try_into().unwrap();
+        for (a, &v) in acc.iter_mut().zip(row) {
+            *a += cj * v;
+        }
+    }
+    for (o, a) in out[..B].iter_mut().zip(acc) {
+        *o += a;
+    }
+}
+
+#[inline(always)]
+fn combine_rows_generic(out: &mut [f32], coefs: &[f32], src: &[f32], stride: usize) {
+    const BLOCK: usize = 32;
+    let mut start = 0;
+    // Whole blocks keep their accumulators in registers across the coefficients.
+    while start + BLOCK <= out.len() {
+        combine_block::<BLOCK>(&mut out[start..], coefs, &src[start..], stride);
+        start += BLOCK;
+    }
+    while start < out.len() {
+        combine_block::<1>(&mut out[start..], coefs, &src[start..], stride);
+        start += 1;
+    }
+}
+multiversion!(combine_rows_simd, combine_rows_generic, (out: &mut [f32], coefs: &[f32], src: &[f32], stride: usize));
+
+/// out += Σ_j coefs[j] · src[j·stride ..][..out.len()]: one output row of a short, very wide
+/// product (the x-axis inverse transform for one x), the sum formed first and added once.
+pub fn combine_rows(out: &mut [f32], coefs: &[f32], src: &[f32], stride: usize) {
+    if let Some(last) = coefs.len().checked_sub(1) {
+        assert!(
+            src.len() >= last * stride + out.len(),
+            "combine_rows: bounds"
+        );
+    }
+    combine_rows_simd(out, coefs, src, stride)
 }
 
 /// Accumulate outputs o0..o0+B of one mode in a B-wide register block across all inputs,
@@ -429,6 +718,38 @@ mod tests {
         gemm_wide(m, k, n, &a, &b, 1.0, &mut c1);
         gemm(m, k, n, Mat::rows(&a, k), Mat::rows(&b, n), 1.0, &mut c2, n);
         assert_eq!(c1, c2);
+    }
+
+    #[test]
+    fn small_gemm_matches_plain() {
+        for (m, k, n) in [(1, 1, 1), (7, 17, 24), (9, 24, 96), (5, 96, 3), (13, 4, 20)] {
+            let lda = k + 2;
+            let a: Vec<f32> = (0..m * lda)
+                .map(|i| ((i * 7) % 13) as f32 * 0.1 - 0.6)
+                .collect();
+            let w: Vec<f32> = (0..n * k)
+                .map(|i| ((i * 11) % 17) as f32 * 0.05 - 0.4)
+                .collect();
+            let b = Packed::from_linear(&w, n, k);
+            for accumulate in [false, true] {
+                let mut c = vec![0.5f32; m * (n + 1)];
+                small_gemm(m, &a, lda, &b, &mut c, n + 1, accumulate);
+                for r in 0..m {
+                    for o in 0..n {
+                        let want: f64 = (0..k)
+                            .map(|i| a[r * lda + i] as f64 * w[o * k + i] as f64)
+                            .sum::<f64>()
+                            + if accumulate { 0.5 } else { 0.0 };
+                        let got = c[r * (n + 1) + o] as f64;
+                        assert!(
+                            (got - want).abs() < 1e-5,
+                            "{m}x{k}x{n} ({r},{o}): {got} vs {want}"
+                        );
+                    }
+                    assert_eq!(c[r * (n + 1) + n], 0.5, "padding column untouched");
+                }
+            }
+        }
     }
 
     #[test]
