@@ -43,6 +43,7 @@ fn bench(c: &mut Criterion) {
         sides: [mddf::Side::Stop; 4],
         sublines: params.ray_sublines,
         anchor: [0.0; 2],
+        reach: None,
     };
     let dirs = mddf::fan_dirs(32);
     let mut out = vec![0f32; 160 * 160];

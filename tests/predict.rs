@@ -5,7 +5,7 @@
 //! the planner's field loader, and the CLI's messages for bad input.
 
 use geowind::city::{City, HeightMap, rotate, voxel};
-use geowind::features::{self, FeatureParams, N_CHANNELS, Window};
+use geowind::features::{self, FeatureParams, N_CHANNELS, Needed, Window};
 use geowind::fno::Fno;
 use geowind::grid::Grid3;
 use geowind::predict::{self, Corridor, Options, Prediction, Region, Taper};
@@ -100,6 +100,93 @@ fn windowed_features_equal_full_features() {
                 for j in jlo..jhi {
                     for i in ilo..ihi {
                         let a = &data[wg.idx(k, j, i) * N_CHANNELS..][..N_CHANNELS];
+                        let b = &full[g.idx(k, j + w.j0, i + w.i0) * N_CHANNELS..][..N_CHANNELS];
+                        for c in 0..N_CHANNELS {
+                            assert_eq!(
+                                a[c].to_bits(),
+                                b[c].to_bits(),
+                                "DIR {dir}, window {w:?}, cell ({k}, {j}, {i}), channel {c}: {} vs {}",
+                                a[c],
+                                b[c]
+                            );
+                        }
+                        compared += 1;
+                    }
+                }
+            }
+            assert!(compared > 0);
+        }
+    }
+}
+
+/// Features of only some columns of a window (a diagonal band and scattered short runs, as a
+/// corridor's patches make) equal the whole-domain features there bit for bit, and are 0 in
+/// the other columns; rays are walked only within the cap of the needed columns.
+#[test]
+fn needed_column_features_equal_full_features() {
+    let p = params();
+    for (seed, dir) in [(5u64, 270.0), (6, 250.0), (7, 180.0), (8, 135.0)] {
+        let h = random_city(seed, 97, 71);
+        let (rv, _) =
+            features::reference_voxels(&City::Heights(h), &wind(4.0, dir), &p, true).unwrap();
+        let vox = &rv.voxels;
+        let (full, _) = features::compute(vox, &p);
+        let g = vox.grid;
+        let margin = (p.distance_cap_m / g.dx).ceil() as usize + 2;
+        for w in [
+            Window {
+                i0: 13,
+                j0: 7,
+                nx: g.nx - 13 - 5,
+                ny: g.ny - 7 - 11,
+            },
+            Window {
+                i0: 0,
+                j0: 0,
+                nx: g.nx,
+                ny: g.ny,
+            },
+        ] {
+            let lo = |s: usize| if s == 0 { 0 } else { margin };
+            let (ilo, ihi) = (
+                lo(w.i0),
+                w.nx - if w.i0 + w.nx == g.nx { 0 } else { margin },
+            );
+            let (jlo, jhi) = (
+                lo(w.j0),
+                w.ny - if w.j0 + w.ny == g.ny { 0 } else { margin },
+            );
+            assert!(
+                ihi > ilo + 8 && jhi > jlo + 4,
+                "window {w:?} too small to test"
+            );
+            let span = ihi - ilo;
+            let mut needed = Needed {
+                rows: vec![Vec::new(); w.ny],
+            };
+            for j in jlo..jhi {
+                let t = j - jlo;
+                if t % 7 == 3 {
+                    continue; // a row with nothing needed
+                }
+                let a = ilo + (t * 3) % (span - 6);
+                let mut r = vec![(a, (a + 6).min(ihi))];
+                if t % 5 == 0 && a > ilo + 3 {
+                    r.insert(0, (ilo, ilo + 2));
+                }
+                needed.rows[j] = r;
+            }
+            let (wg, data, _) = features::compute_window_needed(vox, w, &p, Some(&needed)).unwrap();
+            let mut compared = 0;
+            for k in 0..g.nz {
+                for j in 0..w.ny {
+                    for i in 0..w.nx {
+                        let a = &data[wg.idx(k, j, i) * N_CHANNELS..][..N_CHANNELS];
+                        let is_needed = needed.rows[j].iter().any(|&(s, e)| i >= s && i < e);
+                        if !is_needed {
+                            assert!(a.iter().all(|&v| v == 0.0), "cell ({k}, {j}, {i}) not 0");
+                            continue;
+                        }
                         let b = &full[g.idx(k, j + w.j0, i + w.i0) * N_CHANNELS..][..N_CHANNELS];
                         for c in 0..N_CHANNELS {
                             assert_eq!(

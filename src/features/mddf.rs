@@ -35,6 +35,22 @@ pub struct Plane<'a> {
     /// plane's centre here, so its lines are the larger plane's lines and, away from the
     /// window's edges, its distances are the same numbers (see `features::compute_window`).
     pub anchor: [f64; 2],
+    /// Where rays from the cells a caller needs can go before the distance cap: when given,
+    /// each line is walked only from its first to its last cell inside this region, and a
+    /// walk that ends early treats the rest of the line as free (+∞). Values at cells whose
+    /// capped rays stay inside the region are then unchanged; others are left unwritten (see
+    /// [`Reach`]).
+    pub reach: Option<&'a Reach>,
+}
+
+/// A superset of the cells reachable by capped rays from the needed cells, as intervals:
+/// `a_cols[a]` is the range of b inside at column a, `b_rows[b]` the range of a at row b.
+/// Built by the caller as the needed cells dilated by at least the distance cap plus a cell
+/// along each axis, so a ray leaves it only after travelling farther than the cap.
+#[derive(Debug, Clone, Default)]
+pub struct Reach {
+    pub a_cols: Vec<(i64, i64)>,
+    pub b_rows: Vec<(i64, i64)>,
 }
 
 /// Scratch reused across directions of one plane, so sweeps do not allocate.
@@ -142,6 +158,12 @@ pub fn sweep_pair(
             .0 as u8
     }));
     let increasing = tm >= 0.0;
+    // Per major index, the minor range inside the reach region.
+    let bounds: Option<&[(i64, i64)]> = plane.reach.map(|r| {
+        let b = if a_major { &r.a_cols } else { &r.b_rows };
+        assert_eq!(b.len(), nm, "reach intervals per major index");
+        &b[..]
+    });
     for q in 0..q_count {
         let shift = q as f64 / q_count as f64;
         let offs = &mut scratch.offsets;
@@ -171,10 +193,29 @@ pub fn sweep_pair(
             if lo >= hi {
                 continue;
             }
+            // Clip the line to its first and last cells inside the reach region.
+            let (mut clo, mut chi) = (lo, hi);
+            if let Some(bd) = bounds {
+                let inside = |m: usize| {
+                    let n = c + offs[m];
+                    n >= bd[m].0 && n < bd[m].1
+                };
+                while clo < chi && !inside(clo) {
+                    clo += 1;
+                }
+                while chi > clo && !inside(chi - 1) {
+                    chi -= 1;
+                }
+                if clo >= chi {
+                    continue;
+                }
+            }
             // Exact distances from the end cells' line points to the boundary the line leaves
             // through, walking toward +m from m = hi − 1 and toward −m from m = lo.
             let pn = |m: usize| c as f64 + tm * (m as f64 - m_centre) + shift;
-            let exit_up = {
+            let exit_up = if chi < hi {
+                f32::INFINITY
+            } else {
                 let (pm, pn) = ((hi - 1) as f64, pn(hi - 1));
                 let to_n = if tm > 0.0 {
                     ((nn as f64 - 0.5 - pn) / tm, n_hi)
@@ -187,7 +228,9 @@ pub fn sweep_pair(
                 let (st, sd) = if to_m.0 <= to_n.0 { to_m } else { to_n };
                 side_dist(st, sd)
             };
-            let exit_down = {
+            let exit_down = if clo > lo {
+                f32::INFINITY
+            } else {
                 let (pm, pn) = (lo as f64, pn(lo));
                 let to_n = if tm > 0.0 {
                     ((pn + 0.5) / tm, n_lo)
@@ -202,6 +245,7 @@ pub fn sweep_pair(
             };
             // Gather the line once: the cell each position writes to (the scratch slot unless
             // family q owns the column) and whether it is solid.
+            let (lo, hi) = (clo, chi);
             let len = hi - lo;
             line.resize(len, (0, false));
             for ((slot, m), (&o, &bq)) in line
@@ -435,6 +479,7 @@ mod tests {
                 sides: [Side::Stop, Side::Stop, Side::Stop, Side::Open],
                 sublines: 1,
                 anchor: [0.0; 2],
+                reach: None,
             };
             let mut out = vec![0f32; na * nb];
             let mut sc = SweepScratch::default();
@@ -493,6 +538,7 @@ mod tests {
                 sides: [Side::Stop; 4],
                 sublines: 3,
                 anchor: [0.0; 2],
+                reach: None,
             };
             let p2 = Plane {
                 solid: &turned,
@@ -503,6 +549,7 @@ mod tests {
                 sides: [Side::Stop; 4],
                 sublines: 3,
                 anchor: [0.0; 2],
+                reach: None,
             };
             let dirs = fan_dirs(32);
             let mut sc = SweepScratch::default();
@@ -541,6 +588,7 @@ mod tests {
                 sides,
                 sublines: 3,
                 anchor: [0.0; 2],
+                reach: None,
             };
             let mut sc = SweepScratch::default();
             let (mut f, mut b, mut f1, mut b1) = (
@@ -577,6 +625,7 @@ mod tests {
             sides: [Side::Stop, Side::Stop, Side::Stop, Side::Open],
             sublines: 1,
             anchor: [0.0; 2],
+            reach: None,
         };
         let mut out = vec![0f32; na * nb];
         let mut sc = SweepScratch::default();
@@ -641,6 +690,7 @@ mod tests {
             sides: [Side::Stop; 4],
             sublines: 3,
             anchor: [0.0; 2],
+            reach: None,
         };
         let (mut total, mut within) = (0usize, 0usize);
         let mut out = vec![0f32; na * nb];
@@ -689,6 +739,7 @@ mod tests {
                 sides: [Side::Stop; 4],
                 sublines: 3,
                 anchor: [0.0; 2],
+                reach: None,
             };
             let mut out = vec![0f32; na * nb];
             let mut sc = SweepScratch::default();

@@ -10,7 +10,7 @@ use crate::city::{City, HeightMap, Voxels, voxel};
 use crate::error::{Error, Result};
 use crate::grid::Grid3;
 use crate::wind::Wind;
-use mddf::{Plane, Side, SweepScratch};
+use mddf::{Plane, Reach, Side, SweepScratch};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -392,6 +392,28 @@ pub fn compute_window(
     w: Window,
     params: &FeatureParams,
 ) -> Result<(Grid3, Vec<f32>, Timings)> {
+    compute_window_needed(vox, w, params, None)
+}
+
+/// The columns of a window whose features a caller needs: per window row j, sorted disjoint
+/// column ranges `[i0, i1)` (all layers of those columns).
+#[derive(Debug, Clone, Default)]
+pub struct Needed {
+    pub rows: Vec<Vec<(usize, usize)>>,
+}
+
+/// [`compute_window`] for the `needed` columns only (all of them with `None`): at those
+/// columns the result is the same numbers, bit for bit; every other column is 0. The MDDF
+/// lines are walked only where rays from needed cells can reach before the distance cap
+/// (the needed cells dilated by the cap plus two cells along each axis, [`mddf::Reach`]),
+/// the angular sums are formed and the channels assembled only at needed cells, and vertical
+/// planes without a needed cell are skipped. The SDF is still computed on the whole window.
+pub fn compute_window_needed(
+    vox: &Voxels,
+    w: Window,
+    params: &FeatureParams,
+    needed: Option<&Needed>,
+) -> Result<(Grid3, Vec<f32>, Timings)> {
     let g = vox.grid;
     if w.nx == 0 || w.ny == 0 || w.i0 + w.nx > g.nx || w.j0 + w.ny > g.ny {
         return Err(Error::bad_arg(
@@ -399,6 +421,19 @@ pub fn compute_window(
             format!("{w:?} does not lie inside the {} × {} grid", g.nx, g.ny),
             "clip the window to the grid",
         ));
+    }
+    if let Some(n) = needed {
+        let ok = n.rows.len() == w.ny
+            && n.rows.iter().all(|r| {
+                r.iter().all(|&(a, b)| a < b && b <= w.nx) && r.windows(2).all(|p| p[0].1 <= p[1].0)
+            });
+        if !ok {
+            return Err(Error::bad_arg(
+                "needed",
+                "the needed columns are not sorted disjoint ranges inside the window, one list per row",
+                "give one list of [i0, i1) ranges per window row",
+            ));
+        }
     }
     check_memory(w.nx, w.ny, g.nz)?;
     let grid = Grid3 {
@@ -424,8 +459,56 @@ pub fn compute_window(
         0.5 * (g.nx as f64 - 1.0) - w.i0 as f64 - 0.5 * (w.nx as f64 - 1.0),
         0.5 * (g.ny as f64 - 1.0) - w.j0 as f64 - 0.5 * (w.ny as f64 - 1.0),
     ];
-    let (data, tm) = compute_anchored(&crop, params, anchor);
+    let (data, tm) = compute_anchored(&crop, params, anchor, needed);
     Ok((grid, data, tm))
+}
+
+/// Reach margins (cells along x and y): the distance cap plus two cells.
+fn reach_margins(g: &Grid3, params: &FeatureParams) -> (i64, i64) {
+    let cap = params.distance_cap_m;
+    (
+        (cap / g.dx).ceil() as i64 + 2,
+        (cap / g.dy).ceil() as i64 + 2,
+    )
+}
+
+/// The horizontal planes' reach region of the needed columns: every needed cell's box of
+/// ±mx columns and ±my rows, as per-column and per-row hulls (a superset of the union).
+fn horizontal_reach(g: &Grid3, needed: &Needed, params: &FeatureParams) -> Reach {
+    let (mx, my) = reach_margins(g, params);
+    let (nx, ny) = (g.nx as i64, g.ny as i64);
+    let empty = (i64::MAX, i64::MIN);
+    // Per row: the hull of needed columns; per column: the hull of needed rows.
+    let mut row_hull = vec![empty; g.ny];
+    let mut col_hull = vec![empty; g.nx];
+    for (j, ranges) in needed.rows.iter().enumerate() {
+        for &(a, b) in ranges {
+            let h = &mut row_hull[j];
+            *h = (h.0.min(a as i64), h.1.max(b as i64));
+            for c in &mut col_hull[a..b] {
+                *c = (c.0.min(j as i64), c.1.max(j as i64 + 1));
+            }
+        }
+    }
+    let dilate = |hull: &[(i64, i64)], n: i64, along: i64, across: i64| -> Vec<(i64, i64)> {
+        (0..n)
+            .map(|t| {
+                let (lo, hi) = ((t - along).max(0), (t + along).min(n - 1));
+                let (a, b) = hull[lo as usize..=hi as usize]
+                    .iter()
+                    .fold(empty, |acc, h| (acc.0.min(h.0), acc.1.max(h.1)));
+                if a < b {
+                    (a - across, b + across)
+                } else {
+                    (0, 0)
+                }
+            })
+            .collect()
+    };
+    Reach {
+        a_cols: dilate(&col_hull, nx, mx, my),
+        b_rows: dilate(&row_hull, ny, my, mx),
+    }
 }
 
 fn check_memory(nx: usize, ny: usize, nz: usize) -> Result<()> {
@@ -444,18 +527,35 @@ const LANES: usize = 8;
 /// All channels on a voxel grid (no rotation), channel-last. Returns the data and the timings
 /// of the SDF, MDDF and assembly stages.
 pub fn compute(vox: &Voxels, params: &FeatureParams) -> (Vec<f32>, Timings) {
-    compute_anchored(vox, params, [0.0; 2])
+    compute_anchored(vox, params, [0.0; 2], None)
 }
 
 /// [`compute`] with the horizontal MDDF lines anchored `anchor` cells (x, y) off the grid centre.
-fn compute_anchored(vox: &Voxels, params: &FeatureParams, anchor: [f64; 2]) -> (Vec<f32>, Timings) {
+/// Only the `needed` columns are computed when given (see [`compute_window_needed`]).
+fn compute_anchored(
+    vox: &Voxels,
+    params: &FeatureParams,
+    anchor: [f64; 2],
+    needed: Option<&Needed>,
+) -> (Vec<f32>, Timings) {
     let mut tm = Timings::default();
     let g = vox.grid;
     let t = Instant::now();
     let sdf = sdf::signed_distance(vox);
     tm.sdf = t.elapsed().as_secs_f64();
     let t = Instant::now();
-    let ver = vertical_mddf(vox, params, anchor[0]);
+    let ver = vertical_mddf(vox, params, anchor[0], needed);
+    let reach = needed.map(|n| horizontal_reach(&g, n, params));
+    // Needed cells of one layer as ranges of the plane index j·nx + i, none across rows.
+    let cells: Vec<(usize, usize)> = match needed {
+        Some(n) => n
+            .rows
+            .iter()
+            .enumerate()
+            .flat_map(|(j, r)| r.iter().map(move |&(a, b)| (j * g.nx + a, j * g.nx + b)))
+            .collect(),
+        None => (0..g.ny).map(|j| (j * g.nx, (j + 1) * g.nx)).collect(),
+    };
     tm.mddf_vertical = t.elapsed().as_secs_f64();
 
     // Horizontal MDDF layer by layer, written straight into the output with the other channels.
@@ -481,15 +581,17 @@ fn compute_anchored(vox: &Voxels, params: &FeatureParams, anchor: [f64; 2]) -> (
                     sides: [Side::Stop; 4],
                     sublines: params.ray_sublines,
                     anchor,
+                    reach: reach.as_ref(),
                 };
-                fan_into(&plane, &hdirs, &hweights, cap, acc, scratch);
+                fan_into(&plane, &hdirs, &hweights, cap, acc, scratch, &cells);
                 let ta = Instant::now();
                 let height = ((k as f64 + 0.5) * g.dz / params.height_scale_m) as f32;
-                for j in 0..g.ny {
+                for &(c0, c1) in &cells {
+                    let j = c0 / g.nx;
                     let vrow =
                         &ver[((j * g.nz + k) * g.nx) * LANES..((j * g.nz + k + 1) * g.nx) * LANES];
-                    for i in 0..g.nx {
-                        let cell = j * g.nx + i;
+                    for cell in c0..c1 {
+                        let i = cell - j * g.nx;
                         let n = k * layer + cell;
                         let o = &mut out[cell * N_CHANNELS..(cell + 1) * N_CHANNELS];
                         o[0] = f32::from(vox.solid[n]);
@@ -531,7 +633,7 @@ fn lane_weights(count: usize, modes: usize, cap: f32) -> Vec<[f32; LANES]> {
 }
 
 /// Sweep every direction of a fan over one plane, accumulating the compressed channels into
-/// `acc` (`[cell][LANES]`).
+/// `acc` (`[cell][LANES]`) at the cells of the ranges `cells` (0 elsewhere).
 fn fan_into(
     plane: &Plane,
     dirs: &[[f64; 2]],
@@ -539,6 +641,7 @@ fn fan_into(
     cap: f32,
     acc: &mut [f32],
     scratch: &mut SweepScratch,
+    cells: &[(usize, usize)],
 ) {
     acc.fill(0.0);
     let n = plane.na * plane.nb;
@@ -556,20 +659,31 @@ fn fan_into(
         for r in 0..k / 2 {
             mddf::sweep_pair(plane, dirs[r], &mut fwd, &mut bwd, scratch);
             let (wf, wb) = (&weights[r], &weights[r + k / 2]);
-            for ((a, &df), &db) in acc.chunks_exact_mut(LANES).zip(&fwd).zip(&bwd) {
-                let (df, db) = (df.min(cap), db.min(cap));
-                for l in 0..LANES {
-                    a[l] += wf[l] * df + wb[l] * db;
+            for &(c0, c1) in cells {
+                for ((a, &df), &db) in acc[c0 * LANES..c1 * LANES]
+                    .chunks_exact_mut(LANES)
+                    .zip(&fwd[c0..c1])
+                    .zip(&bwd[c0..c1])
+                {
+                    let (df, db) = (df.min(cap), db.min(cap));
+                    for l in 0..LANES {
+                        a[l] += wf[l] * df + wb[l] * db;
+                    }
                 }
             }
         }
     } else {
         for (dir, w) in dirs.iter().zip(weights) {
             mddf::sweep_pair(plane, *dir, &mut fwd, &mut bwd, scratch);
-            for (a, &d) in acc.chunks_exact_mut(LANES).zip(&fwd) {
-                let d = d.min(cap);
-                for l in 0..LANES {
-                    a[l] += w[l] * d;
+            for &(c0, c1) in cells {
+                for (a, &d) in acc[c0 * LANES..c1 * LANES]
+                    .chunks_exact_mut(LANES)
+                    .zip(&fwd[c0..c1])
+                {
+                    let d = d.min(cap);
+                    for l in 0..LANES {
+                        a[l] += w[l] * d;
+                    }
                 }
             }
         }
@@ -579,18 +693,52 @@ fn fan_into(
 }
 
 /// Vertical MDDF in the x–z plane of the wind, `[ny][nz][nx][LANES]`: the ground and the
-/// lateral edges stop rays, the sky above the top does not.
-fn vertical_mddf(vox: &Voxels, params: &FeatureParams, anchor_x: f64) -> Vec<f32> {
+/// lateral edges stop rays, the sky above the top does not. With `needed`, row j's plane is
+/// walked only within the cap plus two cells of its needed columns, summed only at them, and
+/// skipped (all 0) when it has none.
+fn vertical_mddf(
+    vox: &Voxels,
+    params: &FeatureParams,
+    anchor_x: f64,
+    needed: Option<&Needed>,
+) -> Vec<f32> {
     let g = vox.grid;
     let layer = g.nx * g.ny;
     let dirs = mddf::fan_dirs(params.vertical_rays);
     let cap = params.distance_cap_m as f32;
     let weights = lane_weights(params.vertical_rays, params.angular_modes, cap);
     let slice = g.nz * g.nx;
+    let (mx, _) = reach_margins(&g, params);
     let mut out = vec![0f32; g.ny * slice * LANES];
     out.par_chunks_mut(slice * LANES).enumerate().for_each_init(
         || (vec![0u8; slice], SweepScratch::default()),
         |(solid, scratch), (j, acc)| {
+            let (cells, reach) = match needed {
+                Some(n) => {
+                    let r = &n.rows[j];
+                    let (Some(first), Some(last)) = (r.first(), r.last()) else {
+                        return;
+                    };
+                    let (xa, xb) = (first.0 as i64 - mx, last.1 as i64 + mx);
+                    let cells: Vec<(usize, usize)> = (0..g.nz)
+                        .flat_map(|k| r.iter().map(move |&(a, b)| (k * g.nx + a, k * g.nx + b)))
+                        .collect();
+                    let reach = Reach {
+                        a_cols: (0..g.nx as i64)
+                            .map(|x| {
+                                if x >= xa && x < xb {
+                                    (0, g.nz as i64)
+                                } else {
+                                    (0, 0)
+                                }
+                            })
+                            .collect(),
+                        b_rows: vec![(xa, xb); g.nz],
+                    };
+                    (cells, Some(reach))
+                }
+                None => (vec![(0, slice)], None),
+            };
             for k in 0..g.nz {
                 solid[k * g.nx..(k + 1) * g.nx]
                     .copy_from_slice(&vox.solid[k * layer + j * g.nx..k * layer + (j + 1) * g.nx]);
@@ -604,8 +752,9 @@ fn vertical_mddf(vox: &Voxels, params: &FeatureParams, anchor_x: f64) -> Vec<f32
                 sides: [Side::Stop, Side::Stop, Side::Stop, Side::Open],
                 sublines: params.ray_sublines,
                 anchor: [anchor_x, 0.0],
+                reach: reach.as_ref(),
             };
-            fan_into(&plane, &dirs, &weights, cap, acc, scratch);
+            fan_into(&plane, &dirs, &weights, cap, acc, scratch, &cells);
         },
     );
     out

@@ -14,10 +14,11 @@ pub use patches::{Axis, Patch, PatchGrid};
 
 use crate::city::City;
 use crate::error::{Error, Result};
-use crate::features::{self, FeatureParams, Window};
+use crate::features::{self, FeatureParams, Needed, Window};
 use crate::fno::{Fno, Workspace};
 use crate::grid::Grid3;
 use crate::wind::{U_REF, Wind};
+use rayon::prelude::*;
 use serde::Serialize;
 use std::path::Path;
 use std::time::Instant;
@@ -25,8 +26,11 @@ use std::time::Instant;
 /// Default model folder, relative to the working directory.
 pub const DEFAULT_MODEL: &str = "data/models/default";
 
-/// Patches run through the FNO per call (its input for a 45³ patch is 6.2 MB).
-const BATCH: usize = 8;
+/// Patches run through the FNO per call, by one worker task (the FNO's own group size: they
+/// share each read of the spectral weights).
+const GROUP: usize = crate::fno::GROUP;
+/// Groups per worker thread in one wave (a wave's outputs are held until it is blended).
+const WAVE_GROUPS_PER_THREAD: usize = 8;
 
 /// What to predict.
 #[derive(Debug, Clone)]
@@ -208,46 +212,85 @@ pub fn predict(
         nx: (ihi + mx).min(full.nx) - ilo.saturating_sub(mx),
         ny: (jhi + my).min(full.ny) - jlo.saturating_sub(my),
     };
-    let (wgrid, feat, _) = features::compute_window(&rv.voxels, win, params)?;
+    // Only the columns under a selected patch need features (docs/predict.md, step 5).
+    let mut mask = vec![false; win.nx * win.ny];
+    for p in &selected {
+        let (j0, i0) = (p.origin[1] - win.j0, p.origin[2] - win.i0);
+        for j in j0..j0 + shape[1] {
+            mask[j * win.nx + i0..j * win.nx + i0 + shape[2]].fill(true);
+        }
+    }
+    let needed = Needed {
+        rows: mask
+            .chunks_exact(win.nx)
+            .map(|row| {
+                let mut ranges = Vec::new();
+                let mut i = 0;
+                while i < row.len() {
+                    if row[i] {
+                        let a = i;
+                        while i < row.len() && row[i] {
+                            i += 1;
+                        }
+                        ranges.push((a, i));
+                    } else {
+                        i += 1;
+                    }
+                }
+                ranges
+            })
+            .collect(),
+    };
+    let (wgrid, feat, _) = features::compute_window_needed(&rv.voxels, win, params, Some(&needed))?;
     tm.features = t.elapsed().as_secs_f64();
 
-    // FNO on the selected patches in batches, blending as results arrive.
+    // FNO on the selected patches: groups of GROUP patches run in parallel, one group per
+    // worker task (each group shares its spectral-weight reads, and no core waits on another
+    // between the stages of a patch); waves of groups bound the memory of their outputs, and
+    // each wave is blended in patch order, so the result does not depend on the scheduling.
     let c_in = model.config.in_channels;
     let n_patch: usize = shape.iter().product();
     let mut blender = Blender::new([full.nz, win.ny, win.nx], [win.j0, win.i0]);
-    let mut input = vec![0f32; BATCH * n_patch * c_in];
-    let mut output = vec![0f32; BATCH * n_patch * 3];
-    let mut wss: Vec<Workspace> = Vec::new();
-    for chunk in selected.chunks(BATCH) {
+    let wave = GROUP * WAVE_GROUPS_PER_THREAD * rayon::current_num_threads().max(1);
+    for patches in selected.chunks(wave) {
         let t = Instant::now();
-        for (b, p) in chunk.iter().enumerate() {
-            let [k0, j0, i0] = p.origin;
-            let dst = &mut input[b * n_patch * c_in..(b + 1) * n_patch * c_in];
-            for k in 0..shape[0] {
-                for j in 0..shape[1] {
-                    let src = wgrid.idx(k0 + k, j0 - win.j0 + j, i0 - win.i0) * c_in;
-                    let d = ((k * shape[1] + j) * shape[2]) * c_in;
-                    dst[d..d + shape[2] * c_in].copy_from_slice(&feat[src..src + shape[2] * c_in]);
-                }
-            }
-        }
-        let nb = chunk.len();
-        model.forward_batch_into(
-            &input[..nb * n_patch * c_in],
-            shape,
-            nb,
-            &mut output[..nb * n_patch * 3],
-            &mut wss,
-        )?;
+        let outputs: Vec<Result<Vec<f32>>> = patches
+            .par_chunks(GROUP)
+            .map_init(
+                || (Vec::new(), Vec::<Workspace>::new()),
+                |(input, wss), chunk| {
+                    let input: &mut Vec<f32> = input;
+                    input.resize(chunk.len() * n_patch * c_in, 0.0);
+                    for (b, p) in chunk.iter().enumerate() {
+                        let [k0, j0, i0] = p.origin;
+                        let dst = &mut input[b * n_patch * c_in..(b + 1) * n_patch * c_in];
+                        for k in 0..shape[0] {
+                            for j in 0..shape[1] {
+                                let src = wgrid.idx(k0 + k, j0 - win.j0 + j, i0 - win.i0) * c_in;
+                                let d = ((k * shape[1] + j) * shape[2]) * c_in;
+                                dst[d..d + shape[2] * c_in]
+                                    .copy_from_slice(&feat[src..src + shape[2] * c_in]);
+                            }
+                        }
+                    }
+                    let mut out = vec![0f32; chunk.len() * n_patch * 3];
+                    model.forward_batch_into(input, shape, chunk.len(), &mut out, wss)?;
+                    Ok(out)
+                },
+            )
+            .collect();
         tm.fno += t.elapsed().as_secs_f64();
         let t = Instant::now();
-        for (b, p) in chunk.iter().enumerate() {
-            blender.add(
-                &pg,
-                opts.taper,
-                *p,
-                &output[b * n_patch * 3..(b + 1) * n_patch * 3],
-            );
+        for (chunk, out) in patches.chunks(GROUP).zip(outputs) {
+            let out = out?;
+            for (b, p) in chunk.iter().enumerate() {
+                blender.add(
+                    &pg,
+                    opts.taper,
+                    *p,
+                    &out[b * n_patch * 3..(b + 1) * n_patch * 3],
+                );
+            }
         }
         tm.blend += t.elapsed().as_secs_f64();
     }
