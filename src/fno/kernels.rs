@@ -731,9 +731,12 @@ mod tests {
                 .map(|i| ((i * 11) % 17) as f32 * 0.05 - 0.4)
                 .collect();
             let b = Packed::from_linear(&w, n, k);
-            for accumulate in [false, true] {
+            // The dispatched kernel (AVX2/FMA here) and the portable fallback.
+            type Kernel = fn(usize, &[f32], usize, &Packed, &mut [f32], usize, bool);
+            let kernels: [Kernel; 2] = [small_gemm, small_gemm_generic];
+            for (kernel, accumulate) in kernels.into_iter().flat_map(|k| [(k, false), (k, true)]) {
                 let mut c = vec![0.5f32; m * (n + 1)];
-                small_gemm(m, &a, lda, &b, &mut c, n + 1, accumulate);
+                kernel(m, &a, lda, &b, &mut c, n + 1, accumulate);
                 for r in 0..m {
                     for o in 0..n {
                         let want: f64 = (0..k)
