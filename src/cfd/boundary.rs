@@ -8,6 +8,7 @@
 //! buildings is not artificially steady.
 
 use super::mac::{Comp, EAST, MacGrid, NORTH, Role, SOUTH, Velocity, WEST};
+use super::profile::InflowProfile;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -52,6 +53,11 @@ pub struct Inflow {
     pub profile: Vec<f64>,
     /// Perturbation amplitude relative to the local profile speed.
     pub amplitude: f64,
+    /// Perturbation amplitude of each layer: `amplitude`, or the prescribed profile's
+    /// turbulence intensity where it has one.
+    pub layer_amplitude: Vec<f64>,
+    /// A prescribed profile replacing the power law (`None`: the power law).
+    pub table: Option<InflowProfile>,
     /// AR(1) correlation time of the perturbations, seconds.
     pub correlation_s: f64,
     pub seed: u64,
@@ -62,14 +68,40 @@ pub struct Inflow {
 
 impl Inflow {
     pub fn new(g: &MacGrid, wind: &crate::wind::Wind, amplitude: f64, seed: u64) -> Self {
+        Self::with_table(g, wind, amplitude, seed, None)
+    }
+
+    /// As [`Inflow::new`], with a prescribed profile `table` instead of the power law; where the
+    /// table has a turbulence intensity it is the perturbation amplitude of that height.
+    pub fn with_table(
+        g: &MacGrid,
+        wind: &crate::wind::Wind,
+        amplitude: f64,
+        seed: u64,
+        table: Option<InflowProfile>,
+    ) -> Self {
+        let zc = |k: usize| (k as f64 + 0.5) * g.dz;
         let profile = (0..g.nz)
-            .map(|k| wind.profile_speed((k as f64 + 0.5) * g.dz))
+            .map(|k| match &table {
+                Some(t) => t.speed_at(zc(k)),
+                None => wind.profile_speed(zc(k)),
+            })
+            .collect();
+        let layer_amplitude = (0..g.nz)
+            .map(|k| {
+                table
+                    .as_ref()
+                    .and_then(|t| t.intensity_at(zc(k)))
+                    .unwrap_or(amplitude)
+            })
             .collect();
         let mut inflow = Inflow {
             d: wind.toward(),
             speed: wind.speed,
             profile,
             amplitude,
+            layer_amplitude,
+            table,
             correlation_s: 2.0,
             seed,
             noise: vec![0.0; 2 * g.nz * (g.nx + g.ny)],
@@ -102,7 +134,9 @@ impl Inflow {
 
     /// Unperturbed inflow value of component `c` at height z (for samples outside the domain).
     pub fn value_at(&self, c: Comp, z: f64) -> f64 {
-        let u = if z <= 0.0 {
+        let u = if let Some(t) = &self.table {
+            t.speed_at(z)
+        } else if z <= 0.0 {
             0.0
         } else {
             self.speed * (z / crate::wind::Z_REF).powf(crate::wind::PROFILE_ALPHA)
@@ -129,7 +163,6 @@ impl Inflow {
     /// Impose the boundary values: zero on fixed faces, the perturbed profile on inflow faces.
     /// Open and outflow faces are left as they are.
     pub fn apply(&self, g: &MacGrid, vel: &mut Velocity) {
-        let amp = self.amplitude;
         for c in Comp::ALL {
             let [ni, nj, nk] = g.dims(c);
             let roles = g.roles(c);
@@ -146,7 +179,8 @@ impl Inflow {
                                     _ => (if j == 0 { SOUTH } else { NORTH }, i),
                                 };
                                 let dcomp = if c == Comp::U { self.d[0] } else { self.d[1] };
-                                let pert = 1.0 + amp * self.noise_at(g, side, k, along);
+                                let pert = 1.0
+                                    + self.layer_amplitude[k] * self.noise_at(g, side, k, along);
                                 data[n] = self.profile[k] * dcomp * pert;
                             }
                             Role::Open | Role::Outflow => {}

@@ -10,6 +10,8 @@
 //! - [`solver`]: one time step; [`averaging`]: the converged time mean.
 //! - [`checkpoint`]: resumable state; [`run`]: spin-up, averaging, output.
 //! - [`validate`]: yaw-symmetry and speed-similarity comparisons of finished fields.
+//! - [`profile`]: a prescribed (measured) inflow profile; [`measured`]: validation cases against
+//!   wind-tunnel data (AIJ Case A), hit rates and figures.
 
 pub mod advection;
 pub mod averaging;
@@ -18,7 +20,11 @@ pub mod checkpoint;
 pub mod interp;
 pub mod les;
 pub mod mac;
+pub mod measured;
+pub mod measured_case;
+pub mod measured_figures;
 pub mod poisson;
+pub mod profile;
 pub mod projection;
 pub mod run;
 pub mod solver;

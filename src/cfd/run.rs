@@ -4,6 +4,7 @@
 use super::averaging::Averager;
 use super::boundary;
 use super::checkpoint::{self, Header};
+use super::profile::InflowProfile;
 use super::solver::{Simulation, SolverSettings};
 use crate::city::Voxels;
 use crate::error::{Error, Result};
@@ -288,9 +289,27 @@ pub fn check_writable(out: &Path) -> Result<()> {
 }
 
 pub fn execute(domain: &Domain, wind: Wind, cfg: &RunConfig) -> Result<Summary> {
+    execute_with_profile(domain, wind, cfg, None)
+}
+
+/// As [`execute`], with a prescribed inflow profile instead of the power law (measured-data
+/// validation, `cfd::measured`); `None` is exactly [`execute`].
+pub fn execute_with_profile(
+    domain: &Domain,
+    wind: Wind,
+    cfg: &RunConfig,
+    profile: Option<&InflowProfile>,
+) -> Result<Summary> {
     let started = Instant::now();
     check_writable(&cfg.out)?;
-    let mut sim = Simulation::new(domain.dims, domain.spacing, &domain.solid, wind, cfg.solver)?;
+    let mut sim = Simulation::with_profile(
+        domain.dims,
+        domain.spacing,
+        &domain.solid,
+        wind,
+        cfg.solver,
+        profile.cloned(),
+    )?;
     let steps = steps_for(&cfg.schedule, sim.dt);
     let mut avg = Averager::new(&sim.grid);
     let mut ctr = Counters::default();
@@ -304,6 +323,10 @@ pub fn execute(domain: &Domain, wind: Wind, cfg: &RunConfig) -> Result<Summary> 
         "window_steps": steps.window,
         "solid": solid_hash(&domain.solid),
     });
+    let mut fingerprint = fingerprint;
+    if let Some(p) = profile {
+        fingerprint["inflow_profile"] = json!(p);
+    }
     let ckpt_path = checkpoint::path_for(&cfg.out);
     let log_path = cfg.out.with_extension("log.csv");
     let mut resumed_from = None;
@@ -429,13 +452,19 @@ pub fn execute(domain: &Domain, wind: Wind, cfg: &RunConfig) -> Result<Summary> 
     let fl = boundary::fluxes(&sim.grid, &sim.vel);
     let averaged_s = (ctr.step - steps.spinup) as f64 * sim.dt;
     let cell_updates_per_s = (steps_this_session as f64 * domain.n_cells() as f64) / wall_s;
+    let inflow_profile = match profile {
+        Some(p) => {
+            json!({"table": p, "note": "prescribed profile, linear between heights (cfd::profile)"})
+        }
+        None => json!("U(z) = SPEED (z/10 m)^0.15"),
+    };
     let summary_json = json!({
         "method": "LES, incompressible Navier–Stokes on a MAC grid (docs/cfd.md)",
         "advection": "semi-Lagrangian, RK2 back-trace, monotone cubic (Fritsch–Carlson) interpolation",
         "turbulence": {"model": "Smagorinsky", "C_s": cfg.solver.smagorinsky, "wall_damping": "mixing length min(C_s Δ, κ d_wall), κ = 0.41"},
         "walls": {"ground_and_roofs": "log-law stress", "z0_m": cfg.solver.z0, "lateral": "no-slip"},
         "pressure": {"solver": "multigrid-preconditioned CG", "tolerance_max_div_dx_over_U": cfg.solver.divergence_tol},
-        "inflow": {"profile": "U(z) = SPEED (z/10 m)^0.15", "perturbation": cfg.solver.perturbation, "perturbation_correlation_s": sim.inflow.correlation_s, "sides_wesn": sim.grid.sides},
+        "inflow": {"profile": inflow_profile, "perturbation": cfg.solver.perturbation, "perturbation_correlation_s": sim.inflow.correlation_s, "sides_wesn": sim.grid.sides},
         "cfl": cfg.solver.cfl,
         "seed": cfg.solver.seed,
         "threads": rayon::current_num_threads(),

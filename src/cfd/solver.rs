@@ -7,6 +7,7 @@ use super::boundary::{self, Inflow};
 use super::les::{self, LesParams};
 use super::mac::{Comp, MacGrid, Role, Velocity};
 use super::poisson::SolveStats;
+use super::profile::InflowProfile;
 use super::projection::{self, Projection};
 use crate::error::{Error, Result};
 use crate::wind::Wind;
@@ -103,6 +104,19 @@ impl Simulation {
         wind: Wind,
         settings: SolverSettings,
     ) -> Result<Self> {
+        Self::with_profile(dims, spacing, solid, wind, settings, None)
+    }
+
+    /// As [`Simulation::new`], with a prescribed inflow profile instead of the power law
+    /// (`wind.speed` then only sets the scales: divergence tolerance, flow-through time).
+    pub fn with_profile(
+        dims: [usize; 3],
+        spacing: [f64; 3],
+        solid: &[u8],
+        wind: Wind,
+        settings: SolverSettings,
+        profile: Option<InflowProfile>,
+    ) -> Result<Self> {
         let [nx, ny, nz] = dims;
         let [dx, dy, dz] = spacing;
         if !(wind.speed.is_finite() && wind.speed > 0.0) {
@@ -117,8 +131,12 @@ impl Simulation {
         }
         let sides = boundary::classify(wind.toward());
         let grid = MacGrid::new(nx, ny, nz, dx, dy, dz, solid, sides);
-        let inflow = Inflow::new(&grid, &wind, settings.perturbation, settings.seed);
-        let top_speed = wind.profile_speed(nz as f64 * dz);
+        let top_speed = match &profile {
+            Some(p) => p.speed_at(nz as f64 * dz),
+            None => wind.profile_speed(nz as f64 * dz),
+        };
+        let inflow =
+            Inflow::with_table(&grid, &wind, settings.perturbation, settings.seed, profile);
         let dt = settings.cfl * dx.min(dy) / (SPEED_UP_ALLOWANCE * top_speed);
         let mut vel = Velocity::zeros(&grid);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(settings.seed ^ 0x005e_ed0f_1e1d);

@@ -26,6 +26,69 @@ pub enum CfdValidateCmd {
     Compare(CompareArgs),
     /// Write a city rotated by quarter turns counter-clockwise (exact index permutation).
     RotateCity(RotateArgs),
+    /// Run a wind-tunnel case and score the CFD against its measurements.
+    #[command(
+        long_about = "Build a measured case on the grid, run the CFD with the measured inflow \
+    profile, sample the time mean at the measurement points (trilinear) and write OUT/results.json \
+    (hit rates after VDI 3783-9 with D = 0.25, W = 0.03 U_H; recirculation length; every point) and \
+    PNG profiles. The field is OUT/aij_a_cfd.npy; an interrupted run continues with --resume; \
+    --reuse scores an existing field without running.\n\n\
+    Cases: aij-a (AIJ Case A, the 1:1:2 block). martinuzzi and epa are not implemented: see \
+    docs/cfd-validation.md.\n\n\
+    Example: geowind cfd-validate measured --case aij-a --data /work/shared/data/validation/aij-case-a \
+    --out out/aij-a"
+    )]
+    Measured(MeasuredArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct MeasuredArgs {
+    /// The case: aij-a.
+    #[arg(long, value_name = "CASE")]
+    pub case: String,
+    /// Folder with the case's measured data (for aij-a the CSV sheets of AIJ Case A).
+    #[arg(long, value_name = "DIR")]
+    pub data: PathBuf,
+    /// Output folder (created if missing).
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// Building width b at full scale, metres.
+    #[arg(long, value_name = "METRES", default_value_t = 20.0)]
+    pub b: f64,
+    /// Horizontal cells per building width b.
+    #[arg(long, value_name = "N", default_value_t = 10.0)]
+    pub cells_per_b: f64,
+    /// Vertical cells per b (default: as --cells-per-b).
+    #[arg(long, value_name = "N")]
+    pub dz_cells_per_b: Option<f64>,
+    /// Inflow perturbation amplitude: "measured" (σu/U of the inflow sheet) or a fraction.
+    #[arg(long, value_name = "measured|FRACTION", default_value = "measured")]
+    pub perturbation: String,
+    /// Roughness length of ground and roof in metres (default: log-law fit of the measured
+    /// inflow below the roof).
+    #[arg(long, value_name = "METRES")]
+    pub z0: Option<f64>,
+    /// Domain extent in b: UPSTREAM,DOWNSTREAM,LATERAL,TOP.
+    #[arg(long, value_name = "U,D,L,T", default_value = "4,8,4,8")]
+    pub extent: String,
+    /// Spin-up, flow-through times.
+    #[arg(long, value_name = "T", default_value_t = 1.0)]
+    pub spinup: f64,
+    /// Minimum averaging, flow-through times.
+    #[arg(long, value_name = "T", default_value_t = 1.0)]
+    pub average: f64,
+    /// Seed of the inflow perturbations.
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    pub seed: u64,
+    /// Continue an interrupted run from its checkpoint.
+    #[arg(long)]
+    pub resume: bool,
+    /// Score the existing field in OUT without running the CFD.
+    #[arg(long)]
+    pub reuse: bool,
+    /// Hide the progress bar.
+    #[arg(long)]
+    pub quiet: bool,
 }
 
 #[derive(Args, Debug)]
@@ -71,7 +134,109 @@ pub fn run(cmd: CfdValidateCmd) -> Result<()> {
     match cmd {
         CfdValidateCmd::Compare(a) => compare(a),
         CfdValidateCmd::RotateCity(a) => rotate_city(a),
+        CfdValidateCmd::Measured(a) => measured(a),
     }
+}
+
+fn measured(a: MeasuredArgs) -> Result<()> {
+    use crate::cfd::measured::Extent;
+    use crate::cfd::measured_case::{self as mc, AijSettings, Perturbation};
+    if a.case != "aij-a" {
+        return Err(Error::bad_arg(
+            "--case",
+            format!("{}: only aij-a is implemented", a.case),
+            "give --case aij-a (martinuzzi and epa: see docs/cfd-validation.md)",
+        ));
+    }
+    let pos = |flag: &str, v: f64| {
+        if v.is_finite() && v > 0.0 {
+            Ok(v)
+        } else {
+            Err(Error::bad_arg(
+                flag,
+                format!("{v} is not positive"),
+                "give a positive number",
+            ))
+        }
+    };
+    pos("--b", a.b)?;
+    pos("--cells-per-b", a.cells_per_b)?;
+    pos("--spinup", a.spinup)?;
+    pos("--average", a.average)?;
+    let perturbation = if a.perturbation == "measured" {
+        Perturbation::Measured
+    } else {
+        match a.perturbation.parse::<f64>() {
+            Ok(v) if v.is_finite() && v >= 0.0 => Perturbation::Fixed(v),
+            _ => {
+                return Err(Error::bad_arg(
+                    "--perturbation",
+                    format!("{} is neither \"measured\" nor a fraction", a.perturbation),
+                    "give --perturbation measured or e.g. --perturbation 0.05",
+                ));
+            }
+        }
+    };
+    let ext: Vec<f64> = a
+        .extent
+        .split(',')
+        .map(|v| v.trim().parse::<f64>())
+        .collect::<std::result::Result<_, _>>()
+        .ok()
+        .filter(|v: &Vec<f64>| v.len() == 4 && v.iter().all(|x| x.is_finite() && *x > 0.0))
+        .ok_or_else(|| {
+            Error::bad_arg(
+                "--extent",
+                format!("{} is not four positive numbers", a.extent),
+                "give UPSTREAM,DOWNSTREAM,LATERAL,TOP in b, e.g. --extent 4,8,4,8",
+            )
+        })?;
+    let st = AijSettings {
+        b_m: a.b,
+        cells_per_b: a.cells_per_b,
+        dz_cells_per_b: pos(
+            "--dz-cells-per-b",
+            a.dz_cells_per_b.unwrap_or(a.cells_per_b),
+        )?,
+        extent: Extent {
+            upstream: ext[0],
+            downstream: ext[1],
+            lateral: ext[2],
+            top: ext[3],
+        },
+        perturbation,
+        z0_m: a.z0,
+        seed: a.seed,
+        spinup_t: a.spinup,
+        average_t: a.average,
+        ..AijSettings::default()
+    };
+    std::fs::create_dir_all(&a.out).map_err(|e| Error::io(&a.out, e))?;
+    let data = mc::load_aij(&a.data)?;
+    let r = mc::run_aij(&data, &st, &a.out, a.resume, a.reuse, !a.quiet)?;
+    let h = &r["hit_rate"]["by_component"];
+    for c in ["U", "V", "W"] {
+        println!(
+            "hit rate {c}: q = {:.3} ({} of {} points; W = 0.01: q = {:.3})",
+            h[c]["all"]["q"].as_f64().unwrap_or(f64::NAN),
+            h[c]["all"]["hits"],
+            h[c]["all"]["points"],
+            h[c]["all_W0.01"]["q"].as_f64().unwrap_or(f64::NAN),
+        );
+    }
+    for (section, _) in &mc::AIJ_FILES[1..] {
+        println!(
+            "  U, {section}: q = {:.3}",
+            h["U"][*section]["q"].as_f64().unwrap_or(f64::NAN)
+        );
+    }
+    let xr = &r["recirculation_length_b"];
+    println!(
+        "recirculation length behind the rear face: ours {} b, measured {} b",
+        xr["ours"], xr["measured_interpolated"]
+    );
+    println!("wrote {}", a.out.join("results.json").display());
+    Ok(())
 }
 
 fn read_field(path: &Path) -> Result<(Field, f64)> {

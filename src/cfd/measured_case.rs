@@ -1,0 +1,423 @@
+//! The AIJ Case A validation run end to end: build the block on the grid, run the CFD with
+//! the measured inflow (resumable through the run's checkpoint), sample the mean field at the
+//! measurement points, score it (VDI 3783-9 hit rate, recirculation length) and write
+//! `results.json` and the figures. CLI: `geowind cfd-validate measured` (src/cli/cfd_validate.rs).
+
+use super::measured::{
+    Block, CentredField, Extent, Point, block_domain, hit_rate, log_law_z0, parse_aij_inflow,
+    read_aij_points, reattachment,
+};
+use super::measured_figures::{Axes, Panel, Series, panels, scatter};
+use super::profile::InflowProfile;
+use super::run::{self, RunConfig, Schedule};
+use super::solver::SolverSettings;
+use crate::error::{Error, Result};
+use crate::wind::Wind;
+use serde_json::{Value, json};
+use std::path::{Path, PathBuf};
+
+/// Relative deviation D of the hit rate (VDI 3783 Part 9).
+pub const HIT_D: f64 = 0.25;
+/// Absolute deviation W of the hit rate, as a fraction of the reference speed U_H.
+pub const HIT_W: f64 = 0.03;
+/// The guideline's acceptance: at least this fraction of points hit.
+pub const HIT_GOAL: f64 = 0.66;
+
+/// Inflow perturbation amplitude.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Perturbation {
+    /// The measured σ_u/U of each height.
+    Measured,
+    /// A fixed fraction of the local speed (the solver's default is 0.05).
+    Fixed(f64),
+}
+
+#[derive(Clone, Debug)]
+pub struct AijSettings {
+    /// Building width b at full scale, m (height 2b).
+    pub b_m: f64,
+    /// Horizontal cells per b.
+    pub cells_per_b: f64,
+    /// Vertical cells per b.
+    pub dz_cells_per_b: f64,
+    pub extent: Extent,
+    pub perturbation: Perturbation,
+    /// Roughness length of ground and roof, m; `None`: the log-law fit of the measured inflow
+    /// below the roof height.
+    pub z0_m: Option<f64>,
+    pub seed: u64,
+    pub cfl: f64,
+    /// Spin-up and minimum averaging, flow-through times.
+    pub spinup_t: f64,
+    pub average_t: f64,
+    pub max_average_t: f64,
+    pub mean_tol: f64,
+}
+
+impl Default for AijSettings {
+    fn default() -> Self {
+        AijSettings {
+            b_m: 20.0,
+            cells_per_b: 10.0,
+            dz_cells_per_b: 10.0,
+            extent: Extent {
+                upstream: 4.0,
+                downstream: 8.0,
+                lateral: 4.0,
+                top: 8.0,
+            },
+            perturbation: Perturbation::Measured,
+            z0_m: None,
+            seed: 0,
+            cfl: 1.5,
+            spinup_t: 1.0,
+            average_t: 1.0,
+            max_average_t: 5.0,
+            mean_tol: 0.01,
+        }
+    }
+}
+
+/// The measured data of AIJ Case A: inflow (z in b, m/s) and the points of the three sections.
+pub struct AijData {
+    pub inflow: InflowProfile,
+    pub points: Vec<Point>,
+}
+
+/// The files of the AIJ Case A distribution: the inflow sheet as CSV, the three result
+/// sections as the `.txt` tables (the CSV of the z = 1.25 b sheet has a wrong z column; see
+/// `measured::read_aij_points`).
+pub const AIJ_FILES: [(&str, &str); 4] = [
+    ("inflow", "CaseA_sheet1_Inflow.csv"),
+    ("vertical y=0", "resultsVerSec.txt"),
+    ("horizontal z=0.125b", "resultsHolSec0125.txt"),
+    ("horizontal z=1.25b", "resultsHolSec1250.txt"),
+];
+
+pub fn load_aij(dir: &Path) -> Result<AijData> {
+    let inflow_path = dir.join(AIJ_FILES[0].1);
+    let text = std::fs::read_to_string(&inflow_path).map_err(|e| Error::io(&inflow_path, e))?;
+    let inflow = parse_aij_inflow(&text).map_err(|why| {
+        Error::bad_file(
+            &inflow_path,
+            why,
+            "give the AIJ Case A inflow sheet as CSV (index,z/b,U,σu,σv,σw,k)",
+        )
+    })?;
+    let mut points = Vec::new();
+    for (section, file) in &AIJ_FILES[1..] {
+        points.extend(read_aij_points(&dir.join(file), section)?);
+    }
+    Ok(AijData { inflow, points })
+}
+
+/// Our value and the measured one at a point, normalized by U_H.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Scored {
+    pub section: String,
+    pub pos_b: [f64; 3],
+    pub obs: [f64; 3],
+    pub pred: [f64; 3],
+}
+
+fn hits_json(s: &[&Scored], comp: usize, w: f64) -> Value {
+    let p: Vec<f64> = s.iter().map(|s| s.pred[comp]).collect();
+    let o: Vec<f64> = s.iter().map(|s| s.obs[comp]).collect();
+    let (h, n, q) = hit_rate(&p, &o, HIT_D, w);
+    json!({"hits": h, "points": n, "q": q})
+}
+
+/// Run (or reuse) the case and write `results.json` and the PNGs under `out_dir`.
+pub fn run_aij(
+    data: &AijData,
+    st: &AijSettings,
+    out_dir: &Path,
+    resume: bool,
+    reuse: bool,
+    progress: bool,
+) -> Result<Value> {
+    let b = st.b_m;
+    let h = 2.0 * b;
+    let mut profile = data.inflow.scaled(b, 1.0);
+    let amplitude = match st.perturbation {
+        Perturbation::Measured => 0.05,
+        Perturbation::Fixed(a) => {
+            profile.intensity = None;
+            a
+        }
+    };
+    let u_h = profile.speed_at(h);
+    let wind = Wind {
+        speed: u_h,
+        dir_deg: 270.0,
+    };
+    let (dx, dz) = (b / st.cells_per_b, b / st.dz_cells_per_b);
+    let block = Block {
+        x: [-0.5 * b, 0.5 * b],
+        y: [-0.5 * b, 0.5 * b],
+        h,
+    };
+    let domain = block_domain(b, st.extent, dx, dz, &[block])?;
+    let z0 = match st.z0_m {
+        Some(z) => z,
+        None => log_law_z0(&profile, h).ok_or_else(|| {
+            Error::Numerical("no log law fits the measured inflow below the roof".into())
+        })?,
+    };
+    let field_path: PathBuf = out_dir.join("aij_a_cfd.npy");
+    let t = domain.flow_through_s(&wind);
+    let schedule = Schedule {
+        spinup_s: st.spinup_t * t,
+        average_s: st.average_t * t,
+        max_average_s: st.max_average_t.max(st.average_t) * t,
+        window_s: 0.25 * t,
+        mean_tol: st.mean_tol,
+    };
+    let solver = SolverSettings {
+        cfl: st.cfl,
+        smagorinsky: 0.1,
+        z0,
+        perturbation: amplitude,
+        divergence_tol: 1e-6,
+        seed: st.seed,
+    };
+    let [nx, ny, nz] = domain.dims;
+    eprintln!(
+        "aij-a: b = {b} m, {nx} × {ny} × {nz} cells of {dx} × {dx} × {dz} m ({} cells per b, {} per H), \
+         U_H = {u_h:.3} m/s, z0 = {z0:.4} m, flow-through {t:.1} s",
+        st.cells_per_b,
+        2.0 * st.dz_cells_per_b
+    );
+    let run_summary = if reuse && field_path.exists() {
+        eprintln!("aij-a: reusing {}", field_path.display());
+        None
+    } else {
+        let cfg = RunConfig {
+            out: field_path.clone(),
+            solver,
+            schedule,
+            resume,
+            progress,
+            checkpoint_every_s: 60.0,
+            source_city: "AIJ Case A 1:1:2 block (cfd::measured_case)".into(),
+        };
+        Some(run::execute_with_profile(
+            &domain,
+            wind,
+            &cfg,
+            Some(&profile),
+        )?)
+    };
+    let arr = crate::io::npy::read_vector_field(&field_path, "the AIJ Case A mean field")?;
+    if arr.shape[..3] != [nz, ny, nx] {
+        return Err(Error::bad_file(
+            &field_path,
+            format!(
+                "has shape {:?}, not this grid's ({nz}, {ny}, {nx}, 3)",
+                arr.shape
+            ),
+            "run without --reuse to recompute it for these settings",
+        ));
+    }
+    let field = CentredField {
+        dims: domain.dims,
+        origin: domain.origin,
+        spacing: domain.spacing,
+        data: &arr.data,
+    };
+    let sample_b = |p: [f64; 3]| {
+        let v = field.sample([p[0] * b, p[1] * b, p[2] * b]);
+        v.map(|c| c / u_h)
+    };
+    let scored: Vec<Scored> = data
+        .points
+        .iter()
+        .map(|p| Scored {
+            section: p.section.clone(),
+            pos_b: p.pos_b,
+            obs: p.obs.map(|c| c / u_h),
+            pred: sample_b(p.pos_b),
+        })
+        .collect();
+    let all: Vec<&Scored> = scored.iter().collect();
+    let mut hits = serde_json::Map::new();
+    for (name, comp) in [("U", 0), ("V", 1), ("W", 2)] {
+        let mut m = serde_json::Map::new();
+        m.insert("all".into(), hits_json(&all, comp, HIT_W));
+        m.insert("all_W0.01".into(), hits_json(&all, comp, 0.01));
+        for (section, _) in &AIJ_FILES[1..] {
+            let sec: Vec<&Scored> = scored.iter().filter(|s| s.section == *section).collect();
+            m.insert((*section).into(), hits_json(&sec, comp, HIT_W));
+        }
+        hits.insert(name.into(), Value::Object(m));
+    }
+    // Recirculation behind the building: first return of U to ≥ 0 along y = 0, z = 0.125 b,
+    // behind the rear face at x = 0.5 b.
+    let z_line = 0.125;
+    let xs: Vec<f64> = (0..=750).map(|i| 0.5 + 0.01 * i as f64).collect();
+    let us: Vec<f64> = xs.iter().map(|&x| sample_b([x, 0.0, z_line])[0]).collect();
+    let ours_xr = reattachment(&xs, &us).map(|x| x - 0.5);
+    let mut line: Vec<(f64, f64)> = scored
+        .iter()
+        .filter(|s| s.pos_b[1] == 0.0 && s.pos_b[2] == z_line && s.pos_b[0] > 0.5)
+        .map(|s| (s.pos_b[0], s.obs[0]))
+        .collect();
+    line.sort_by(|a, b| a.0.total_cmp(&b.0));
+    line.dedup_by(|a, b| a.0 == b.0);
+    let (mx, mu): (Vec<f64>, Vec<f64>) = line.iter().copied().unzip();
+    let measured_xr = reattachment(&mx, &mu).map(|x| x - 0.5);
+    let figures = draw(&scored, &sample_b, &xs, &us, &line, out_dir)?;
+    let q_u = hits["U"]["all"]["q"].as_f64().unwrap_or(f64::NAN);
+    let results = json!({
+        "case": "AIJ Case A: isolated 1:1:2 block (b × b × 2b), wind normal to a face",
+        "scale": {"b_m": b, "H_m": h, "U_H_m_s": u_h, "normalization": "velocities / U_H, the measured inflow at z = H = 2b"},
+        "grid": {"dims_xyz": domain.dims, "dx_m": dx, "dz_m": dz, "cells_per_b": st.cells_per_b, "cells_per_H_vertical": 2.0 * st.dz_cells_per_b, "extent_b": st.extent, "cells": domain.n_cells()},
+        "settings": {"z0_m": z0, "perturbation": match st.perturbation { Perturbation::Measured => json!("measured sigma_u/U"), Perturbation::Fixed(a) => json!(a) }, "seed": st.seed, "cfl": st.cfl, "spinup_T": st.spinup_t, "average_T": st.average_t, "mean_tol": st.mean_tol, "flow_through_s": t},
+        "hit_rate": {"definition": "VDI 3783 Part 9: |P-O|/|O| <= D or |P-O| <= W, on velocities normalized by U_H", "D": HIT_D, "W": HIT_W, "goal_q": HIT_GOAL, "by_component": hits},
+        "goal_met_U": q_u >= HIT_GOAL,
+        "recirculation_length_b": {"definition": "from the rear face to where U first returns to >= 0 along y = 0, z = 0.125 b", "ours": ours_xr, "measured_interpolated": measured_xr},
+        "run": run_summary.as_ref().map(|s| s.sidecar.clone()),
+        "field": field_path.display().to_string(),
+        "figures": figures,
+        "points": scored,
+    });
+    let json_path = out_dir.join("results.json");
+    let text =
+        serde_json::to_string_pretty(&results).map_err(|e| Error::Numerical(e.to_string()))?;
+    std::fs::write(&json_path, text).map_err(|e| Error::io(&json_path, e))?;
+    Ok(results)
+}
+
+/// Distinct values, sorted.
+fn distinct(mut v: Vec<f64>) -> Vec<f64> {
+    v.sort_by(f64::total_cmp);
+    v.dedup();
+    v
+}
+
+fn draw(
+    scored: &[Scored],
+    sample_b: &dyn Fn([f64; 3]) -> [f64; 3],
+    xs: &[f64],
+    us: &[f64],
+    line: &[(f64, f64)],
+    out_dir: &Path,
+) -> Result<Vec<String>> {
+    let mut written = Vec::new();
+    let vert: Vec<&Scored> = scored
+        .iter()
+        .filter(|s| s.section == AIJ_FILES[1].0)
+        .collect();
+    let stations = distinct(vert.iter().map(|s| s.pos_b[0]).collect());
+    let zs: Vec<f64> = (1..=150).map(|i| 0.025 * i as f64).collect();
+    let ps: Vec<Panel> = stations
+        .iter()
+        .map(|&x| Panel {
+            title: format!("x/b = {x}"),
+            line: zs
+                .iter()
+                .map(|&z| (sample_b([x, 0.0, z])[0], z))
+                .filter(|p| p.0 != 0.0)
+                .collect(),
+            dots: vert
+                .iter()
+                .filter(|s| s.pos_b[0] == x)
+                .map(|s| (s.obs[0], s.pos_b[2]))
+                .collect(),
+        })
+        .collect();
+    let axes = Axes {
+        x: (-0.4, 1.4),
+        y: (0.0, 3.75),
+        x_desc: "U / U_H".into(),
+        y_desc: "z / b".into(),
+    };
+    let p = out_dir.join("aij_a_vertical.png");
+    panels(
+        &p,
+        "AIJ Case A, vertical section y = 0: U / U_H",
+        5,
+        &axes,
+        &ps,
+    )?;
+    written.push(p.display().to_string());
+    for (k, (section, z)) in [(AIJ_FILES[2].0, 0.125), (AIJ_FILES[3].0, 1.25)]
+        .into_iter()
+        .enumerate()
+    {
+        let sec: Vec<&Scored> = scored.iter().filter(|s| s.section == section).collect();
+        let stations = distinct(sec.iter().map(|s| s.pos_b[0]).collect());
+        let ys: Vec<f64> = (0..=100).map(|i| -2.5 + 0.025 * i as f64).collect();
+        let ps: Vec<Panel> = stations
+            .iter()
+            .map(|&x| Panel {
+                title: format!("x/b = {x}"),
+                line: ys
+                    .iter()
+                    .map(|&y| (y, sample_b([x, y, z])[0]))
+                    .filter(|p| p.1 != 0.0)
+                    .collect(),
+                dots: sec
+                    .iter()
+                    .filter(|s| s.pos_b[0] == x)
+                    .map(|s| (s.pos_b[1], s.obs[0]))
+                    .collect(),
+            })
+            .collect();
+        let axes = Axes {
+            x: (-2.5, 0.0),
+            y: (-0.4, 1.2),
+            x_desc: "y / b".into(),
+            y_desc: "U / U_H".into(),
+        };
+        let p = out_dir.join(format!("aij_a_horizontal_{}.png", ["z0125", "z125"][k]));
+        panels(
+            &p,
+            &format!("AIJ Case A, {section}: U / U_H"),
+            5,
+            &axes,
+            &ps,
+        )?;
+        written.push(p.display().to_string());
+    }
+    let p = out_dir.join("aij_a_centreline.png");
+    panels(
+        &p,
+        "AIJ Case A, behind the block: U / U_H at y = 0, z = 0.125 b",
+        1,
+        &Axes {
+            x: (0.5, 8.0),
+            y: (-0.4, 1.0),
+            x_desc: "x / b (rear face at 0.5)".into(),
+            y_desc: "U / U_H".into(),
+        },
+        &[Panel {
+            title: String::new(),
+            line: xs.iter().copied().zip(us.iter().copied()).collect(),
+            dots: line.to_vec(),
+        }],
+    )?;
+    written.push(p.display().to_string());
+    let series: Vec<Series> = AIJ_FILES[1..]
+        .iter()
+        .map(|(section, _)| Series {
+            label: section.to_string(),
+            pairs: scored
+                .iter()
+                .filter(|s| s.section == *section)
+                .map(|s| (s.obs[0], s.pred[0]))
+                .collect(),
+        })
+        .collect();
+    let p = out_dir.join("aij_a_scatter.png");
+    scatter(
+        &p,
+        "AIJ Case A: U / U_H, ours against measured (band: D = 0.25, W = 0.03)",
+        (-0.4, 1.4),
+        HIT_D,
+        HIT_W,
+        &series,
+    )?;
+    written.push(p.display().to_string());
+    Ok(written)
+}

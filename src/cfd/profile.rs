@@ -1,0 +1,187 @@
+//! A prescribed (measured) inflow profile: mean speed U(z) and optionally the streamwise
+//! turbulence intensity σ_u(z)/U(z), from a table of heights. Replaces the default power law
+//! U(z) = SPEED (z/10 m)^0.15 of `boundary::Inflow` when given (docs/cfd.md, "Boundary
+//! conditions"); without it the solver is unchanged.
+//!
+//! Between table heights U and the intensity are interpolated linearly. Above the highest
+//! point both stay at its values. Below the lowest point U follows the power law through the
+//! two lowest points (U → 0 at the ground), the intensity stays at its lowest value.
+
+use crate::error::{Error, Result};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct InflowProfile {
+    /// Heights above ground, m, strictly increasing, all > 0.
+    pub z: Vec<f64>,
+    /// Mean speed along the wind, m/s.
+    pub u: Vec<f64>,
+    /// Streamwise turbulence intensity σ_u/U at each height, if measured.
+    pub intensity: Option<Vec<f64>>,
+}
+
+impl InflowProfile {
+    /// Check the table: same lengths, ≥ 2 points, heights > 0 and increasing, speeds > 0.
+    pub fn new(z: Vec<f64>, u: Vec<f64>, intensity: Option<Vec<f64>>) -> Result<Self> {
+        let bad = |why: String| {
+            Error::bad_arg(
+                "inflow profile",
+                why,
+                "give at least two rows z,U with increasing z > 0 and U > 0",
+            )
+        };
+        if z.len() < 2
+            || z.len() != u.len()
+            || intensity.as_ref().is_some_and(|t| t.len() != z.len())
+        {
+            return Err(bad(format!("{} heights and {} speeds", z.len(), u.len())));
+        }
+        if z.iter().any(|&v| !(v.is_finite() && v > 0.0)) || z.windows(2).any(|w| w[1] <= w[0]) {
+            return Err(bad(
+                "heights must be positive and strictly increasing".into()
+            ));
+        }
+        if u.iter().any(|&v| !(v.is_finite() && v > 0.0)) {
+            return Err(bad("speeds must be positive".into()));
+        }
+        if let Some(t) = &intensity
+            && t.iter().any(|&v| !(v.is_finite() && v >= 0.0))
+        {
+            return Err(bad("turbulence intensities must be 0 or more".into()));
+        }
+        Ok(InflowProfile { z, u, intensity })
+    }
+
+    /// Read a CSV of `z,U[,TI]` (m, m/s, fraction); lines starting with `#` and a first line
+    /// that does not parse as numbers (a header) are skipped.
+    pub fn read_csv(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let (mut z, mut u, mut ti) = (Vec::new(), Vec::new(), Vec::new());
+        for (n, line) in text.lines().enumerate() {
+            let line = line.trim();
+            if line.is_empty() || line.starts_with('#') {
+                continue;
+            }
+            let cols: Vec<std::result::Result<f64, _>> =
+                line.split(',').map(|c| c.trim().parse::<f64>()).collect();
+            if cols.iter().any(|c| c.is_err()) {
+                if z.is_empty() && n == 0 {
+                    continue;
+                }
+                return Err(Error::bad_file(
+                    path,
+                    format!("line {} is not numbers: {line}", n + 1),
+                    "write rows z,U or z,U,TI",
+                ));
+            }
+            let cols: Vec<f64> = cols.into_iter().map(|c| c.unwrap()).collect();
+            if !(2..=3).contains(&cols.len()) || (!ti.is_empty() && cols.len() != 3) {
+                return Err(Error::bad_file(
+                    path,
+                    format!("line {} has {} columns", n + 1, cols.len()),
+                    "write rows z,U or z,U,TI, the same number on every row",
+                ));
+            }
+            z.push(cols[0]);
+            u.push(cols[1]);
+            if cols.len() == 3 {
+                ti.push(cols[2]);
+            }
+        }
+        let intensity = (!ti.is_empty()).then_some(ti);
+        Self::new(z, u, intensity)
+    }
+
+    /// Bracket of z in the table: index i with z[i] ≤ z < z[i+1] and the weight of z[i+1].
+    fn bracket(&self, z: f64) -> (usize, f64) {
+        let i = self
+            .z
+            .partition_point(|&v| v <= z)
+            .clamp(1, self.z.len() - 1)
+            - 1;
+        let t = ((z - self.z[i]) / (self.z[i + 1] - self.z[i])).clamp(0.0, 1.0);
+        (i, t)
+    }
+
+    /// Mean speed at height z, m/s (0 at and below the ground).
+    pub fn speed_at(&self, z: f64) -> f64 {
+        if z <= 0.0 {
+            return 0.0;
+        }
+        if z < self.z[0] {
+            let alpha = (self.u[1] / self.u[0]).ln() / (self.z[1] / self.z[0]).ln();
+            return self.u[0] * (z / self.z[0]).powf(alpha.max(0.0));
+        }
+        let (i, t) = self.bracket(z);
+        self.u[i] + t * (self.u[i + 1] - self.u[i])
+    }
+
+    /// Turbulence intensity at height z, if the table has one.
+    pub fn intensity_at(&self, z: f64) -> Option<f64> {
+        let ti = self.intensity.as_ref()?;
+        let (i, t) = self.bracket(z.max(self.z[0]));
+        Some(ti[i] + t * (ti[i + 1] - ti[i]))
+    }
+
+    /// The profile with heights and speeds scaled (z → z·length, U → U·speed).
+    pub fn scaled(&self, length: f64, speed: f64) -> Self {
+        InflowProfile {
+            z: self.z.iter().map(|v| v * length).collect(),
+            u: self.u.iter().map(|v| v * speed).collect(),
+            intensity: self.intensity.clone(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn table() -> InflowProfile {
+        InflowProfile::new(
+            vec![1.0, 2.0, 4.0],
+            vec![2.0, 3.0, 5.0],
+            Some(vec![0.3, 0.2, 0.1]),
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn interpolates_linearly_and_holds_the_top_value() {
+        let p = table();
+        assert_eq!(p.speed_at(1.0), 2.0);
+        assert!((p.speed_at(1.5) - 2.5).abs() < 1e-12);
+        assert!((p.speed_at(3.0) - 4.0).abs() < 1e-12);
+        assert_eq!(p.speed_at(4.0), 5.0);
+        assert_eq!(p.speed_at(40.0), 5.0);
+        assert!((p.intensity_at(3.0).unwrap() - 0.15).abs() < 1e-12);
+        assert_eq!(p.intensity_at(0.1), Some(0.3));
+        assert_eq!(p.intensity_at(10.0), Some(0.1));
+    }
+
+    #[test]
+    fn below_the_table_follows_the_power_law_of_the_two_lowest_points() {
+        let p = table();
+        let alpha = 1.5f64.ln() / 2f64.ln();
+        assert!((p.speed_at(0.5) - 2.0 * 0.5f64.powf(alpha)).abs() < 1e-12);
+        assert_eq!(p.speed_at(0.0), 0.0);
+    }
+
+    #[test]
+    fn reads_a_csv_with_header_and_rejects_bad_tables() {
+        let dir = std::env::temp_dir().join(format!("geowind_profile_{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let f = dir.join("p.csv");
+        std::fs::write(&f, "z,U,TI\n# comment\n1,2,0.3\n2,3,0.2\n4,5,0.1\n").unwrap();
+        assert_eq!(InflowProfile::read_csv(&f).unwrap(), table());
+        std::fs::write(&f, "1,2\n2,3\n").unwrap();
+        let p = InflowProfile::read_csv(&f).unwrap();
+        assert_eq!(p.intensity, None);
+        std::fs::write(&f, "2,2\n1,3\n").unwrap();
+        assert!(InflowProfile::read_csv(&f).is_err());
+        std::fs::write(&f, "1,2\n2,x\n").unwrap();
+        assert!(InflowProfile::read_csv(&f).is_err());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
