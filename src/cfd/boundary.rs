@@ -62,8 +62,38 @@ pub struct Inflow {
     pub correlation_s: f64,
     pub seed: u64,
     /// Unit-variance perturbation state of every boundary face: west and east sides (nz × ny
-    /// each), then south and north (nz × nx each).
+    /// each), then south and north (nz × nx each); with a `lattice`, of its nodes instead.
     pub noise: Vec<f64>,
+    /// Spatially correlated perturbations: the state lives on a coarse lattice of this spacing
+    /// (m) on each side and is interpolated to the faces (`None`: one value per face, white in
+    /// space, the default).
+    pub lattice: Option<Lattice>,
+}
+
+/// Node counts of the perturbation lattice on each side: spacing `l` m, nodes along z and
+/// along the side, west/east then south/north.
+#[derive(Clone, Copy, Debug)]
+pub struct Lattice {
+    pub l: f64,
+    pub nz: usize,
+    pub n_we: usize,
+    pub n_sn: usize,
+}
+
+impl Lattice {
+    fn new(g: &MacGrid, l: f64) -> Self {
+        let nodes = |len: f64| (len / l).ceil() as usize + 2;
+        Lattice {
+            l,
+            nz: nodes(g.nz as f64 * g.dz),
+            n_we: nodes(g.ny as f64 * g.dy),
+            n_sn: nodes(g.nx as f64 * g.dx),
+        }
+    }
+
+    fn len(&self) -> usize {
+        2 * self.nz * (self.n_we + self.n_sn)
+    }
 }
 
 impl Inflow {
@@ -95,6 +125,10 @@ impl Inflow {
                     .unwrap_or(amplitude)
             })
             .collect();
+        let lattice = table
+            .as_ref()
+            .and_then(|t| t.length_scale)
+            .map(|l| Lattice::new(g, l));
         let mut inflow = Inflow {
             d: wind.toward(),
             speed: wind.speed,
@@ -102,9 +136,11 @@ impl Inflow {
             amplitude,
             layer_amplitude,
             table,
-            correlation_s: 2.0,
+            // Frozen turbulence: an eddy of the lattice size passes in L / U.
+            correlation_s: lattice.map_or(2.0, |la| la.l / wind.speed),
             seed,
-            noise: vec![0.0; 2 * g.nz * (g.nx + g.ny)],
+            noise: vec![0.0; lattice.map_or(2 * g.nz * (g.nx + g.ny), |la| la.len())],
+            lattice,
         };
         // A stationary start: draw the initial state from the AR(1) process's own distribution.
         let mut rng = inflow.rng(u64::MAX);
@@ -149,6 +185,9 @@ impl Inflow {
     }
 
     fn noise_at(&self, g: &MacGrid, side: usize, k: usize, along: usize) -> f64 {
+        if let Some(la) = self.lattice {
+            return self.lattice_noise_at(g, &la, side, k, along);
+        }
         let (nx, ny, nz) = (g.nx, g.ny, g.nz);
         let base = match side {
             WEST => 0,
@@ -158,6 +197,41 @@ impl Inflow {
         };
         let width = if side <= EAST { ny } else { nx };
         self.noise[base + k * width + along]
+    }
+
+    /// Bilinear interpolation of the lattice nodes to the face centre, divided by the root of
+    /// the summed squared weights so the value keeps unit variance everywhere.
+    fn lattice_noise_at(
+        &self,
+        g: &MacGrid,
+        la: &Lattice,
+        side: usize,
+        k: usize,
+        along: usize,
+    ) -> f64 {
+        let (width, h, base) = match side {
+            WEST => (la.n_we, g.dy, 0),
+            EAST => (la.n_we, g.dy, la.nz * la.n_we),
+            SOUTH => (la.n_sn, g.dx, 2 * la.nz * la.n_we),
+            _ => (la.n_sn, g.dx, 2 * la.nz * la.n_we + la.nz * la.n_sn),
+        };
+        let fz = (k as f64 + 0.5) * g.dz / la.l;
+        let fs = (along as f64 + 0.5) * h / la.l;
+        let (mz, ms) = (fz.floor() as usize, fs.floor() as usize);
+        let (tz, ts) = (fz - mz as f64, fs - ms as f64);
+        let node =
+            |m: usize, n: usize| self.noise[base + m.min(la.nz - 1) * width + n.min(width - 1)];
+        let w = [
+            (1.0 - tz) * (1.0 - ts),
+            (1.0 - tz) * ts,
+            tz * (1.0 - ts),
+            tz * ts,
+        ];
+        let v = w[0] * node(mz, ms)
+            + w[1] * node(mz, ms + 1)
+            + w[2] * node(mz + 1, ms)
+            + w[3] * node(mz + 1, ms + 1);
+        v / w.iter().map(|x| x * x).sum::<f64>().sqrt()
     }
 
     /// Impose the boundary values: zero on fixed faces, the perturbed profile on inflow faces.
@@ -304,5 +378,49 @@ mod tests {
     fn nearly_parallel_sides_are_symmetry_planes() {
         assert_eq!(sides(270.3), [Inflow, Outflow, Symmetry, Symmetry]);
         assert_eq!(sides(271.0), [Inflow, Outflow, Outflow, Inflow]);
+    }
+
+    #[test]
+    fn lattice_perturbations_are_smooth_with_unit_variance_and_default_is_per_face() {
+        let (nx, ny, nz) = (20, 24, 30);
+        let solid = vec![0u8; nx * ny * nz];
+        let wind = Wind {
+            speed: 4.0,
+            dir_deg: 270.0,
+        };
+        let g = MacGrid::new(nx, ny, nz, 2.0, 2.0, 2.0, &solid, classify(wind.toward()));
+        let white = super::Inflow::new(&g, &wind, 0.05, 7);
+        assert!(white.lattice.is_none());
+        assert_eq!(white.noise.len(), 2 * nz * (nx + ny));
+        assert_eq!(white.correlation_s, 2.0);
+        let mut table = InflowProfile::new(vec![1.0, 100.0], vec![3.0, 5.0], None).unwrap();
+        table.length_scale = Some(12.0);
+        let inflow = super::Inflow::with_table(&g, &wind, 0.05, 7, Some(table));
+        assert_eq!(inflow.correlation_s, 3.0);
+        let la = inflow.lattice.unwrap();
+        assert_eq!(inflow.noise.len(), la.len());
+        // Over the west side: mean square near 1, neighbouring faces strongly correlated.
+        let (mut sq, mut prod, mut n) = (0.0, 0.0, 0.0);
+        for k in 0..nz {
+            for j in 0..ny - 1 {
+                let a = inflow.noise_at(&g, WEST, k, j);
+                let b = inflow.noise_at(&g, WEST, k, j + 1);
+                sq += a * a;
+                prod += a * b;
+                n += 1.0;
+            }
+        }
+        assert!((0.4..2.0).contains(&(sq / n)), "mean square {}", sq / n);
+        assert!(prod / sq > 0.8, "neighbour correlation {}", prod / sq);
+        // The white default decorrelates between neighbouring faces.
+        let (mut sq, mut prod) = (0.0, 0.0);
+        for k in 0..nz {
+            for j in 0..ny - 1 {
+                let a = white.noise_at(&g, WEST, k, j);
+                sq += a * a;
+                prod += a * white.noise_at(&g, WEST, k, j + 1);
+            }
+        }
+        assert!((prod / sq).abs() < 0.2);
     }
 }

@@ -42,6 +42,8 @@ pub struct AijSettings {
     pub dz_cells_per_b: f64,
     pub extent: Extent,
     pub perturbation: Perturbation,
+    /// Correlation length of the inflow perturbations in b (`None`: white in space).
+    pub inflow_length_b: Option<f64>,
     /// Roughness length of ground and roof, m; `None`: the log-law fit of the measured inflow
     /// below the roof height.
     pub z0_m: Option<f64>,
@@ -67,6 +69,7 @@ impl Default for AijSettings {
                 top: 8.0,
             },
             perturbation: Perturbation::Measured,
+            inflow_length_b: None,
             z0_m: None,
             seed: 0,
             cfl: 1.5,
@@ -139,6 +142,7 @@ pub fn run_aij(
     let b = st.b_m;
     let h = 2.0 * b;
     let mut profile = data.inflow.scaled(b, 1.0);
+    profile.length_scale = st.inflow_length_b.map(|l| l * b);
     let amplitude = match st.perturbation {
         Perturbation::Measured => 0.05,
         Perturbation::Fixed(a) => {
@@ -272,7 +276,7 @@ pub fn run_aij(
         "case": "AIJ Case A: isolated 1:1:2 block (b × b × 2b), wind normal to a face",
         "scale": {"b_m": b, "H_m": h, "U_H_m_s": u_h, "normalization": "velocities / U_H, the measured inflow at z = H = 2b"},
         "grid": {"dims_xyz": domain.dims, "dx_m": dx, "dz_m": dz, "cells_per_b": st.cells_per_b, "cells_per_H_vertical": 2.0 * st.dz_cells_per_b, "extent_b": st.extent, "cells": domain.n_cells()},
-        "settings": {"z0_m": z0, "perturbation": match st.perturbation { Perturbation::Measured => json!("measured sigma_u/U"), Perturbation::Fixed(a) => json!(a) }, "seed": st.seed, "cfl": st.cfl, "spinup_T": st.spinup_t, "average_T": st.average_t, "mean_tol": st.mean_tol, "flow_through_s": t},
+        "settings": {"z0_m": z0, "perturbation": match st.perturbation { Perturbation::Measured => json!("measured sigma_u/U"), Perturbation::Fixed(a) => json!(a) }, "inflow_length_b": st.inflow_length_b, "seed": st.seed, "cfl": st.cfl, "spinup_T": st.spinup_t, "average_T": st.average_t, "mean_tol": st.mean_tol, "flow_through_s": t},
         "hit_rate": {"definition": "VDI 3783 Part 9: |P-O|/|O| <= D or |P-O| <= W, on velocities normalized by U_H", "D": HIT_D, "W": HIT_W, "goal_q": HIT_GOAL, "by_component": hits},
         "goal_met_U": q_u >= HIT_GOAL,
         "recirculation_length_b": {"definition": "from the rear face to where U first returns to >= 0 along y = 0, z = 0.125 b", "ours": ours_xr, "measured_interpolated": measured_xr},

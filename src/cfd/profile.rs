@@ -19,6 +19,11 @@ pub struct InflowProfile {
     pub u: Vec<f64>,
     /// Streamwise turbulence intensity σ_u/U at each height, if measured.
     pub intensity: Option<Vec<f64>>,
+    /// Length scale of the inflow perturbations, m: with it they are correlated over this
+    /// distance across the inflow plane and over L / U in time (`boundary::Lattice`);
+    /// without, white in space with the solver's 2 s correlation time.
+    #[serde(default)]
+    pub length_scale: Option<f64>,
 }
 
 impl InflowProfile {
@@ -50,7 +55,12 @@ impl InflowProfile {
         {
             return Err(bad("turbulence intensities must be 0 or more".into()));
         }
-        Ok(InflowProfile { z, u, intensity })
+        Ok(InflowProfile {
+            z,
+            u,
+            intensity,
+            length_scale: None,
+        })
     }
 
     /// Read a CSV of `z,U[,TI]` (m, m/s, fraction); lines starting with `#` and a first line
@@ -130,6 +140,7 @@ impl InflowProfile {
             z: self.z.iter().map(|v| v * length).collect(),
             u: self.u.iter().map(|v| v * speed).collect(),
             intensity: self.intensity.clone(),
+            length_scale: self.length_scale.map(|l| l * length),
         }
     }
 }

@@ -64,6 +64,10 @@ pub struct MeasuredArgs {
     /// Inflow perturbation amplitude: "measured" (σu/U of the inflow sheet) or a fraction.
     #[arg(long, value_name = "measured|FRACTION", default_value = "measured")]
     pub perturbation: String,
+    /// Correlation length of the inflow perturbations in b, across the inflow plane (and
+    /// L / U_H in time); default: white in space, as in geowind cfd.
+    #[arg(long, value_name = "B")]
+    pub inflow_length: Option<f64>,
     /// Roughness length of ground and roof in metres (default: log-law fit of the measured
     /// inflow below the roof).
     #[arg(long, value_name = "METRES")]
@@ -205,6 +209,10 @@ fn measured(a: MeasuredArgs) -> Result<()> {
             top: ext[3],
         },
         perturbation,
+        inflow_length_b: a
+            .inflow_length
+            .map(|l| pos("--inflow-length", l))
+            .transpose()?,
         z0_m: a.z0,
         seed: a.seed,
         spinup_t: a.spinup,
