@@ -58,6 +58,18 @@ fn wind(speed: f64, dir_deg: f64) -> Wind {
     Wind { speed, dir_deg }
 }
 
+/// The columns [i_lo, i_hi) × [j_lo, j_hi) of window `w` (window indices) whose features must
+/// equal the full domain's: all but `margin` cells from every side cut inside the domain
+/// (`dims` = the domain's nx, ny); a side on the domain's edge keeps its cells.
+fn exact_range(w: Window, dims: [usize; 2], margin: usize) -> ([usize; 2], [usize; 2]) {
+    let range = |start: usize, len: usize, n: usize| {
+        let lo = if start == 0 { 0 } else { margin };
+        let hi = len - if start + len == n { 0 } else { margin };
+        [lo, hi]
+    };
+    (range(w.i0, w.nx, dims[0]), range(w.j0, w.ny, dims[1]))
+}
+
 #[test]
 fn windowed_features_equal_full_features() {
     let p = params();
@@ -86,15 +98,7 @@ fn windowed_features_equal_full_features() {
         ] {
             let (wg, data, _) = features::compute_window(vox, w, &p).unwrap();
             assert_eq!(wg.origin[0], g.origin[0] + w.i0 as f64 * g.dx);
-            let lo = |s: usize| if s == 0 { 0 } else { margin };
-            let (ilo, ihi) = (
-                lo(w.i0),
-                w.nx - if w.i0 + w.nx == g.nx { 0 } else { margin },
-            );
-            let (jlo, jhi) = (
-                lo(w.j0),
-                w.ny - if w.j0 + w.ny == g.ny { 0 } else { margin },
-            );
+            let ([ilo, ihi], [jlo, jhi]) = exact_range(w, [g.nx, g.ny], margin);
             let mut compared = 0;
             for k in 0..g.nz {
                 for j in jlo..jhi {
@@ -147,15 +151,7 @@ fn needed_column_features_equal_full_features() {
                 ny: g.ny,
             },
         ] {
-            let lo = |s: usize| if s == 0 { 0 } else { margin };
-            let (ilo, ihi) = (
-                lo(w.i0),
-                w.nx - if w.i0 + w.nx == g.nx { 0 } else { margin },
-            );
-            let (jlo, jhi) = (
-                lo(w.j0),
-                w.ny - if w.j0 + w.ny == g.ny { 0 } else { margin },
-            );
+            let ([ilo, ihi], [jlo, jhi]) = exact_range(w, [g.nx, g.ny], margin);
             assert!(
                 ihi > ilo + 8 && jhi > jlo + 4,
                 "window {w:?} too small to test"
