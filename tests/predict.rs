@@ -58,6 +58,20 @@ fn wind(speed: f64, dir_deg: f64) -> Wind {
     Wind { speed, dir_deg }
 }
 
+/// A random city of `dims` (nx, ny) cells rotated into the reference frame of a wind from
+/// `dir`, and its whole-domain features.
+fn rotated_city_features(
+    seed: u64,
+    dims: [usize; 2],
+    dir: f64,
+    p: &FeatureParams,
+) -> (geowind::city::Voxels, Vec<f32>) {
+    let h = random_city(seed, dims[0], dims[1]);
+    let (rv, _) = features::reference_voxels(&City::Heights(h), &wind(4.0, dir), p, true).unwrap();
+    let (full, _) = features::compute(&rv.voxels, p);
+    (rv.voxels, full)
+}
+
 /// The columns [i_lo, i_hi) × [j_lo, j_hi) of window `w` (window indices) whose features must
 /// equal the full domain's: all but `margin` cells from every side cut inside the domain
 /// (`dims` = the domain's nx, ny); a side on the domain's edge keeps its cells.
@@ -74,11 +88,8 @@ fn exact_range(w: Window, dims: [usize; 2], margin: usize) -> ([usize; 2], [usiz
 fn windowed_features_equal_full_features() {
     let p = params();
     for (seed, dir) in [(1u64, 270.0), (2, 250.0), (3, 180.0)] {
-        let h = random_city(seed, 83, 67);
-        let (rv, _) =
-            features::reference_voxels(&City::Heights(h), &wind(4.0, dir), &p, true).unwrap();
-        let vox = &rv.voxels;
-        let (full, _) = features::compute(vox, &p);
+        let (vox, full) = rotated_city_features(seed, [83, 67], dir, &p);
+        let vox = &vox;
         let g = vox.grid;
         let margin = (p.distance_cap_m / g.dx).ceil() as usize + 2;
         // A window cut on all four sides, and one touching the domain's low corner.
@@ -130,11 +141,8 @@ fn windowed_features_equal_full_features() {
 fn needed_column_features_equal_full_features() {
     let p = params();
     for (seed, dir) in [(5u64, 270.0), (6, 250.0), (7, 180.0), (8, 135.0)] {
-        let h = random_city(seed, 97, 71);
-        let (rv, _) =
-            features::reference_voxels(&City::Heights(h), &wind(4.0, dir), &p, true).unwrap();
-        let vox = &rv.voxels;
-        let (full, _) = features::compute(vox, &p);
+        let (vox, full) = rotated_city_features(seed, [97, 71], dir, &p);
+        let vox = &vox;
         let g = vox.grid;
         let margin = (p.distance_cap_m / g.dx).ceil() as usize + 2;
         for w in [
