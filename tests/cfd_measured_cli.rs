@@ -132,7 +132,7 @@ fn bad_arguments_are_clear_errors() {
         ),
         (
             vec!["--case", "aij-a", "--data", "/nonexistent/aij", "--out", os],
-            "nonexistent",
+            "--data: /nonexistent/aij has no CaseA_sheet1_Inflow.csv",
         ),
     ] {
         let o = measured(&args);

@@ -98,6 +98,13 @@ pub const AIJ_FILES: [(&str, &str); 4] = [
 ];
 
 pub fn load_aij(dir: &Path) -> Result<AijData> {
+    if let Some((_, missing)) = AIJ_FILES.iter().find(|(_, f)| !dir.join(f).is_file()) {
+        return Err(Error::bad_arg(
+            "--data",
+            format!("{} has no {missing}", dir.display()),
+            "give the folder of the AIJ Case A data (../shared/data/validation/aij-case-a)",
+        ));
+    }
     let inflow_path = dir.join(AIJ_FILES[0].1);
     let text = std::fs::read_to_string(&inflow_path).map_err(|e| Error::io(&inflow_path, e))?;
     let inflow = parse_aij_inflow(&text).map_err(|why| {
