@@ -2,7 +2,9 @@
 //! 1.2 km city (300 × 300 cells of 4 m, 100 layers of 1.5 m) with a gridded wind field, and
 //! 10 warm starts through `geowind plan` on 1 and 2 worker processes.
 //!
-//! `cargo bench --bench plan` (add `-- --quick` for 3 instead of 10 in-process warm starts).
+//! `cargo bench --bench plan` (add `-- --quick` for 3 instead of 10 in-process warm starts,
+//! `-- --differenced-only` to skip the limited-memory Hessian and the CLI runs, e.g. under a
+//! profiler).
 //! Prints wall and on-CPU time (the machine may be shared: wall time then includes waiting for
 //! a core, CPU time does not), iterations, time per Ipopt iteration, and where the time goes.
 
@@ -75,6 +77,7 @@ const GOAL: [f64; 3] = [1082.0, 962.0, 80.0];
 fn main() {
     let quick = std::env::args().any(|a| a == "--quick");
     let runs = if quick { 3 } else { 10 };
+    let differenced_only = std::env::args().any(|a| a == "--differenced-only");
     let t = Instant::now();
     let h = city();
     let vox = voxelize(&h, 1.5, 150.0).unwrap();
@@ -94,7 +97,12 @@ fn main() {
     );
     let ws = Workspace::of_grid(&grid, Some(&sdf));
     let veh = Vehicle::default();
-    for mode in [HessianMode::Differenced, HessianMode::LimitedMemory] {
+    let modes: &[HessianMode] = if differenced_only {
+        &[HessianMode::Differenced]
+    } else {
+        &[HessianMode::Differenced, HessianMode::LimitedMemory]
+    };
+    for &mode in modes {
         let cfg = PlannerConfig {
             hessian: mode,
             ..PlannerConfig::default()
@@ -141,6 +149,9 @@ fn main() {
             100.0 * cb[2] / nlp,
             100.0 * (nlp - cb.iter().sum::<f64>()) / nlp
         );
+    }
+    if differenced_only {
+        return;
     }
     // 10 warm starts through the CLI, whose workers rebuild the setup from files.
     let dir = tempfile::tempdir().unwrap();

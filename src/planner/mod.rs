@@ -547,16 +547,22 @@ impl CollocationNlp<'_> {
     }
 
     /// Gradient in one node's [x, v, a] of that node's share of the Lagrangian:
-    /// `wt.obj`·P + λ_air·|v_a|²/v_max² + λ_acc·|a|²/a_max² + λ_thr·|T|²/T_max² + λ_sdf·SDF(x)
-    /// + `wt.bal`·|v|²/v_max². Differencing it gives the node's Hessian block.
-    fn node_lagrangian_grad(&self, y: &[f64; 9], wt: &NodeWeights) -> [f64; 9] {
-        let (x, v, a) = ([y[0], y[1], y[2]], [y[3], y[4], y[5]], [y[6], y[7], y[8]]);
+    /// `wt.obj`·P + λ_air·|v_a|²/v_max² + λ_acc·|a|²/a_max² + λ_thr·|T|²/T_max² +
+    /// `wt.bal`·|v|²/v_max². Differencing it gives the node's Hessian block; the curvature of
+    /// the node's clearance term λ_sdf·SDF(x) is added from `sdf_hessian`. The wind and its
+    /// Jacobian at the node's position are passed in, so that perturbing only v or a reuses them.
+    fn node_lagrangian_grad(
+        &self,
+        y: &[f64; 9],
+        wt: &NodeWeights,
+        (w, jac): ([f64; 3], crate::windfield::Jacobian),
+    ) -> [f64; 9] {
+        let (v, a) = ([y[3], y[4], y[5]], [y[6], y[7], y[8]]);
         let (v2, a2, t2) = (
             self.cfg.v_max.powi(2),
             self.cfg.a_max.powi(2),
             self.cfg.t_max.powi(2),
         );
-        let (w, jac) = self.wind.sample(x);
         let mut g = [0.0; 9];
         // Wind-side gradient d (∂/∂w) maps to positions through the Jacobian: ∂/∂x = Jᵀ d.
         let mut d_w = [0.0; 3];
@@ -585,18 +591,14 @@ impl CollocationNlp<'_> {
         for c in 0..3 {
             g[c] = (0..3).map(|r| d_w[r] * jac[r][c]).sum();
         }
-        if wt.sdf != 0.0
-            && let Some(sdf) = self.workspace.sdf
-        {
-            let (_, sg) = sdf.sample(x);
-            for c in 0..3 {
-                g[c] += wt.sdf * sg[c];
-            }
-        }
         g
     }
 
     /// Symmetrized central-difference Hessian of the SDF interpolant at p, times `scale`.
+    /// `scale` times the Hessian of the interpolated SDF at `p`, by central differences of its
+    /// gradient. Not the interpolant's analytic second derivative: Catmull-Rom is only C¹, and
+    /// the differences (1 mm steps) smooth its jump across cell faces. With the analytic one
+    /// the benchmark took 91 instead of 85 iterations (docs/planner.md).
     fn sdf_hessian(&self, p: [f64; 3], scale: f64) -> [[f64; 3]; 3] {
         let sdf = self.workspace.sdf.expect("only called with an SDF");
         let mut h = [[0.0; 3]; 3];
@@ -707,16 +709,44 @@ impl CollocationNlp<'_> {
             };
             let mut y = [0.0; 9];
             y.copy_from_slice(&z[9 * i..9 * i + 9]);
+            let x = [y[0], y[1], y[2]];
+            // The node's clearance curvature comes from `sdf_hessian`, so the differenced part
+            // leaves it out; perturbing v or a keeps x, so those 12 of the 18 gradient
+            // evaluations reuse the wind sampled at x.
+            if wt.sdf != 0.0 {
+                let h = self.sdf_hessian(x, wt.sdf);
+                for r in 0..3 {
+                    for c in 0..3 {
+                        node_xx[i][r][c] += h[r][c];
+                    }
+                }
+            }
+            let at_x = self.wind.sample(x);
             let mut cols = [[0.0; 9]; 9];
             for j in 0..9 {
                 let h = if j < 3 { FD_STEP_X } else { FD_STEP_VA };
                 let (mut yp, mut ym) = (y, y);
                 yp[j] += h;
                 ym[j] -= h;
-                let (gp, gm) = (
-                    self.node_lagrangian_grad(&yp, &wt),
-                    self.node_lagrangian_grad(&ym, &wt),
-                );
+                let (gp, gm) = if j < 3 {
+                    (
+                        self.node_lagrangian_grad(
+                            &yp,
+                            &wt,
+                            self.wind.sample([yp[0], yp[1], yp[2]]),
+                        ),
+                        self.node_lagrangian_grad(
+                            &ym,
+                            &wt,
+                            self.wind.sample([ym[0], ym[1], ym[2]]),
+                        ),
+                    )
+                } else {
+                    (
+                        self.node_lagrangian_grad(&yp, &wt, at_x),
+                        self.node_lagrangian_grad(&ym, &wt, at_x),
+                    )
+                };
                 for r in 0..9 {
                     cols[j][r] = (gp[r] - gm[r]) / (2.0 * h);
                 }
@@ -741,7 +771,7 @@ impl CollocationNlp<'_> {
                 sdf: 0.0,
                 bal: 0.0,
             };
-            let gp = self.node_lagrangian_grad(&y, &only_obj);
+            let gp = self.node_lagrangian_grad(&y, &only_obj, at_x);
             dt_row[9 * i..9 * i + 9].copy_from_slice(&gp);
         }
         if seg_blocks {
