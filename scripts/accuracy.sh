@@ -22,19 +22,13 @@ T=()
 G=${GEOWIND:-target/release/geowind}
 [ -n "${GEOWIND:-}" ] || cargo build --release --quiet
 mkdir -p "$CFD_DIR" "$OUT"
-stamp() { date -u +%FT%TZ; }
+# shellcheck source=scripts/lib.sh
+. scripts/lib.sh
 
 for c in $CASES; do
   IFS=_ read -r city speed dir <<<"$c"
   f="$CFD_DIR/$c.npy"
-  if [ ! -f "$f" ]; then
-    resume=()
-    [ -f "$CFD_DIR/$c.ckpt" ] && resume=(--resume)
-    echo "accuracy: cfd $c start $(stamp)"
-    "$G" "${T[@]}" cfd --city "data/cities/$city.npy" --wind "$speed,$dir" --out "$f" \
-      "${resume[@]}" --quiet
-    echo "accuracy: cfd $c end $(stamp)"
-  fi
+  cached_cfd "$f" "$city" "$speed" "$dir" "$OUT/accuracy.log" --quiet
   # Diagonal mission from the city's extent (sidecar dx, dy and the height map's shape).
   read -r sx sy gx gy < <(python3 - "data/cities/$city.npy" <<'PY'
 import json, sys, numpy as np

@@ -23,17 +23,12 @@ T=()
 cargo build --release --quiet
 G=target/release/geowind
 mkdir -p "$OUT/cfd" "$OUT/eval" "$OUT/corridor" "$OUT/logs"
-stamp() { date -u +%FT%TZ; }
+# shellcheck source=scripts/lib.sh
+. scripts/lib.sh
 echo "suite: start $(stamp)" | tee -a "$OUT/logs/suite.log"
 
 cfd() { # name city speed dir
-  local f="$OUT/cfd/$1.npy"
-  [ -f "$f" ] && return 0
-  local resume=()
-  [ -f "$OUT/cfd/$1.ckpt" ] && resume=(--resume)
-  echo "suite: cfd $1 start $(stamp)" | tee -a "$OUT/logs/suite.log"
-  "$G" "${T[@]}" cfd --city "data/cities/$2.npy" --wind "$3,$4" --out "$f" "${resume[@]}"
-  echo "suite: cfd $1 end $(stamp)" | tee -a "$OUT/logs/suite.log"
+  cached_cfd "$OUT/cfd/$1.npy" "$2" "$3" "$4" "$OUT/logs/suite.log"
 }
 
 evaluate() { # dir city name speed dir corridor
