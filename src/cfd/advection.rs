@@ -11,7 +11,7 @@
 //! ∂u/∂t + U·∇u = 0.
 
 use super::boundary::{Inflow, SideKind};
-use super::interp::{cubic_3d, linear_3d};
+use super::interp::{cubic_3d_in, linear_3d};
 use super::mac::{Comp, EAST, MacGrid, NORTH, Role, SOUTH, Velocity, WEST};
 use rayon::prelude::*;
 
@@ -62,31 +62,52 @@ impl Sampler<'_> {
 
     #[inline(always)]
     pub fn cubic(&self, c: Comp, p: [f64; 3]) -> f64 {
+        self.cubic_in::<false>(c, p)
+    }
+
+    /// [`Sampler::cubic`]; `WIDE` only in code compiled with AVX2 (see `cubic_3d_in`).
+    #[inline(always)]
+    fn cubic_in<const WIDE: bool>(&self, c: Comp, p: [f64; 3]) -> f64 {
         if let Some(v) = self.beyond_inflow(c, p) {
             return v;
         }
         let dims = self.grid.dims(c);
         let data = self.vel.comp(c);
-        cubic_3d(data, dims, self.index_of(c, p))
+        cubic_3d_in::<WIDE>(data, dims, self.index_of(c, p))
     }
 
     /// Trilinear velocity at `p`. Same values as `linear` per component; the inflow test,
     /// which does not depend on the component, is made once.
     #[inline(always)]
     pub fn velocity(&self, p: [f64; 3]) -> [f64; 3] {
+        // Written out per component rather than with `[T; 3]::map`, whose closure the
+        // compiler did not inline (an out-of-line call per component and point).
         if self.is_beyond_inflow(p) {
-            return Comp::ALL.map(|c| self.inflow.value_at(c, p[2]));
+            let z = p[2];
+            return [
+                self.inflow.value_at(Comp::U, z),
+                self.inflow.value_at(Comp::V, z),
+                self.inflow.value_at(Comp::W, z),
+            ];
         }
         let g = self.grid;
         // p / h is the same for the three components (only the staggering offset differs):
         // divide once instead of three times; `index_of` computes the same p / h − offset.
         let h = g.spacing();
         let q = [p[0] / h[0], p[1] / h[1], p[2] / h[2]];
-        Comp::ALL.map(|c| {
-            let o = c.offset();
-            let f = [q[0] - o[0], q[1] - o[1], q[2] - o[2]];
-            linear_3d(self.vel.comp(c), g.dims(c), f)
-        })
+        [
+            self.linear_at(Comp::U, q),
+            self.linear_at(Comp::V, q),
+            self.linear_at(Comp::W, q),
+        ]
+    }
+
+    /// Trilinear read of component `c` at q = p / h (the same index as `index_of`).
+    #[inline(always)]
+    fn linear_at(&self, c: Comp, q: [f64; 3]) -> f64 {
+        let o = c.offset();
+        let f = [q[0] - o[0], q[1] - o[1], q[2] - o[2]];
+        linear_3d(self.vel.comp(c), self.grid.dims(c), f)
     }
 }
 
@@ -98,40 +119,111 @@ pub fn advect(g: &MacGrid, old: &Velocity, inflow: &Inflow, dt: f64, out: &mut V
         vel: old,
         inflow,
     };
-    let h = g.spacing();
+    let wide = simd_available();
     for c in Comp::ALL {
         let [ni, nj, _] = g.dims(c);
-        let o = c.offset();
-        let roles = g.roles(c);
-        let src = old.comp(c);
         out.comp_mut(c)
             .par_chunks_mut(ni * nj)
             .enumerate()
             .for_each(|(k, plane)| {
-                for j in 0..nj {
-                    for i in 0..ni {
-                        let n = (k * nj + j) * ni + i;
-                        let local = j * ni + i;
-                        if !matches!(roles[n], Role::Open | Role::Outflow) {
-                            plane[local] = src[n];
-                            continue;
-                        }
-                        let p = [
-                            (i as f64 + o[0]) * h[0],
-                            (j as f64 + o[1]) * h[1],
-                            (k as f64 + o[2]) * h[2],
-                        ];
-                        let v1 = s.velocity(p);
-                        let mid = [
-                            p[0] - 0.5 * dt * v1[0],
-                            p[1] - 0.5 * dt * v1[1],
-                            p[2] - 0.5 * dt * v1[2],
-                        ];
-                        let v2 = s.velocity(mid);
-                        let back = [p[0] - dt * v2[0], p[1] - dt * v2[1], p[2] - dt * v2[2]];
-                        plane[local] = s.cubic(c, back);
-                    }
+                if wide {
+                    // SAFETY: the CPU supports the features `advect_plane_wide` enables.
+                    #[cfg(target_arch = "x86_64")]
+                    unsafe {
+                        advect_plane_wide(&s, c, k, dt, plane)
+                    };
+                } else {
+                    advect_plane(&s, c, k, dt, plane);
                 }
             });
+    }
+}
+
+/// Whether this CPU runs the AVX-512 build of the advection kernel. Same floating-point
+/// operations in the same order either way (wider registers only hold more independent
+/// lanes; no fused multiply–add is enabled), so the result does not depend on it.
+pub fn simd_available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx512f")
+            && std::arch::is_x86_feature_detected!("avx512dq")
+            && std::arch::is_x86_feature_detected!("avx512vl")
+            && std::arch::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// [`advect_plane`] compiled with AVX-512 (the lane loops of the cubic kernel vectorize).
+///
+/// # Safety
+/// The CPU must support avx2, avx512f, avx512dq and avx512vl ([`simd_available`]).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,avx512f,avx512dq,avx512vl")]
+pub unsafe fn advect_plane_wide(s: &Sampler, c: Comp, k: usize, dt: f64, plane: &mut [f64]) {
+    advect_plane_in::<true>(s, c, k, dt, plane)
+}
+
+/// Advect plane `k` of component `c` into `plane`.
+///
+/// Each row is done in three passes over its faces (velocity at the face, velocity at the
+/// midpoint and the departure point, cubic read there) instead of one face after the other:
+/// the work of one face is a long chain of dependent loads and arithmetic, and separate
+/// passes let the processor overlap the chains of neighbouring faces. Every face gets the
+/// same operations in the same order as before.
+#[inline(always)]
+pub fn advect_plane(s: &Sampler, c: Comp, k: usize, dt: f64, plane: &mut [f64]) {
+    advect_plane_in::<false>(s, c, k, dt, plane)
+}
+
+/// [`advect_plane`]; `WIDE` only inside `advect_plane_wide`.
+#[inline(always)]
+fn advect_plane_in<const WIDE: bool>(s: &Sampler, c: Comp, k: usize, dt: f64, plane: &mut [f64]) {
+    let g = s.grid;
+    let h = g.spacing();
+    let [ni, nj, _] = g.dims(c);
+    let o = c.offset();
+    let roles = g.roles(c);
+    let src = s.vel.comp(c);
+    let mut faces: Vec<usize> = Vec::with_capacity(ni);
+    let mut pos: Vec<[f64; 3]> = Vec::with_capacity(ni);
+    let mut vel: Vec<[f64; 3]> = Vec::with_capacity(ni);
+    for j in 0..nj {
+        let row = &mut plane[j * ni..(j + 1) * ni];
+        let first = (k * nj + j) * ni;
+        faces.clear();
+        pos.clear();
+        vel.clear();
+        for i in 0..ni {
+            if matches!(roles[first + i], Role::Open | Role::Outflow) {
+                faces.push(i);
+            } else {
+                row[i] = src[first + i];
+            }
+        }
+        for &i in &faces {
+            let p = [
+                (i as f64 + o[0]) * h[0],
+                (j as f64 + o[1]) * h[1],
+                (k as f64 + o[2]) * h[2],
+            ];
+            pos.push(p);
+            vel.push(s.velocity(p));
+        }
+        for (p, v) in pos.iter_mut().zip(vel.iter()) {
+            let v1 = *v;
+            let mid = [
+                p[0] - 0.5 * dt * v1[0],
+                p[1] - 0.5 * dt * v1[1],
+                p[2] - 0.5 * dt * v1[2],
+            ];
+            let v2 = s.velocity(mid);
+            *p = [p[0] - dt * v2[0], p[1] - dt * v2[1], p[2] - dt * v2[2]];
+        }
+        for (&i, back) in faces.iter().zip(&pos) {
+            row[i] = s.cubic_in::<WIDE>(c, *back);
+        }
     }
 }

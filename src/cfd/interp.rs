@@ -53,6 +53,154 @@ fn monotone_cubic_w(f: [f64; 4], h: &[f64; 4]) -> f64 {
     h[0] * f1 + h[1] * m1 + h[2] * f2 + h[3] * m2
 }
 
+/// `N` independent monotone cubics side by side: lane `l` is the cubic through
+/// f[0][l]..f[3][l] with the Hermite basis `h`. Branch-free (selects instead of the early
+/// return and the limiter branches) so it vectorizes; every lane computes exactly the
+/// operations of [`monotone_cubic_w`] in the same order, and a select only picks one of two
+/// values computed the same way, so each lane is bit-identical to it. The limiter's square
+/// root and division run only if some lane needs them.
+#[inline(always)]
+fn monotone_cubic_lanes<const N: usize>(f: &[[f64; N]; 4], h: &[f64; 4]) -> [f64; N] {
+    let mut d1 = [0.0; N];
+    let mut m1 = [0.0; N];
+    let mut m2 = [0.0; N];
+    let mut r2 = [0.0; N];
+    let mut limit = [false; N];
+    for l in 0..N {
+        let d0 = f[1][l] - f[0][l];
+        let d = f[2][l] - f[1][l];
+        let d2 = f[3][l] - f[2][l];
+        let a = if d0 * d <= 0.0 { 0.0 } else { 0.5 * (d0 + d) };
+        let b = if d * d2 <= 0.0 { 0.0 } else { 0.5 * (d + d2) };
+        let r = a * a + b * b;
+        d1[l] = d;
+        m1[l] = a;
+        m2[l] = b;
+        r2[l] = r;
+        limit[l] = r > 9.0 * d * d;
+    }
+    if limit.iter().fold(false, |acc, &x| acc | x) {
+        for l in 0..N {
+            let tau = 3.0 * d1[l].abs() / r2[l].sqrt();
+            let (a, b) = (m1[l] * tau, m2[l] * tau);
+            m1[l] = if limit[l] { a } else { m1[l] };
+            m2[l] = if limit[l] { b } else { m2[l] };
+        }
+    }
+    let mut out = [0.0; N];
+    for l in 0..N {
+        let v = h[0] * f[1][l] + h[1] * m1[l] + h[2] * f[2][l] + h[3] * m2[l];
+        out[l] = if d1[l] == 0.0 { f[1][l] } else { v };
+    }
+    out
+}
+
+/// The interior 4 × 4 × 4 block with AVX2: each plane's 4 rows are loaded as 4 vectors and
+/// transposed, so the 4 row cubics of a plane run in the 4 lanes of one vector; the 4 plane
+/// results are transposed again for the 4 plane cubics. Each lane performs the operations of
+/// [`monotone_cubic_w`] in the same order (compares with the same ordered predicates, the
+/// early return and the limiter as blends of values computed the same way; no FMA), so the
+/// result is bit-identical to the scalar kernel.
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use std::arch::x86_64::*;
+
+    /// 4 monotone cubics, lane l through f0[l]..f3[l], with the Hermite basis `h`.
+    #[inline]
+    #[target_feature(enable = "avx,avx2")]
+    fn cubic4(f0: __m256d, f1: __m256d, f2: __m256d, f3: __m256d, h: &[f64; 4]) -> __m256d {
+        let zero = _mm256_setzero_pd();
+        let half = _mm256_set1_pd(0.5);
+        let d0 = _mm256_sub_pd(f1, f0);
+        let d1 = _mm256_sub_pd(f2, f1);
+        let d2 = _mm256_sub_pd(f3, f2);
+        // m = 0 where the secants' product is ≤ 0 (andnot with the all-ones mask gives +0).
+        let c1 = _mm256_cmp_pd::<_CMP_LE_OQ>(_mm256_mul_pd(d0, d1), zero);
+        let mut m1 = _mm256_andnot_pd(c1, _mm256_mul_pd(half, _mm256_add_pd(d0, d1)));
+        let c2 = _mm256_cmp_pd::<_CMP_LE_OQ>(_mm256_mul_pd(d1, d2), zero);
+        let mut m2 = _mm256_andnot_pd(c2, _mm256_mul_pd(half, _mm256_add_pd(d1, d2)));
+        let r2 = _mm256_add_pd(_mm256_mul_pd(m1, m1), _mm256_mul_pd(m2, m2));
+        let nine_d1_d1 = _mm256_mul_pd(_mm256_mul_pd(_mm256_set1_pd(9.0), d1), d1);
+        let limit = _mm256_cmp_pd::<_CMP_GT_OQ>(r2, nine_d1_d1);
+        if _mm256_movemask_pd(limit) != 0 {
+            let abs_d1 = _mm256_andnot_pd(_mm256_set1_pd(-0.0), d1);
+            let tau = _mm256_div_pd(
+                _mm256_mul_pd(_mm256_set1_pd(3.0), abs_d1),
+                _mm256_sqrt_pd(r2),
+            );
+            m1 = _mm256_blendv_pd(m1, _mm256_mul_pd(m1, tau), limit);
+            m2 = _mm256_blendv_pd(m2, _mm256_mul_pd(m2, tau), limit);
+        }
+        let v = _mm256_add_pd(
+            _mm256_add_pd(
+                _mm256_add_pd(
+                    _mm256_mul_pd(_mm256_set1_pd(h[0]), f1),
+                    _mm256_mul_pd(_mm256_set1_pd(h[1]), m1),
+                ),
+                _mm256_mul_pd(_mm256_set1_pd(h[2]), f2),
+            ),
+            _mm256_mul_pd(_mm256_set1_pd(h[3]), m2),
+        );
+        let flat = _mm256_cmp_pd::<_CMP_EQ_OQ>(d1, zero);
+        _mm256_blendv_pd(v, f1, flat)
+    }
+
+    /// 4 × 4 transpose: out[q] lane b = rows[b] lane q.
+    #[inline]
+    #[target_feature(enable = "avx,avx2")]
+    fn transpose(r: [__m256d; 4]) -> [__m256d; 4] {
+        let t0 = _mm256_unpacklo_pd(r[0], r[1]);
+        let t1 = _mm256_unpackhi_pd(r[0], r[1]);
+        let t2 = _mm256_unpacklo_pd(r[2], r[3]);
+        let t3 = _mm256_unpackhi_pd(r[2], r[3]);
+        [
+            _mm256_permute2f128_pd::<0x20>(t0, t2),
+            _mm256_permute2f128_pd::<0x20>(t1, t3),
+            _mm256_permute2f128_pd::<0x31>(t0, t2),
+            _mm256_permute2f128_pd::<0x31>(t1, t3),
+        ]
+    }
+
+    /// The 4 plane values (row cubics along i with `hi`, then along j with `hj`) of the block
+    /// whose sample (a, b, q) is block[a·plane + b·row + q].
+    ///
+    /// # Safety
+    /// AVX2 must be available, and block.len() ≥ 3·plane + 3·row + 4.
+    #[inline]
+    #[target_feature(enable = "avx,avx2")]
+    pub unsafe fn interior(
+        block: &[f64],
+        row: usize,
+        plane: usize,
+        hi: &[f64; 4],
+        hj: &[f64; 4],
+    ) -> [f64; 4] {
+        assert!(block.len() >= 3 * plane + 3 * row + 4);
+        let p = block.as_ptr();
+        let mut rows = [_mm256_setzero_pd(); 4];
+        for (a, out) in rows.iter_mut().enumerate() {
+            // SAFETY: the last load of plane a ends at a·plane + 3·row + 4 ≤ block.len().
+            let r = unsafe {
+                let base = p.add(a * plane);
+                [
+                    _mm256_loadu_pd(base),
+                    _mm256_loadu_pd(base.add(row)),
+                    _mm256_loadu_pd(base.add(2 * row)),
+                    _mm256_loadu_pd(base.add(3 * row)),
+                ]
+            };
+            let [f0, f1, f2, f3] = transpose(r);
+            *out = cubic4(f0, f1, f2, f3, hi);
+        }
+        let [f0, f1, f2, f3] = transpose(rows);
+        let planes = cubic4(f0, f1, f2, f3, hj);
+        let mut out = [0.0; 4];
+        // SAFETY: out has 4 f64.
+        unsafe { _mm256_storeu_pd(out.as_mut_ptr(), planes) };
+        out
+    }
+}
+
 /// Split a continuous index into the bracketing base sample and the fraction, for an axis of
 /// n ≥ 1 samples; positions outside are clamped to the end samples.
 #[inline(always)]
@@ -82,6 +230,15 @@ fn stencil(base: usize, n: usize) -> [usize; 4] {
 /// continuous index (fi, fj, fk).
 #[inline(always)]
 pub fn cubic_3d(data: &[f64], dims: [usize; 3], f: [f64; 3]) -> f64 {
+    cubic_3d_in::<false>(data, dims, f)
+}
+
+/// [`cubic_3d`]; with `WIDE` the interior block is evaluated with AVX2 intrinsics
+/// ([`interior_avx2`]). `WIDE` may only be set in code compiled with AVX2 enabled, on a CPU
+/// that has it (the advection's `advect_plane_wide`).
+#[inline(always)]
+#[allow(clippy::needless_range_loop)] // transposes index two arrays by the same counters
+pub fn cubic_3d_in<const WIDE: bool>(data: &[f64], dims: [usize; 3], f: [f64; 3]) -> f64 {
     let [ni, nj, nk] = dims;
     let (bi, ti) = bracket(f[0], ni);
     let (bj, tj) = bracket(f[1], nj);
@@ -91,19 +248,35 @@ pub fn cubic_3d(data: &[f64], dims: [usize; 3], f: [f64; 3]) -> f64 {
     if bi >= 1 && bi + 2 < ni && bj >= 1 && bj + 2 < nj && bk >= 1 && bk + 2 < nk {
         // Interior fast path: no stencil index is clamped, so the 4 × 4 × 4 samples are rows
         // of 4 consecutive values starting at `base`, one plane (ni·nj) and one row (ni)
-        // apart. One bounds check for the whole block, one per row of 4.
+        // apart. One bounds check for the whole block. The 16 row cubics (and then the 4
+        // plane cubics) are evaluated side by side in lanes, branch-free (see
+        // `monotone_cubic_lanes`), which lets the compiler use SIMD.
         let (row, plane) = (ni, ni * nj);
         let base = ((bk - 1) * nj + (bj - 1)) * ni + (bi - 1);
         let block = &data[base..base + 3 * plane + 3 * row + 4];
-        for (a, p) in planes.iter_mut().enumerate() {
-            let mut rows = [0.0; 4];
-            for (b, r) in rows.iter_mut().enumerate() {
-                let o = a * plane + b * row;
-                let s: [f64; 4] = block[o..o + 4].try_into().expect("4 samples");
-                *r = monotone_cubic_w(s, &hi);
-            }
-            *p = monotone_cubic_w(rows, &hj);
+        #[cfg(target_arch = "x86_64")]
+        if WIDE {
+            // SAFETY: WIDE is only set where AVX2 is available (see above); the block holds
+            // every sample the 16 row loads read.
+            let planes = unsafe { avx2::interior(block, row, plane, &hi, &hj) };
+            return monotone_cubic_w(planes, &hk);
         }
+        let mut f = [[0.0; 16]; 4];
+        for r in 0..16 {
+            let o = (r / 4) * plane + (r % 4) * row;
+            let s: [f64; 4] = block[o..o + 4].try_into().expect("4 samples");
+            for q in 0..4 {
+                f[q][r] = s[q];
+            }
+        }
+        let rows = monotone_cubic_lanes(&f, &hi);
+        let mut fj = [[0.0; 4]; 4];
+        for a in 0..4 {
+            for q in 0..4 {
+                fj[q][a] = rows[a * 4 + q];
+            }
+        }
+        planes = monotone_cubic_lanes(&fj, &hj);
     } else {
         // Near the domain edges the stencil is clamped (zero normal gradient).
         let si = stencil(bi, ni);
@@ -211,6 +384,67 @@ mod tests {
         for _ in 0..20_000 {
             let f = [0, 1, 2].map(|a| rng.r#gen::<f64>() * (dims[a] as f64 + 2.0) - 1.0);
             let (fast, slow) = (cubic_3d(&data, dims, f), cubic_3d_reference(&data, dims, f));
+            assert_eq!(fast.to_bits(), slow.to_bits(), "at {f:?}: {fast} vs {slow}");
+        }
+    }
+
+    /// The lane kernel against the scalar one, lane by lane, on data that hit every branch:
+    /// plateaus (d1 = 0), sign changes of the secants, limited slopes, signed zeros.
+    #[test]
+    fn lane_cubic_is_bit_identical_to_the_scalar_one() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let pick = |rng: &mut rand_chacha::ChaCha8Rng| -> f64 {
+            match rng.r#gen_range(0..6) {
+                0 => 0.0,
+                1 => -0.0,
+                2 => 1.0,
+                3 => rng.r#gen::<f64>() * 1e-3,
+                _ => rng.r#gen::<f64>() * 8.0 - 4.0,
+            }
+        };
+        for _ in 0..20_000 {
+            let mut f = [[0.0; 16]; 4];
+            for row in f.iter_mut() {
+                for v in row.iter_mut() {
+                    *v = pick(&mut rng);
+                }
+            }
+            let h = hermite(rng.r#gen::<f64>());
+            let lanes = monotone_cubic_lanes(&f, &h);
+            for (l, v) in lanes.iter().enumerate() {
+                let want = monotone_cubic_w([f[0][l], f[1][l], f[2][l], f[3][l]], &h);
+                assert_eq!(v.to_bits(), want.to_bits(), "lane {l} of {f:?}");
+            }
+        }
+    }
+
+    /// The kernel as compiled inside the AVX-512 advection loop (`advect_plane_wide`), with
+    /// the AVX2 interior block, gives the same bits as the reference too.
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn wide_build_of_the_kernel_is_bit_identical() {
+        #[target_feature(enable = "avx2,avx512f,avx512dq,avx512vl")]
+        unsafe fn wide(data: &[f64], dims: [usize; 3], f: [f64; 3]) -> f64 {
+            cubic_3d_in::<true>(data, dims, f)
+        }
+        if !crate::cfd::advection::simd_available() {
+            return;
+        }
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(12);
+        let dims = [8, 7, 9];
+        let data: Vec<f64> = (0..dims[0] * dims[1] * dims[2])
+            .map(|_| {
+                let v: f64 = rng.r#gen::<f64>() * 4.0 - 2.0;
+                if v.abs() < 0.4 { 0.0 } else { v }
+            })
+            .collect();
+        for _ in 0..20_000 {
+            let f = [0, 1, 2].map(|a| rng.r#gen::<f64>() * (dims[a] as f64 + 2.0) - 1.0);
+            // SAFETY: simd_available() checked the features.
+            let fast = unsafe { wide(&data, dims, f) };
+            let slow = cubic_3d_reference(&data, dims, f);
             assert_eq!(fast.to_bits(), slow.to_bits(), "at {f:?}: {fast} vs {slow}");
         }
     }

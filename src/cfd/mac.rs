@@ -33,6 +33,7 @@ impl Comp {
 
     /// Position of sample (0, 0, 0) in cell units: faces sit on the cell boundary along their
     /// own axis and at the cell centre along the others.
+    #[inline]
     pub fn offset(self) -> [f64; 3] {
         match self {
             Comp::U => [0.0, 0.5, 0.5],
@@ -41,6 +42,7 @@ impl Comp {
         }
     }
 
+    #[inline]
     pub fn axis(self) -> usize {
         match self {
             Comp::U => 0,
@@ -110,6 +112,7 @@ impl MacGrid {
         g
     }
 
+    #[inline]
     pub fn n_cells(&self) -> usize {
         self.nx * self.ny * self.nz
     }
@@ -120,6 +123,7 @@ impl MacGrid {
     }
 
     /// Sample counts (i, j, k) of a component's array.
+    #[inline]
     pub fn dims(&self, c: Comp) -> [usize; 3] {
         match c {
             Comp::U => [self.nx + 1, self.ny, self.nz],
@@ -128,6 +132,7 @@ impl MacGrid {
         }
     }
 
+    #[inline]
     pub fn len(&self, c: Comp) -> usize {
         let d = self.dims(c);
         d[0] * d[1] * d[2]
@@ -139,10 +144,12 @@ impl MacGrid {
         (k * d[1] + j) * d[0] + i
     }
 
+    #[inline]
     pub fn spacing(&self) -> [f64; 3] {
         [self.dx, self.dy, self.dz]
     }
 
+    #[inline]
     pub fn roles(&self, c: Comp) -> &[Role] {
         match c {
             Comp::U => &self.u_role,
@@ -268,6 +275,7 @@ impl Velocity {
         }
     }
 
+    #[inline]
     pub fn comp(&self, c: Comp) -> &[f64] {
         match c {
             Comp::U => &self.u,
@@ -276,6 +284,7 @@ impl Velocity {
         }
     }
 
+    #[inline]
     pub fn comp_mut(&mut self, c: Comp) -> &mut Vec<f64> {
         match c {
             Comp::U => &mut self.u,
