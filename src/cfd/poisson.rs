@@ -50,6 +50,8 @@ struct FaceMask {
     bits: Vec<u8>,
     /// 1/h² along x, y, z.
     g: [f64; 3],
+    /// Whether the row kernels run their AVX-512 build (`advection::simd_available`).
+    wide: bool,
 }
 
 struct Level {
@@ -168,14 +170,44 @@ impl Level {
         s
     }
 
+    /// Interior part of row (k, j) on the fine level for a row kernel: with 1 ≤ j < ny − 1
+    /// and 1 ≤ k < nz − 1 every cell with 1 ≤ i < nx − 1 has all six neighbours, so its
+    /// neighbour sum can be formed without bounds tests (see [`masked_sums`]). None on coarse
+    /// levels and on boundary rows.
+    #[inline(always)]
+    fn interior_row(&self, k: usize, j: usize) -> Option<&FaceMask> {
+        let [nx, ny, nz] = self.n;
+        let inside = nx >= 3 && j >= 1 && j + 1 < ny && k >= 1 && k + 1 < nz;
+        self.mask.as_ref().filter(|_| inside)
+    }
+
     /// out = A x.
     fn apply(&self, x: &[f64], out: &mut [f64]) {
         let [nx, ny, _] = self.n;
         for_planes(out, nx * ny, self.par(), |k, plane| {
+            let ax = |c: usize, s: f64| {
+                if self.diag[c] > 0.0 {
+                    self.diag[c] * x[c] - s
+                } else {
+                    0.0
+                }
+            };
             for j in 0..ny {
-                for i in 0..nx {
-                    let c = (k * ny + j) * nx + i;
-                    plane[j * nx + i] = if self.diag[c] > 0.0 {
+                let row0 = (k * ny + j) * nx;
+                let out = &mut plane[j * nx..(j + 1) * nx];
+                if let Some(m) = self.interior_row(k, j) {
+                    masked_sums(x, m, row0 + 1, nx - 2, 1, nx, nx * ny, &mut out[1..nx - 1]);
+                    for (i, o) in out.iter_mut().enumerate().take(nx - 1).skip(1) {
+                        *o = ax(row0 + i, *o);
+                    }
+                    for i in [0, nx - 1] {
+                        out[i] = ax(row0 + i, self.neighbour_sum(x, k, j, i));
+                    }
+                    continue;
+                }
+                for (i, o) in out.iter_mut().enumerate() {
+                    let c = row0 + i;
+                    *o = if self.diag[c] > 0.0 {
                         self.diag[c] * x[c] - self.neighbour_sum(x, k, j, i)
                     } else {
                         0.0
@@ -193,8 +225,39 @@ impl Level {
         let shared = SharedSlice::new(&mut x);
         let this = &*self;
         let sweep = |k: usize| {
+            let mut sums = vec![0.0; nx / 2 + 1];
             for j in 0..ny {
                 let start = (colour + j + k) % 2;
+                if let Some(m) = this.interior_row(k, j) {
+                    // The cells of this colour with 1 ≤ i < nx − 1 (i ≡ start mod 2): their
+                    // neighbour sums in one vectorizable pass, then the same update as below.
+                    let row0 = (k * ny + j) * nx;
+                    let first = if start == 0 { 2 } else { 1 };
+                    let count = if first + 1 < nx {
+                        (nx - 2 - first) / 2 + 1
+                    } else {
+                        0
+                    };
+                    // SAFETY: as below; the pass reads only cells of the other colour.
+                    let x = unsafe { shared.as_slice() };
+                    let (b, diag) = (&this.b, &this.diag);
+                    let out = &mut sums[..count];
+                    masked_updates(x, m, b, diag, row0 + first, count, nx, nx * ny, out);
+                    for (t, &v) in out.iter().enumerate() {
+                        let c = row0 + first + 2 * t;
+                        if diag[c] > 0.0 {
+                            unsafe { shared.write(c, v) };
+                        }
+                    }
+                    for i in [0, nx - 1] {
+                        let c = row0 + i;
+                        if i % 2 == start && this.diag[c] > 0.0 {
+                            let s = unsafe { this.neighbour_sum(shared.as_slice(), k, j, i) };
+                            unsafe { shared.write(c, (this.b[c] + s) / this.diag[c]) };
+                        }
+                    }
+                    continue;
+                }
                 for i in (start..nx).step_by(2) {
                     let c = (k * ny + j) * nx + i;
                     if this.diag[c] > 0.0 {
@@ -220,15 +283,44 @@ impl Level {
         let mut r = std::mem::take(&mut self.r);
         let this = &*self;
         for_planes(&mut r, nx * ny, this.par(), |k, plane| {
+            let res = |c: usize, s: f64| {
+                let ax = if this.diag[c] > 0.0 {
+                    this.diag[c] * this.x[c] - s
+                } else {
+                    0.0
+                };
+                this.b[c] - ax
+            };
             for j in 0..ny {
-                for i in 0..nx {
-                    let c = (k * ny + j) * nx + i;
+                let row0 = (k * ny + j) * nx;
+                let out = &mut plane[j * nx..(j + 1) * nx];
+                if let Some(m) = this.interior_row(k, j) {
+                    masked_sums(
+                        &this.x,
+                        m,
+                        row0 + 1,
+                        nx - 2,
+                        1,
+                        nx,
+                        nx * ny,
+                        &mut out[1..nx - 1],
+                    );
+                    for (i, o) in out.iter_mut().enumerate().take(nx - 1).skip(1) {
+                        *o = res(row0 + i, *o);
+                    }
+                    for i in [0, nx - 1] {
+                        out[i] = res(row0 + i, this.neighbour_sum(&this.x, k, j, i));
+                    }
+                    continue;
+                }
+                for (i, o) in out.iter_mut().enumerate() {
+                    let c = row0 + i;
                     let ax = if this.diag[c] > 0.0 {
                         this.diag[c] * this.x[c] - this.neighbour_sum(&this.x, k, j, i)
                     } else {
                         0.0
                     };
-                    plane[j * nx + i] = this.b[c] - ax;
+                    *o = this.b[c] - ax;
                 }
             }
         });
@@ -256,6 +348,159 @@ impl Level {
             }
         });
         self.x = x;
+    }
+}
+
+/// Neighbour sums of the fine-level cells `first + step·t`, t < count, on an interior row
+/// (every such cell has all six neighbours), into `out[t]`. Branch-free, so it vectorizes: a
+/// closed face adds +0 instead of being skipped, and since the partial sum starts at +0 and
+/// so is never −0 (see [`FaceMask`]), s + 0 = s exactly; the open-face terms are the same
+/// products added in the same order as in `Level::neighbour_sum`, so every sum is
+/// bit-identical to it.
+#[allow(clippy::too_many_arguments)]
+fn masked_sums(
+    x: &[f64],
+    m: &FaceMask,
+    first: usize,
+    count: usize,
+    step: usize,
+    nx: usize,
+    layer: usize,
+    out: &mut [f64],
+) {
+    #[cfg(target_arch = "x86_64")]
+    if m.wide {
+        // SAFETY: `wide` is set only where the CPU has the features (`simd_available`).
+        unsafe { masked_sums_wide(x, m, first, count, step, nx, layer, out) };
+        return;
+    }
+    masked_sums_body(x, m, first, count, step, nx, layer, out);
+}
+
+/// As [`masked_sums`], then the Gauss–Seidel update (b + s) / diag of each cell into `out`
+/// (meaningless where diag = 0; the caller writes only cells with diag > 0).
+#[allow(clippy::too_many_arguments)]
+fn masked_updates(
+    x: &[f64],
+    m: &FaceMask,
+    b: &[f64],
+    diag: &[f64],
+    first: usize,
+    count: usize,
+    nx: usize,
+    layer: usize,
+    out: &mut [f64],
+) {
+    #[cfg(target_arch = "x86_64")]
+    if m.wide {
+        // SAFETY: as in `masked_sums`.
+        unsafe { masked_updates_wide(x, m, b, diag, first, count, nx, layer, out) };
+        return;
+    }
+    masked_updates_body(x, m, b, diag, first, count, nx, layer, out);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,avx512f,avx512dq,avx512vl")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn masked_updates_wide(
+    x: &[f64],
+    m: &FaceMask,
+    b: &[f64],
+    diag: &[f64],
+    first: usize,
+    count: usize,
+    nx: usize,
+    layer: usize,
+    out: &mut [f64],
+) {
+    masked_updates_body(x, m, b, diag, first, count, nx, layer, out)
+}
+
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn masked_updates_body(
+    x: &[f64],
+    m: &FaceMask,
+    b: &[f64],
+    diag: &[f64],
+    first: usize,
+    count: usize,
+    nx: usize,
+    layer: usize,
+    out: &mut [f64],
+) {
+    if count == 0 {
+        return;
+    }
+    masked_sums_body(x, m, first, count, 2, nx, layer, out);
+    let last = first + 2 * (count - 1);
+    assert!(last < b.len() && last < diag.len());
+    for (t, o) in out[..count].iter_mut().enumerate() {
+        let c = first + 2 * t;
+        // SAFETY: c ≤ last < len (asserted).
+        let (bc, dc) = unsafe { (*b.get_unchecked(c), *diag.get_unchecked(c)) };
+        *o = (bc + *o) / dc;
+    }
+}
+
+/// [`masked_sums_body`] compiled with AVX-512 (same operations per lane, no FMA).
+///
+/// # Safety
+/// The CPU must have avx2, avx512f, avx512dq and avx512vl.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,avx512f,avx512dq,avx512vl")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn masked_sums_wide(
+    x: &[f64],
+    m: &FaceMask,
+    first: usize,
+    count: usize,
+    step: usize,
+    nx: usize,
+    layer: usize,
+    out: &mut [f64],
+) {
+    if step == 2 {
+        masked_sums_body(x, m, first, count, 2, nx, layer, out)
+    } else {
+        masked_sums_body(x, m, first, count, 1, nx, layer, out)
+    }
+}
+
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn masked_sums_body(
+    x: &[f64],
+    m: &FaceMask,
+    first: usize,
+    count: usize,
+    step: usize,
+    nx: usize,
+    layer: usize,
+    out: &mut [f64],
+) {
+    if count == 0 {
+        return;
+    }
+    let last = first + step * (count - 1);
+    assert!(first >= layer && last + layer < x.len() && m.bits.len() == x.len());
+    assert!(out.len() >= count && step >= 1);
+    let g = m.g;
+    for (t, o) in out[..count].iter_mut().enumerate() {
+        let c = first + step * t;
+        // SAFETY: layer ≤ c and c + layer < x.len() for every c of the pass (asserted), and
+        // nx ≤ layer, so all six neighbours and the mask byte are in bounds.
+        let (b, at) = unsafe { (*m.bits.get_unchecked(c), |n: usize| *x.get_unchecked(n)) };
+        let term = |bit: u8, v: f64| if b & bit != 0 { v } else { 0.0 };
+        let mut s = 0.0;
+        s += term(XP, g[0] * at(c + 1));
+        s += term(XM, g[0] * at(c - 1));
+        s += term(YP, g[1] * at(c + nx));
+        s += term(YM, g[1] * at(c - nx));
+        s += term(ZP, g[2] * at(c + layer));
+        s += term(ZM, g[2] * at(c - layer));
+        *o = s;
     }
 }
 
@@ -529,6 +774,7 @@ impl Poisson {
         fine.mask = Some(FaceMask {
             bits,
             g: [ix2, iy2, iz2],
+            wide: super::advection::simd_available(),
         });
         fine.c = [Vec::new(), Vec::new(), Vec::new()];
         Poisson {
@@ -729,6 +975,69 @@ mod tests {
         assert!(p.n_levels() >= 3, "{} levels", p.n_levels());
         // First step only halves the 1.5 m axis.
         assert_eq!(p.levels[0].factor, [1, 1, 2]);
+    }
+
+    /// The row kernels (branch-free neighbour sums on interior rows) against the plain
+    /// formulation: A x, the residual and red–black sweeps on random x, including signed
+    /// zeros, must give the same bits as the per-cell code with its skipped closed faces.
+    #[test]
+    #[allow(clippy::needless_range_loop)]
+    fn row_kernels_are_bit_identical_to_the_plain_operator() {
+        let g = city_grid();
+        let poisson = Poisson::new(&g);
+        let fine = &poisson.levels[0];
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(21);
+        let len = fine.len();
+        let [nx, ny, nz] = fine.n;
+        let plain_ax = |x: &[f64], c: usize| {
+            let (i, j, k) = (c % nx, (c / nx) % ny, c / (nx * ny));
+            if fine.diag[c] > 0.0 {
+                fine.diag[c] * x[c] - fine.neighbour_sum(x, k, j, i)
+            } else {
+                0.0
+            }
+        };
+        for trial in 0..4 {
+            let x: Vec<f64> = (0..len)
+                .map(|_| match rng.r#gen_range(0..5) {
+                    0 => 0.0,
+                    1 => -0.0,
+                    _ => rng.r#gen::<f64>() * 2.0 - 1.0,
+                })
+                .collect();
+            let mut ax = vec![0.0; len];
+            fine.apply(&x, &mut ax);
+            for c in 0..len {
+                assert_eq!(ax[c].to_bits(), plain_ax(&x, c).to_bits(), "A x at {c}");
+            }
+            let mut level = Poisson::new(&g).levels.swap_remove(0);
+            level.x = x.clone();
+            level.b = (0..len).map(|_| rng.r#gen::<f64>() - 0.5).collect();
+            level.residual();
+            for c in 0..len {
+                let want = level.b[c] - plain_ax(&x, c);
+                assert_eq!(level.r[c].to_bits(), want.to_bits(), "residual at {c}");
+            }
+            // One red–black sweep pair against a plain sequential Gauss–Seidel of each colour.
+            let mut want = x.clone();
+            for colour in [trial % 2, 1 - trial % 2] {
+                level.relax_colour(colour);
+                for k in 0..nz {
+                    for j in 0..ny {
+                        for i in 0..nx {
+                            let c = (k * ny + j) * nx + i;
+                            if (i + j + k) % 2 == colour && level.diag[c] > 0.0 {
+                                let s = level.neighbour_sum(&want, k, j, i);
+                                want[c] = (level.b[c] + s) / level.diag[c];
+                            }
+                        }
+                    }
+                }
+                for c in 0..len {
+                    assert_eq!(level.x[c].to_bits(), want[c].to_bits(), "sweep at {c}");
+                }
+            }
+        }
     }
 
     #[test]
