@@ -279,3 +279,64 @@ fn fetch_margin_removes_the_inflow_jet_of_an_edge_building() {
     assert_eq!(d.solid[(10 + 3) * nx + 10], 1);
     assert_eq!(d.solid[(10 + 3) * nx + 9], 0);
 }
+
+/// Kernel timing on a 240 m block city (not a test: run with
+/// `cargo test --release --lib kernel_timing -- --ignored --nocapture`). One thread; the
+/// minimum wall time over repetitions of each kernel, so other load on the machine mostly
+/// drops out. Prints a checksum of the advected field and the CG iteration counts, which
+/// must not change between builds.
+#[test]
+#[ignore]
+fn kernel_timing() {
+    use super::advection::advect;
+    use std::time::Instant;
+    let (nx, ny, nz) = (60, 60, 100);
+    let mut solid = vec![0u8; nx * ny * nz];
+    for bj in 0..7 {
+        for bi in 0..7 {
+            let h = 6 + (bi * 7 + bj * 13) % 21;
+            for k in 0..h {
+                for j in 2 + bj * 8..7 + bj * 8 {
+                    for i in 2 + bi * 8..7 + bi * 8 {
+                        solid[(k * ny + j) * nx + i] = 1;
+                    }
+                }
+            }
+        }
+    }
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap();
+    pool.install(|| {
+        let wind = Wind {
+            speed: 4.0,
+            dir_deg: 235.0,
+        };
+        let mut sim =
+            Simulation::new([nx, ny, nz], [4.0, 4.0, 1.5], &solid, wind, settings(3)).unwrap();
+        let mut its = Vec::new();
+        let mut proj = Vec::new();
+        for _ in 0..16 {
+            let r = sim.step().unwrap();
+            its.push(r.poisson.iterations);
+            proj.push(r.seconds[2] / r.poisson.iterations.max(1) as f64);
+        }
+        let mut out = sim.vel.clone();
+        let mut best = f64::INFINITY;
+        for _ in 0..8 {
+            let t = Instant::now();
+            advect(&sim.grid, &sim.vel, &sim.inflow, sim.dt, &mut out);
+            best = best.min(t.elapsed().as_secs_f64());
+        }
+        let sum: f64 = out.u.iter().chain(&out.v).chain(&out.w).sum();
+        proj.sort_by(f64::total_cmp);
+        println!(
+            "advect min {:.4} s, projection per CG iteration min {:.5} median {:.5} s, \
+             CG its {its:?}, checksum {sum:.17e}",
+            best,
+            proj[0],
+            proj[proj.len() / 2]
+        );
+    });
+}
