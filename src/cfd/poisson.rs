@@ -50,8 +50,6 @@ struct FaceMask {
     bits: Vec<u8>,
     /// 1/h² along x, y, z.
     g: [f64; 3],
-    /// Whether the row kernels run their AVX-512 build (`advection::simd_available`).
-    wide: bool,
 }
 
 struct Level {
@@ -170,15 +168,21 @@ impl Level {
         s
     }
 
-    /// Interior part of row (k, j) on the fine level for a row kernel: with 1 ≤ j < ny − 1
+    /// The operator of row (k, j) for a row kernel if the row is interior: with 1 ≤ j < ny − 1
     /// and 1 ≤ k < nz − 1 every cell with 1 ≤ i < nx − 1 has all six neighbours, so its
-    /// neighbour sum can be formed without bounds tests (see [`masked_sums`]). None on coarse
-    /// levels and on boundary rows.
+    /// neighbour sum can be formed without bounds tests (see [`masked_sums`]). None on
+    /// boundary rows.
     #[inline(always)]
-    fn interior_row(&self, k: usize, j: usize) -> Option<&FaceMask> {
+    fn interior_row(&self, k: usize, j: usize) -> Option<RowOp<'_>> {
         let [nx, ny, nz] = self.n;
         let inside = nx >= 3 && j >= 1 && j + 1 < ny && k >= 1 && k + 1 < nz;
-        self.mask.as_ref().filter(|_| inside)
+        if !inside {
+            return None;
+        }
+        Some(match &self.mask {
+            Some(m) => RowOp::Mask(m),
+            None => RowOp::Coef(&self.c),
+        })
     }
 
     /// out = A x.
@@ -360,7 +364,7 @@ impl Level {
 #[allow(clippy::too_many_arguments)]
 fn masked_sums(
     x: &[f64],
-    m: &FaceMask,
+    op: RowOp,
     first: usize,
     count: usize,
     step: usize,
@@ -369,12 +373,81 @@ fn masked_sums(
     out: &mut [f64],
 ) {
     #[cfg(target_arch = "x86_64")]
-    if m.wide {
-        // SAFETY: `wide` is set only where the CPU has the features (`simd_available`).
-        unsafe { masked_sums_wide(x, m, first, count, step, nx, layer, out) };
+    if wide() {
+        // SAFETY: `wide` is true only where the CPU has the features (`simd_available`).
+        unsafe { masked_sums_wide(x, op, first, count, step, nx, layer, out) };
         return;
     }
-    masked_sums_body(x, m, first, count, step, nx, layer, out);
+    row_sums_body(x, op, first, count, step, nx, layer, out);
+}
+
+/// Whether the row kernels run their AVX-512 build.
+#[inline(always)]
+fn wide() -> bool {
+    super::advection::simd_available()
+}
+
+/// The operator a row kernel applies: the fine level's face mask or a coarse level's
+/// conductance arrays.
+#[derive(Clone, Copy)]
+enum RowOp<'a> {
+    Mask(&'a FaceMask),
+    Coef(&'a [Vec<f64>; 3]),
+}
+
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn row_sums_body(
+    x: &[f64],
+    op: RowOp,
+    first: usize,
+    count: usize,
+    step: usize,
+    nx: usize,
+    layer: usize,
+    out: &mut [f64],
+) {
+    match op {
+        RowOp::Mask(m) => masked_sums_body(x, m, first, count, step, nx, layer, out),
+        RowOp::Coef(c) => coef_sums_body(x, c, first, count, step, nx, layer, out),
+    }
+}
+
+/// Neighbour sums of coarse-level cells on an interior row (every neighbour exists, so
+/// every term of `Level::neighbour_sum` is present), the same terms in the same order.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn coef_sums_body(
+    x: &[f64],
+    c3: &[Vec<f64>; 3],
+    first: usize,
+    count: usize,
+    step: usize,
+    nx: usize,
+    layer: usize,
+    out: &mut [f64],
+) {
+    if count == 0 {
+        return;
+    }
+    let last = first + step * (count - 1);
+    assert!(first >= layer && last + layer < x.len());
+    assert!(c3.iter().all(|a| a.len() == x.len()) && out.len() >= count && step >= 1);
+    let [cx, cy, cz] = [&c3[0][..], &c3[1][..], &c3[2][..]];
+    for (t, o) in out[..count].iter_mut().enumerate() {
+        let n = first + step * t;
+        // SAFETY: layer ≤ n and n + layer < len for every n of the pass (asserted), nx ≤
+        // layer, and the conductance arrays have one value per cell.
+        let v = |a: &[f64], i: usize| unsafe { *a.get_unchecked(i) };
+        let mut s = 0.0;
+        s += v(cx, n) * v(x, n + 1);
+        s += v(cx, n - 1) * v(x, n - 1);
+        s += v(cy, n) * v(x, n + nx);
+        s += v(cy, n - nx) * v(x, n - nx);
+        s += v(cz, n) * v(x, n + layer);
+        s += v(cz, n - layer) * v(x, n - layer);
+        *o = s;
+    }
 }
 
 /// As [`masked_sums`], then the Gauss–Seidel update (b + s) / diag of each cell into `out`
@@ -382,7 +455,7 @@ fn masked_sums(
 #[allow(clippy::too_many_arguments)]
 fn masked_updates(
     x: &[f64],
-    m: &FaceMask,
+    op: RowOp,
     b: &[f64],
     diag: &[f64],
     first: usize,
@@ -392,12 +465,12 @@ fn masked_updates(
     out: &mut [f64],
 ) {
     #[cfg(target_arch = "x86_64")]
-    if m.wide {
+    if wide() {
         // SAFETY: as in `masked_sums`.
-        unsafe { masked_updates_wide(x, m, b, diag, first, count, nx, layer, out) };
+        unsafe { masked_updates_wide(x, op, b, diag, first, count, nx, layer, out) };
         return;
     }
-    masked_updates_body(x, m, b, diag, first, count, nx, layer, out);
+    masked_updates_body(x, op, b, diag, first, count, nx, layer, out);
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -405,7 +478,7 @@ fn masked_updates(
 #[allow(clippy::too_many_arguments)]
 unsafe fn masked_updates_wide(
     x: &[f64],
-    m: &FaceMask,
+    op: RowOp,
     b: &[f64],
     diag: &[f64],
     first: usize,
@@ -414,14 +487,14 @@ unsafe fn masked_updates_wide(
     layer: usize,
     out: &mut [f64],
 ) {
-    masked_updates_body(x, m, b, diag, first, count, nx, layer, out)
+    masked_updates_body(x, op, b, diag, first, count, nx, layer, out)
 }
 
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn masked_updates_body(
     x: &[f64],
-    m: &FaceMask,
+    op: RowOp,
     b: &[f64],
     diag: &[f64],
     first: usize,
@@ -433,7 +506,7 @@ fn masked_updates_body(
     if count == 0 {
         return;
     }
-    masked_sums_body(x, m, first, count, 2, nx, layer, out);
+    row_sums_body(x, op, first, count, 2, nx, layer, out);
     let last = first + 2 * (count - 1);
     assert!(last < b.len() && last < diag.len());
     for (t, o) in out[..count].iter_mut().enumerate() {
@@ -453,7 +526,7 @@ fn masked_updates_body(
 #[allow(clippy::too_many_arguments)]
 unsafe fn masked_sums_wide(
     x: &[f64],
-    m: &FaceMask,
+    op: RowOp,
     first: usize,
     count: usize,
     step: usize,
@@ -462,9 +535,9 @@ unsafe fn masked_sums_wide(
     out: &mut [f64],
 ) {
     if step == 2 {
-        masked_sums_body(x, m, first, count, 2, nx, layer, out)
+        row_sums_body(x, op, first, count, 2, nx, layer, out)
     } else {
-        masked_sums_body(x, m, first, count, 1, nx, layer, out)
+        row_sums_body(x, op, first, count, 1, nx, layer, out)
     }
 }
 
@@ -774,7 +847,6 @@ impl Poisson {
         fine.mask = Some(FaceMask {
             bits,
             g: [ix2, iy2, iz2],
-            wide: super::advection::simd_available(),
         });
         fine.c = [Vec::new(), Vec::new(), Vec::new()];
         Poisson {
@@ -984,20 +1056,21 @@ mod tests {
     #[allow(clippy::needless_range_loop)]
     fn row_kernels_are_bit_identical_to_the_plain_operator() {
         let g = city_grid();
-        let poisson = Poisson::new(&g);
-        let fine = &poisson.levels[0];
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(21);
-        let len = fine.len();
-        let [nx, ny, nz] = fine.n;
-        let plain_ax = |x: &[f64], c: usize| {
-            let (i, j, k) = (c % nx, (c / nx) % ny, c / (nx * ny));
-            if fine.diag[c] > 0.0 {
-                fine.diag[c] * x[c] - fine.neighbour_sum(x, k, j, i)
-            } else {
-                0.0
-            }
-        };
-        for trial in 0..4 {
+        // Level 0 (face mask) and level 1 (conductance arrays).
+        for (lvl, trial) in [0, 1].into_iter().flat_map(|l| (0..4).map(move |t| (l, t))) {
+            let mut level = Poisson::new(&g).levels.swap_remove(lvl);
+            let len = level.len();
+            let [nx, ny, nz] = level.n;
+            assert!(nx >= 3 && ny >= 3 && nz >= 3, "{:?}", level.n);
+            let plain_ax = |level: &Level, x: &[f64], c: usize| {
+                let (i, j, k) = (c % nx, (c / nx) % ny, c / (nx * ny));
+                if level.diag[c] > 0.0 {
+                    level.diag[c] * x[c] - level.neighbour_sum(x, k, j, i)
+                } else {
+                    0.0
+                }
+            };
             let x: Vec<f64> = (0..len)
                 .map(|_| match rng.r#gen_range(0..5) {
                     0 => 0.0,
@@ -1005,18 +1078,24 @@ mod tests {
                     _ => rng.r#gen::<f64>() * 2.0 - 1.0,
                 })
                 .collect();
-            let mut ax = vec![0.0; len];
-            fine.apply(&x, &mut ax);
-            for c in 0..len {
-                assert_eq!(ax[c].to_bits(), plain_ax(&x, c).to_bits(), "A x at {c}");
+            if lvl == 0 {
+                let mut ax = vec![0.0; len];
+                level.apply(&x, &mut ax);
+                for c in 0..len {
+                    let want = plain_ax(&level, &x, c);
+                    assert_eq!(ax[c].to_bits(), want.to_bits(), "A x at {c}");
+                }
             }
-            let mut level = Poisson::new(&g).levels.swap_remove(0);
             level.x = x.clone();
             level.b = (0..len).map(|_| rng.r#gen::<f64>() - 0.5).collect();
             level.residual();
             for c in 0..len {
-                let want = level.b[c] - plain_ax(&x, c);
-                assert_eq!(level.r[c].to_bits(), want.to_bits(), "residual at {c}");
+                let want = level.b[c] - plain_ax(&level, &x, c);
+                assert_eq!(
+                    level.r[c].to_bits(),
+                    want.to_bits(),
+                    "level {lvl} residual at {c}"
+                );
             }
             // One red–black sweep pair against a plain sequential Gauss–Seidel of each colour.
             let mut want = x.clone();
@@ -1034,7 +1113,8 @@ mod tests {
                     }
                 }
                 for c in 0..len {
-                    assert_eq!(level.x[c].to_bits(), want[c].to_bits(), "sweep at {c}");
+                    let (got, w) = (level.x[c].to_bits(), want[c].to_bits());
+                    assert_eq!(got, w, "level {lvl} sweep at {c}");
                 }
             }
         }
