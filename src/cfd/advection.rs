@@ -156,7 +156,8 @@ pub fn simd_available() -> bool {
     }
 }
 
-/// [`advect_plane`] compiled with AVX-512 (the lane loops of the cubic kernel vectorize).
+/// [`advect_plane`] compiled with AVX-512, with the AVX2 interior block of the cubic read
+/// (`interp::cubic_3d_in::<true>`).
 ///
 /// # Safety
 /// The CPU must support avx2, avx512f, avx512dq and avx512vl ([`simd_available`]).
