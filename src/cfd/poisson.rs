@@ -689,19 +689,27 @@ fn coarsen(f: &Level) -> Option<Level> {
     Some(l)
 }
 
+/// The agglomeration factors (1 or 2, see `coarsen`) as shifts, so the child-to-parent index
+/// maps i / factor are shifts instead of integer divisions in the inner loops (same indices).
+fn shifts(fac: [usize; 3]) -> [u32; 3] {
+    assert!(fac.iter().all(|&f| f == 1 || f == 2), "factors {fac:?}");
+    fac.map(|f| f.trailing_zeros())
+}
+
 /// Coarse b = sum of the fine residuals of its children.
 fn restrict(f: &Level, coarse: &mut Level) {
     let [cnx, cny, _] = coarse.n;
     let [fnx, fny, fnz] = f.n;
     let fac = f.factor;
+    let sh = shifts(fac);
     let par = coarse.par();
     for_planes(&mut coarse.b, cnx * cny, par, |kc, plane| {
         plane.iter_mut().for_each(|v| *v = 0.0);
         for k in kc * fac[2]..((kc + 1) * fac[2]).min(fnz) {
             for j in 0..fny {
-                let jc = j / fac[1];
+                let jc = j >> sh[1];
                 for i in 0..fnx {
-                    plane[jc * cnx + i / fac[0]] += f.r[(k * fny + j) * fnx + i];
+                    plane[jc * cnx + (i >> sh[0])] += f.r[(k * fny + j) * fnx + i];
                 }
             }
         }
@@ -712,15 +720,16 @@ fn restrict(f: &Level, coarse: &mut Level) {
 fn prolong_add(coarse: &Level, f: &mut Level) {
     let [cnx, cny, _] = coarse.n;
     let [fnx, fny, _] = f.n;
-    let fac = f.factor;
+    let sh = shifts(f.factor);
     let par = f.par();
     let diag = &f.diag;
     for_planes(&mut f.x, fnx * fny, par, |k, plane| {
-        let kc = k / fac[2];
+        let kc = k >> sh[2];
         for j in 0..fny {
+            let crow = &coarse.x[(kc * cny + (j >> sh[1])) * cnx..];
             for i in 0..fnx {
                 if diag[(k * fny + j) * fnx + i] > 0.0 {
-                    plane[j * fnx + i] += coarse.x[(kc * cny + j / fac[1]) * cnx + i / fac[0]];
+                    plane[j * fnx + i] += crow[i >> sh[0]];
                 }
             }
         }
