@@ -168,14 +168,50 @@ impl Level {
         s
     }
 
+    /// The operator of row (k, j) for a row kernel if the row is interior: with 1 ≤ j < ny − 1
+    /// and 1 ≤ k < nz − 1 every cell with 1 ≤ i < nx − 1 has all six neighbours, so its
+    /// neighbour sum can be formed without bounds tests (see [`masked_sums`]). None on
+    /// boundary rows.
+    #[inline(always)]
+    fn interior_row(&self, k: usize, j: usize) -> Option<RowOp<'_>> {
+        let [nx, ny, nz] = self.n;
+        let inside = nx >= 3 && j >= 1 && j + 1 < ny && k >= 1 && k + 1 < nz;
+        if !inside {
+            return None;
+        }
+        Some(match &self.mask {
+            Some(m) => RowOp::Mask(m),
+            None => RowOp::Coef(&self.c),
+        })
+    }
+
     /// out = A x.
     fn apply(&self, x: &[f64], out: &mut [f64]) {
         let [nx, ny, _] = self.n;
         for_planes(out, nx * ny, self.par(), |k, plane| {
+            let ax = |c: usize, s: f64| {
+                if self.diag[c] > 0.0 {
+                    self.diag[c] * x[c] - s
+                } else {
+                    0.0
+                }
+            };
             for j in 0..ny {
-                for i in 0..nx {
-                    let c = (k * ny + j) * nx + i;
-                    plane[j * nx + i] = if self.diag[c] > 0.0 {
+                let row0 = (k * ny + j) * nx;
+                let out = &mut plane[j * nx..(j + 1) * nx];
+                if let Some(m) = self.interior_row(k, j) {
+                    masked_sums(x, m, row0 + 1, nx - 2, 1, nx, nx * ny, &mut out[1..nx - 1]);
+                    for (i, o) in out.iter_mut().enumerate().take(nx - 1).skip(1) {
+                        *o = ax(row0 + i, *o);
+                    }
+                    for i in [0, nx - 1] {
+                        out[i] = ax(row0 + i, self.neighbour_sum(x, k, j, i));
+                    }
+                    continue;
+                }
+                for (i, o) in out.iter_mut().enumerate() {
+                    let c = row0 + i;
+                    *o = if self.diag[c] > 0.0 {
                         self.diag[c] * x[c] - self.neighbour_sum(x, k, j, i)
                     } else {
                         0.0
@@ -193,8 +229,39 @@ impl Level {
         let shared = SharedSlice::new(&mut x);
         let this = &*self;
         let sweep = |k: usize| {
+            let mut sums = vec![0.0; nx / 2 + 1];
             for j in 0..ny {
                 let start = (colour + j + k) % 2;
+                if let Some(m) = this.interior_row(k, j) {
+                    // The cells of this colour with 1 ≤ i < nx − 1 (i ≡ start mod 2): their
+                    // neighbour sums in one vectorizable pass, then the same update as below.
+                    let row0 = (k * ny + j) * nx;
+                    let first = if start == 0 { 2 } else { 1 };
+                    let count = if first + 1 < nx {
+                        (nx - 2 - first) / 2 + 1
+                    } else {
+                        0
+                    };
+                    // SAFETY: as below; the pass reads only cells of the other colour.
+                    let x = unsafe { shared.as_slice() };
+                    let (b, diag) = (&this.b, &this.diag);
+                    let out = &mut sums[..count];
+                    masked_updates(x, m, b, diag, row0 + first, count, nx, nx * ny, out);
+                    for (t, &v) in out.iter().enumerate() {
+                        let c = row0 + first + 2 * t;
+                        if diag[c] > 0.0 {
+                            unsafe { shared.write(c, v) };
+                        }
+                    }
+                    for i in [0, nx - 1] {
+                        let c = row0 + i;
+                        if i % 2 == start && this.diag[c] > 0.0 {
+                            let s = unsafe { this.neighbour_sum(shared.as_slice(), k, j, i) };
+                            unsafe { shared.write(c, (this.b[c] + s) / this.diag[c]) };
+                        }
+                    }
+                    continue;
+                }
                 for i in (start..nx).step_by(2) {
                     let c = (k * ny + j) * nx + i;
                     if this.diag[c] > 0.0 {
@@ -220,15 +287,44 @@ impl Level {
         let mut r = std::mem::take(&mut self.r);
         let this = &*self;
         for_planes(&mut r, nx * ny, this.par(), |k, plane| {
+            let res = |c: usize, s: f64| {
+                let ax = if this.diag[c] > 0.0 {
+                    this.diag[c] * this.x[c] - s
+                } else {
+                    0.0
+                };
+                this.b[c] - ax
+            };
             for j in 0..ny {
-                for i in 0..nx {
-                    let c = (k * ny + j) * nx + i;
+                let row0 = (k * ny + j) * nx;
+                let out = &mut plane[j * nx..(j + 1) * nx];
+                if let Some(m) = this.interior_row(k, j) {
+                    masked_sums(
+                        &this.x,
+                        m,
+                        row0 + 1,
+                        nx - 2,
+                        1,
+                        nx,
+                        nx * ny,
+                        &mut out[1..nx - 1],
+                    );
+                    for (i, o) in out.iter_mut().enumerate().take(nx - 1).skip(1) {
+                        *o = res(row0 + i, *o);
+                    }
+                    for i in [0, nx - 1] {
+                        out[i] = res(row0 + i, this.neighbour_sum(&this.x, k, j, i));
+                    }
+                    continue;
+                }
+                for (i, o) in out.iter_mut().enumerate() {
+                    let c = row0 + i;
                     let ax = if this.diag[c] > 0.0 {
                         this.diag[c] * this.x[c] - this.neighbour_sum(&this.x, k, j, i)
                     } else {
                         0.0
                     };
-                    plane[j * nx + i] = this.b[c] - ax;
+                    *o = this.b[c] - ax;
                 }
             }
         });
@@ -256,6 +352,228 @@ impl Level {
             }
         });
         self.x = x;
+    }
+}
+
+/// Neighbour sums of the fine-level cells `first + step·t`, t < count, on an interior row
+/// (every such cell has all six neighbours), into `out[t]`. Branch-free, so it vectorizes: a
+/// closed face adds +0 instead of being skipped, and since the partial sum starts at +0 and
+/// so is never −0 (see [`FaceMask`]), s + 0 = s exactly; the open-face terms are the same
+/// products added in the same order as in `Level::neighbour_sum`, so every sum is
+/// bit-identical to it.
+#[allow(clippy::too_many_arguments)]
+fn masked_sums(
+    x: &[f64],
+    op: RowOp,
+    first: usize,
+    count: usize,
+    step: usize,
+    nx: usize,
+    layer: usize,
+    out: &mut [f64],
+) {
+    #[cfg(target_arch = "x86_64")]
+    if wide() {
+        // SAFETY: `wide` is true only where the CPU has the features (`simd_available`).
+        unsafe { masked_sums_wide(x, op, first, count, step, nx, layer, out) };
+        return;
+    }
+    row_sums_body(x, op, first, count, step, nx, layer, out);
+}
+
+/// Whether the row kernels run their AVX-512 build.
+#[inline(always)]
+fn wide() -> bool {
+    super::advection::simd_available()
+}
+
+/// The operator a row kernel applies: the fine level's face mask or a coarse level's
+/// conductance arrays.
+#[derive(Clone, Copy)]
+enum RowOp<'a> {
+    Mask(&'a FaceMask),
+    Coef(&'a [Vec<f64>; 3]),
+}
+
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn row_sums_body(
+    x: &[f64],
+    op: RowOp,
+    first: usize,
+    count: usize,
+    step: usize,
+    nx: usize,
+    layer: usize,
+    out: &mut [f64],
+) {
+    match op {
+        RowOp::Mask(m) => masked_sums_body(x, m, first, count, step, nx, layer, out),
+        RowOp::Coef(c) => coef_sums_body(x, c, first, count, step, nx, layer, out),
+    }
+}
+
+/// Neighbour sums of coarse-level cells on an interior row (every neighbour exists, so
+/// every term of `Level::neighbour_sum` is present), the same terms in the same order.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn coef_sums_body(
+    x: &[f64],
+    c3: &[Vec<f64>; 3],
+    first: usize,
+    count: usize,
+    step: usize,
+    nx: usize,
+    layer: usize,
+    out: &mut [f64],
+) {
+    if count == 0 {
+        return;
+    }
+    let last = first + step * (count - 1);
+    assert!(first >= layer && last + layer < x.len());
+    assert!(c3.iter().all(|a| a.len() == x.len()) && out.len() >= count && step >= 1);
+    let [cx, cy, cz] = [&c3[0][..], &c3[1][..], &c3[2][..]];
+    for (t, o) in out[..count].iter_mut().enumerate() {
+        let n = first + step * t;
+        // SAFETY: layer ≤ n and n + layer < len for every n of the pass (asserted), nx ≤
+        // layer, and the conductance arrays have one value per cell.
+        let v = |a: &[f64], i: usize| unsafe { *a.get_unchecked(i) };
+        let mut s = 0.0;
+        s += v(cx, n) * v(x, n + 1);
+        s += v(cx, n - 1) * v(x, n - 1);
+        s += v(cy, n) * v(x, n + nx);
+        s += v(cy, n - nx) * v(x, n - nx);
+        s += v(cz, n) * v(x, n + layer);
+        s += v(cz, n - layer) * v(x, n - layer);
+        *o = s;
+    }
+}
+
+/// As [`masked_sums`], then the Gauss–Seidel update (b + s) / diag of each cell into `out`
+/// (meaningless where diag = 0; the caller writes only cells with diag > 0).
+#[allow(clippy::too_many_arguments)]
+fn masked_updates(
+    x: &[f64],
+    op: RowOp,
+    b: &[f64],
+    diag: &[f64],
+    first: usize,
+    count: usize,
+    nx: usize,
+    layer: usize,
+    out: &mut [f64],
+) {
+    #[cfg(target_arch = "x86_64")]
+    if wide() {
+        // SAFETY: as in `masked_sums`.
+        unsafe { masked_updates_wide(x, op, b, diag, first, count, nx, layer, out) };
+        return;
+    }
+    masked_updates_body(x, op, b, diag, first, count, nx, layer, out);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,avx512f,avx512dq,avx512vl")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn masked_updates_wide(
+    x: &[f64],
+    op: RowOp,
+    b: &[f64],
+    diag: &[f64],
+    first: usize,
+    count: usize,
+    nx: usize,
+    layer: usize,
+    out: &mut [f64],
+) {
+    masked_updates_body(x, op, b, diag, first, count, nx, layer, out)
+}
+
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn masked_updates_body(
+    x: &[f64],
+    op: RowOp,
+    b: &[f64],
+    diag: &[f64],
+    first: usize,
+    count: usize,
+    nx: usize,
+    layer: usize,
+    out: &mut [f64],
+) {
+    if count == 0 {
+        return;
+    }
+    row_sums_body(x, op, first, count, 2, nx, layer, out);
+    let last = first + 2 * (count - 1);
+    assert!(last < b.len() && last < diag.len());
+    for (t, o) in out[..count].iter_mut().enumerate() {
+        let c = first + 2 * t;
+        // SAFETY: c ≤ last < len (asserted).
+        let (bc, dc) = unsafe { (*b.get_unchecked(c), *diag.get_unchecked(c)) };
+        *o = (bc + *o) / dc;
+    }
+}
+
+/// [`masked_sums_body`] compiled with AVX-512 (same operations per lane, no FMA).
+///
+/// # Safety
+/// The CPU must have avx2, avx512f, avx512dq and avx512vl.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,avx512f,avx512dq,avx512vl")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn masked_sums_wide(
+    x: &[f64],
+    op: RowOp,
+    first: usize,
+    count: usize,
+    step: usize,
+    nx: usize,
+    layer: usize,
+    out: &mut [f64],
+) {
+    if step == 2 {
+        row_sums_body(x, op, first, count, 2, nx, layer, out)
+    } else {
+        row_sums_body(x, op, first, count, 1, nx, layer, out)
+    }
+}
+
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn masked_sums_body(
+    x: &[f64],
+    m: &FaceMask,
+    first: usize,
+    count: usize,
+    step: usize,
+    nx: usize,
+    layer: usize,
+    out: &mut [f64],
+) {
+    if count == 0 {
+        return;
+    }
+    let last = first + step * (count - 1);
+    assert!(first >= layer && last + layer < x.len() && m.bits.len() == x.len());
+    assert!(out.len() >= count && step >= 1);
+    let g = m.g;
+    for (t, o) in out[..count].iter_mut().enumerate() {
+        let c = first + step * t;
+        // SAFETY: layer ≤ c and c + layer < x.len() for every c of the pass (asserted), and
+        // nx ≤ layer, so all six neighbours and the mask byte are in bounds.
+        let (b, at) = unsafe { (*m.bits.get_unchecked(c), |n: usize| *x.get_unchecked(n)) };
+        let term = |bit: u8, v: f64| if b & bit != 0 { v } else { 0.0 };
+        let mut s = 0.0;
+        s += term(XP, g[0] * at(c + 1));
+        s += term(XM, g[0] * at(c - 1));
+        s += term(YP, g[1] * at(c + nx));
+        s += term(YM, g[1] * at(c - nx));
+        s += term(ZP, g[2] * at(c + layer));
+        s += term(ZM, g[2] * at(c - layer));
+        *o = s;
     }
 }
 
@@ -371,19 +689,27 @@ fn coarsen(f: &Level) -> Option<Level> {
     Some(l)
 }
 
+/// The agglomeration factors (1 or 2, see `coarsen`) as shifts, so the child-to-parent index
+/// maps i / factor are shifts instead of integer divisions in the inner loops (same indices).
+fn shifts(fac: [usize; 3]) -> [u32; 3] {
+    assert!(fac.iter().all(|&f| f == 1 || f == 2), "factors {fac:?}");
+    fac.map(|f| f.trailing_zeros())
+}
+
 /// Coarse b = sum of the fine residuals of its children.
 fn restrict(f: &Level, coarse: &mut Level) {
     let [cnx, cny, _] = coarse.n;
     let [fnx, fny, fnz] = f.n;
     let fac = f.factor;
+    let sh = shifts(fac);
     let par = coarse.par();
     for_planes(&mut coarse.b, cnx * cny, par, |kc, plane| {
         plane.iter_mut().for_each(|v| *v = 0.0);
         for k in kc * fac[2]..((kc + 1) * fac[2]).min(fnz) {
             for j in 0..fny {
-                let jc = j / fac[1];
+                let jc = j >> sh[1];
                 for i in 0..fnx {
-                    plane[jc * cnx + i / fac[0]] += f.r[(k * fny + j) * fnx + i];
+                    plane[jc * cnx + (i >> sh[0])] += f.r[(k * fny + j) * fnx + i];
                 }
             }
         }
@@ -394,15 +720,16 @@ fn restrict(f: &Level, coarse: &mut Level) {
 fn prolong_add(coarse: &Level, f: &mut Level) {
     let [cnx, cny, _] = coarse.n;
     let [fnx, fny, _] = f.n;
-    let fac = f.factor;
+    let sh = shifts(f.factor);
     let par = f.par();
     let diag = &f.diag;
     for_planes(&mut f.x, fnx * fny, par, |k, plane| {
-        let kc = k / fac[2];
+        let kc = k >> sh[2];
         for j in 0..fny {
+            let crow = &coarse.x[(kc * cny + (j >> sh[1])) * cnx..];
             for i in 0..fnx {
                 if diag[(k * fny + j) * fnx + i] > 0.0 {
-                    plane[j * fnx + i] += coarse.x[(kc * cny + j / fac[1]) * cnx + i / fac[0]];
+                    plane[j * fnx + i] += crow[i >> sh[0]];
                 }
             }
         }
@@ -729,6 +1056,77 @@ mod tests {
         assert!(p.n_levels() >= 3, "{} levels", p.n_levels());
         // First step only halves the 1.5 m axis.
         assert_eq!(p.levels[0].factor, [1, 1, 2]);
+    }
+
+    /// The row kernels (branch-free neighbour sums on interior rows) against the plain
+    /// formulation: A x, the residual and red–black sweeps on random x, including signed
+    /// zeros, must give the same bits as the per-cell code with its skipped closed faces.
+    #[test]
+    #[allow(clippy::needless_range_loop)]
+    fn row_kernels_are_bit_identical_to_the_plain_operator() {
+        let g = city_grid();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(21);
+        // Level 0 (face mask) and level 1 (conductance arrays).
+        for (lvl, trial) in [0, 1].into_iter().flat_map(|l| (0..4).map(move |t| (l, t))) {
+            let mut level = Poisson::new(&g).levels.swap_remove(lvl);
+            let len = level.len();
+            let [nx, ny, nz] = level.n;
+            assert!(nx >= 3 && ny >= 3 && nz >= 3, "{:?}", level.n);
+            let plain_ax = |level: &Level, x: &[f64], c: usize| {
+                let (i, j, k) = (c % nx, (c / nx) % ny, c / (nx * ny));
+                if level.diag[c] > 0.0 {
+                    level.diag[c] * x[c] - level.neighbour_sum(x, k, j, i)
+                } else {
+                    0.0
+                }
+            };
+            let x: Vec<f64> = (0..len)
+                .map(|_| match rng.r#gen_range(0..5) {
+                    0 => 0.0,
+                    1 => -0.0,
+                    _ => rng.r#gen::<f64>() * 2.0 - 1.0,
+                })
+                .collect();
+            if lvl == 0 {
+                let mut ax = vec![0.0; len];
+                level.apply(&x, &mut ax);
+                for c in 0..len {
+                    let want = plain_ax(&level, &x, c);
+                    assert_eq!(ax[c].to_bits(), want.to_bits(), "A x at {c}");
+                }
+            }
+            level.x = x.clone();
+            level.b = (0..len).map(|_| rng.r#gen::<f64>() - 0.5).collect();
+            level.residual();
+            for c in 0..len {
+                let want = level.b[c] - plain_ax(&level, &x, c);
+                assert_eq!(
+                    level.r[c].to_bits(),
+                    want.to_bits(),
+                    "level {lvl} residual at {c}"
+                );
+            }
+            // One red–black sweep pair against a plain sequential Gauss–Seidel of each colour.
+            let mut want = x.clone();
+            for colour in [trial % 2, 1 - trial % 2] {
+                level.relax_colour(colour);
+                for k in 0..nz {
+                    for j in 0..ny {
+                        for i in 0..nx {
+                            let c = (k * ny + j) * nx + i;
+                            if (i + j + k) % 2 == colour && level.diag[c] > 0.0 {
+                                let s = level.neighbour_sum(&want, k, j, i);
+                                want[c] = (level.b[c] + s) / level.diag[c];
+                            }
+                        }
+                    }
+                }
+                for c in 0..len {
+                    let (got, w) = (level.x[c].to_bits(), want[c].to_bits());
+                    assert_eq!(got, w, "level {lvl} sweep at {c}");
+                }
+            }
+        }
     }
 
     #[test]
