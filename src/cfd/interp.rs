@@ -369,18 +369,23 @@ mod tests {
         monotone_cubic(planes[0], planes[1], planes[2], planes[3], tk)
     }
 
+    /// Rough data with plateaus (d1 = 0) and sign changes, so every limiter branch runs.
+    fn rough_data(rng: &mut rand_chacha::ChaCha8Rng, dims: [usize; 3]) -> Vec<f64> {
+        use rand::Rng;
+        (0..dims[0] * dims[1] * dims[2])
+            .map(|_| {
+                let v: f64 = rng.r#gen::<f64>() * 4.0 - 2.0;
+                if v.abs() < 0.4 { 0.0 } else { v }
+            })
+            .collect()
+    }
+
     #[test]
     fn fast_kernel_is_bit_identical_to_the_reference() {
         use rand::{Rng, SeedableRng};
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
         let dims = [7, 6, 9];
-        // Rough data with plateaus (d1 = 0) and sign changes, so every limiter branch runs.
-        let data: Vec<f64> = (0..dims[0] * dims[1] * dims[2])
-            .map(|_| {
-                let v: f64 = rng.r#gen::<f64>() * 4.0 - 2.0;
-                if v.abs() < 0.4 { 0.0 } else { v }
-            })
-            .collect();
+        let data = rough_data(&mut rng, dims);
         for _ in 0..20_000 {
             let f = [0, 1, 2].map(|a| rng.r#gen::<f64>() * (dims[a] as f64 + 2.0) - 1.0);
             let (fast, slow) = (cubic_3d(&data, dims, f), cubic_3d_reference(&data, dims, f));
@@ -434,12 +439,7 @@ mod tests {
         use rand::{Rng, SeedableRng};
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(12);
         let dims = [8, 7, 9];
-        let data: Vec<f64> = (0..dims[0] * dims[1] * dims[2])
-            .map(|_| {
-                let v: f64 = rng.r#gen::<f64>() * 4.0 - 2.0;
-                if v.abs() < 0.4 { 0.0 } else { v }
-            })
-            .collect();
+        let data = rough_data(&mut rng, dims);
         for _ in 0..20_000 {
             let f = [0, 1, 2].map(|a| rng.r#gen::<f64>() * (dims[a] as f64 + 2.0) - 1.0);
             // SAFETY: simd_available() checked the features.
