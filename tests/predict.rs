@@ -84,6 +84,31 @@ fn exact_range(w: Window, dims: [usize; 2], margin: usize) -> ([usize; 2], [usiz
     (range(w.i0, w.nx, dims[0]), range(w.j0, w.ny, dims[1]))
 }
 
+/// Window cell (k, j, i) of `data` on `wg` equals cell (k, j + j0, i + i0) of the whole-domain
+/// `full` on `g`, bit for bit in every channel.
+#[allow(clippy::too_many_arguments)]
+fn assert_window_cell_is_full_cell(
+    data: &[f32],
+    wg: &Grid3,
+    full: &[f32],
+    g: &Grid3,
+    w: Window,
+    [k, j, i]: [usize; 3],
+    dir: f64,
+) {
+    let a = &data[wg.idx(k, j, i) * N_CHANNELS..][..N_CHANNELS];
+    let b = &full[g.idx(k, j + w.j0, i + w.i0) * N_CHANNELS..][..N_CHANNELS];
+    for c in 0..N_CHANNELS {
+        assert_eq!(
+            a[c].to_bits(),
+            b[c].to_bits(),
+            "DIR {dir}, window {w:?}, cell ({k}, {j}, {i}), channel {c}: {} vs {}",
+            a[c],
+            b[c]
+        );
+    }
+}
+
 #[test]
 fn windowed_features_equal_full_features() {
     let p = params();
@@ -114,17 +139,7 @@ fn windowed_features_equal_full_features() {
             for k in 0..g.nz {
                 for j in jlo..jhi {
                     for i in ilo..ihi {
-                        let a = &data[wg.idx(k, j, i) * N_CHANNELS..][..N_CHANNELS];
-                        let b = &full[g.idx(k, j + w.j0, i + w.i0) * N_CHANNELS..][..N_CHANNELS];
-                        for c in 0..N_CHANNELS {
-                            assert_eq!(
-                                a[c].to_bits(),
-                                b[c].to_bits(),
-                                "DIR {dir}, window {w:?}, cell ({k}, {j}, {i}), channel {c}: {} vs {}",
-                                a[c],
-                                b[c]
-                            );
-                        }
+                        assert_window_cell_is_full_cell(&data, &wg, &full, &g, w, [k, j, i], dir);
                         compared += 1;
                     }
                 }
@@ -191,16 +206,7 @@ fn needed_column_features_equal_full_features() {
                             assert!(a.iter().all(|&v| v == 0.0), "cell ({k}, {j}, {i}) not 0");
                             continue;
                         }
-                        let b = &full[g.idx(k, j + w.j0, i + w.i0) * N_CHANNELS..][..N_CHANNELS];
-                        for c in 0..N_CHANNELS {
-                            assert_eq!(
-                                a[c].to_bits(),
-                                b[c].to_bits(),
-                                "DIR {dir}, window {w:?}, cell ({k}, {j}, {i}), channel {c}: {} vs {}",
-                                a[c],
-                                b[c]
-                            );
-                        }
+                        assert_window_cell_is_full_cell(&data, &wg, &full, &g, w, [k, j, i], dir);
                         compared += 1;
                     }
                 }
