@@ -594,11 +594,11 @@ impl CollocationNlp<'_> {
         g
     }
 
-    /// Symmetrized central-difference Hessian of the SDF interpolant at p, times `scale`.
-    /// `scale` times the Hessian of the interpolated SDF at `p`, by central differences of its
-    /// gradient. Not the interpolant's analytic second derivative: Catmull-Rom is only C¹, and
-    /// the differences (1 mm steps) smooth its jump across cell faces. With the analytic one
-    /// the benchmark took 91 instead of 85 iterations (docs/planner.md).
+    /// `scale` times the symmetrized Hessian of the interpolated SDF at `p`, by central
+    /// differences of its gradient. Not the interpolant's analytic second derivative:
+    /// Catmull-Rom is only C¹, and the differences (1 mm steps) smooth its jump across cell
+    /// faces. With the analytic one the benchmark took 91 instead of 85 iterations
+    /// (docs/planner.md).
     fn sdf_hessian(&self, p: [f64; 3], scale: f64) -> [[f64; 3]; 3] {
         let sdf = self.workspace.sdf.expect("only called with an SDF");
         let mut h = [[0.0; 3]; 3];
@@ -728,25 +728,15 @@ impl CollocationNlp<'_> {
                 let (mut yp, mut ym) = (y, y);
                 yp[j] += h;
                 ym[j] -= h;
-                let (gp, gm) = if j < 3 {
-                    (
-                        self.node_lagrangian_grad(
-                            &yp,
-                            &wt,
-                            self.wind.sample([yp[0], yp[1], yp[2]]),
-                        ),
-                        self.node_lagrangian_grad(
-                            &ym,
-                            &wt,
-                            self.wind.sample([ym[0], ym[1], ym[2]]),
-                        ),
-                    )
-                } else {
-                    (
-                        self.node_lagrangian_grad(&yp, &wt, at_x),
-                        self.node_lagrangian_grad(&ym, &wt, at_x),
-                    )
+                let wind_at = |q: &[f64; 9]| {
+                    if j < 3 {
+                        self.wind.sample([q[0], q[1], q[2]])
+                    } else {
+                        at_x
+                    }
                 };
+                let gp = self.node_lagrangian_grad(&yp, &wt, wind_at(&yp));
+                let gm = self.node_lagrangian_grad(&ym, &wt, wind_at(&ym));
                 for r in 0..9 {
                     cols[j][r] = (gp[r] - gm[r]) / (2.0 * h);
                 }
