@@ -121,6 +121,28 @@ pub fn hit_rate(pred: &[f64], obs: &[f64], d: f64, w: f64) -> (usize, usize, f64
     )
 }
 
+/// Our value and the measured one of one velocity component at a point, both normalized by
+/// the case's reference speed (cases that measure one component per profile).
+#[derive(Clone, Debug, Serialize)]
+pub struct ScoredValue {
+    /// Station label, e.g. "x/H=1.5 z/H=0".
+    pub station: String,
+    /// Position (x streamwise, y spanwise, z up) in the case's length unit.
+    pub pos_h: [f64; 3],
+    /// 0 streamwise, 1 spanwise, 2 vertical.
+    pub comp: usize,
+    pub obs: f64,
+    pub pred: f64,
+}
+
+/// `{"hits", "points", "q"}` of the VDI 3783-9 hit rate with D = `d`, W = `w` over `s`.
+pub fn q_json(s: &[&ScoredValue], d: f64, w: f64) -> serde_json::Value {
+    let p: Vec<f64> = s.iter().map(|s| s.pred).collect();
+    let o: Vec<f64> = s.iter().map(|s| s.obs).collect();
+    let (h, n, q) = hit_rate(&p, &o, d, w);
+    serde_json::json!({"hits": h, "points": n, "q": q})
+}
+
 /// A cell-centred vector field (nz, ny, nx, 3) on a grid with the given origin (the grid's
 /// south-west-bottom corner) and spacing.
 pub struct CentredField<'a> {

@@ -31,10 +31,12 @@ pub enum CfdValidateCmd {
         long_about = "Build a measured case on the grid, run the CFD with the measured inflow \
     profile, sample the time mean at the measurement points (trilinear) and write OUT/results.json \
     (hit rates after VDI 3783-9 with D = 0.25, W = 0.03 U_H; recirculation length; every point) and \
-    PNG profiles. The field is OUT/aij_a_cfd.npy; an interrupted run continues with --resume; \
+    PNG profiles. An interrupted run continues with --resume; \
     --reuse scores an existing field without running.\n\n\
-    Cases: aij-a (AIJ Case A, the 1:1:2 block). martinuzzi and epa are not implemented: see \
-    docs/cfd-validation.md.\n\n\
+    Cases: aij-a (AIJ Case A, the 1:1:2 block; field OUT/aij_a_cfd.npy) and martinuzzi (the \
+    Martinuzzi & Tropea cube in a 2H channel, ERCOFTAC 6.3; field OUT/martinuzzi_cfd.npy, \
+    velocities / the bulk velocity U_b) and epa (the EPA 7 × 11 cube array of Brown et al. 2000; \
+    field OUT/epa_cfd.npy).\n\n\
     Example: geowind cfd-validate measured --case aij-a --data /work/shared/data/validation/aij-case-a \
     --out out/aij-a"
     )]
@@ -43,22 +45,26 @@ pub enum CfdValidateCmd {
 
 #[derive(Args, Debug)]
 pub struct MeasuredArgs {
-    /// The case: aij-a.
+    /// The case: aij-a, martinuzzi or epa.
     #[arg(long, value_name = "CASE")]
     pub case: String,
-    /// Folder with the case's measured data (for aij-a the CSV sheets of AIJ Case A).
+    /// Folder with the case's measured data (aij-a: the sheets of AIJ Case A; martinuzzi:
+    /// the m???_XXZZ.dat and f???_XXZZ.dat profiles of ERCOFTAC case 6.3; epa: a folder with
+    /// 7x11array.shp and BROWN2000.zip unpacked, see docs/cfd-validation.md).
     #[arg(long, value_name = "DIR")]
     pub data: PathBuf,
     /// Output folder (created if missing).
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
-    /// Building width b at full scale, metres.
-    #[arg(long, value_name = "METRES", default_value_t = 20.0)]
-    pub b: f64,
-    /// Horizontal cells per building width b.
-    #[arg(long, value_name = "N", default_value_t = 10.0)]
-    pub cells_per_b: f64,
-    /// Vertical cells per b (default: as --cells-per-b).
+    /// The case's length scale b at full scale, metres: the building width for aij-a
+    /// (default 20), the cube side H for martinuzzi (default 25) and epa (default 15).
+    #[arg(long, value_name = "METRES")]
+    pub b: Option<f64>,
+    /// Horizontal cells per b (default 10; 6 for epa).
+    #[arg(long, value_name = "N")]
+    pub cells_per_b: Option<f64>,
+    /// Vertical cells per b (default: as --cells-per-b for aij-a, 16 for martinuzzi, 8 for
+    /// epa).
     #[arg(long, value_name = "N")]
     pub dz_cells_per_b: Option<f64>,
     /// Inflow perturbation amplitude: "measured" (σu/U of the inflow sheet) or a fraction.
@@ -72,15 +78,18 @@ pub struct MeasuredArgs {
     /// inflow below the roof).
     #[arg(long, value_name = "METRES")]
     pub z0: Option<f64>,
-    /// Domain extent in b: UPSTREAM,DOWNSTREAM,LATERAL,TOP.
-    #[arg(long, value_name = "U,D,L,T", default_value = "4,8,4,8")]
-    pub extent: String,
-    /// Spin-up, flow-through times.
-    #[arg(long, value_name = "T", default_value_t = 1.0)]
-    pub spinup: f64,
-    /// Minimum averaging, flow-through times.
-    #[arg(long, value_name = "T", default_value_t = 1.0)]
-    pub average: f64,
+    /// Domain extent in b: UPSTREAM,DOWNSTREAM,LATERAL,TOP (default 4,8,4,8 for aij-a, from
+    /// the building centre; 3,10,4.5,2 for martinuzzi, from the cube's front face, the top
+    /// being the channel height; 3.33,22,12,8 for epa, from the array's leading edge, the
+    /// inflow at X = -500 mm).
+    #[arg(long, value_name = "U,D,L,T")]
+    pub extent: Option<String>,
+    /// Spin-up, flow-through times (default 1 for aij-a, 2 for martinuzzi).
+    #[arg(long, value_name = "T")]
+    pub spinup: Option<f64>,
+    /// Minimum averaging, flow-through times (default 1 for aij-a, 2 for martinuzzi).
+    #[arg(long, value_name = "T")]
+    pub average: Option<f64>,
     /// Seed of the inflow perturbations.
     #[arg(long, value_name = "N", default_value_t = 0)]
     pub seed: u64,
@@ -143,87 +152,137 @@ pub fn run(cmd: CfdValidateCmd) -> Result<()> {
 }
 
 fn measured(a: MeasuredArgs) -> Result<()> {
-    use crate::cfd::measured::Extent;
-    use crate::cfd::measured_case::{self as mc, AijSettings, Perturbation};
-    if a.case != "aij-a" {
-        return Err(Error::bad_arg(
-            "--case",
-            format!("{}: only aij-a is implemented", a.case),
-            "give --case aij-a (martinuzzi and epa: see docs/cfd-validation.md)",
-        ));
-    }
-    let pos = |flag: &str, v: f64| {
-        if v.is_finite() && v > 0.0 {
-            Ok(v)
-        } else {
-            Err(Error::bad_arg(
-                flag,
-                format!("{v} is not positive"),
-                "give a positive number",
-            ))
+    let case = match a.case.as_str() {
+        "aij-a" => Case::Aij,
+        "martinuzzi" => Case::Cube,
+        "epa" => Case::Array,
+        other => {
+            return Err(Error::bad_arg(
+                "--case",
+                format!("{other}: not a case here"),
+                "give --case aij-a, martinuzzi or epa",
+            ));
         }
     };
-    pos("--b", a.b)?;
-    pos("--cells-per-b", a.cells_per_b)?;
-    pos("--spinup", a.spinup)?;
-    pos("--average", a.average)?;
-    let perturbation = if a.perturbation == "measured" {
-        Perturbation::Measured
-    } else {
-        match a.perturbation.parse::<f64>() {
-            Ok(v) if v.is_finite() && v >= 0.0 => Perturbation::Fixed(v),
-            _ => {
-                return Err(Error::bad_arg(
-                    "--perturbation",
-                    format!("{} is neither \"measured\" nor a fraction", a.perturbation),
-                    "give --perturbation measured or e.g. --perturbation 0.05",
-                ));
-            }
-        }
-    };
-    let ext: Vec<f64> = a
-        .extent
-        .split(',')
-        .map(|v| v.trim().parse::<f64>())
-        .collect::<std::result::Result<_, _>>()
-        .ok()
-        .filter(|v: &Vec<f64>| v.len() == 4 && v.iter().all(|x| x.is_finite() && *x > 0.0))
-        .ok_or_else(|| {
-            Error::bad_arg(
-                "--extent",
-                format!("{} is not four positive numbers", a.extent),
-                "give UPSTREAM,DOWNSTREAM,LATERAL,TOP in b, e.g. --extent 4,8,4,8",
-            )
-        })?;
-    let st = AijSettings {
-        b_m: a.b,
-        cells_per_b: a.cells_per_b,
-        dz_cells_per_b: pos(
-            "--dz-cells-per-b",
-            a.dz_cells_per_b.unwrap_or(a.cells_per_b),
-        )?,
-        extent: Extent {
-            upstream: ext[0],
-            downstream: ext[1],
-            lateral: ext[2],
-            top: ext[3],
-        },
-        perturbation,
-        inflow_length_b: a
-            .inflow_length
-            .map(|l| pos("--inflow-length", l))
-            .transpose()?,
-        z0_m: a.z0,
-        seed: a.seed,
-        spinup_t: a.spinup,
-        average_t: a.average,
-        ..AijSettings::default()
-    };
+    let c = MeasuredCommon::from_args(&a, case)?;
     std::fs::create_dir_all(&a.out).map_err(|e| Error::io(&a.out, e))?;
-    let data = mc::load_aij(&a.data)?;
-    let r = mc::run_aij(&data, &st, &a.out, a.resume, a.reuse, !a.quiet)?;
-    let h = &r["hit_rate"]["by_component"];
-    for c in ["U", "V", "W"] {
+    match case {
+        Case::Aij => measured_aij(&a, c),
+        Case::Cube => measured_cube(&a, c),
+        Case::Array => measured_array(&a, c),
+    }
+}
+
+#[derive(Clone, Copy, PartialEq)]
+enum Case {
+    Aij,
+    Cube,
+    Array,
+}
+
+/// The settings both cases share, checked, with each case's defaults filled in.
+struct MeasuredCommon {
+    b: f64,
+    cells_per_b: f64,
+    dz_cells_per_b: f64,
+    /// `None`: the case's default.
+    extent: Option<crate::cfd::measured::Extent>,
+    perturbation: crate::cfd::measured_case::Perturbation,
+    inflow_length: Option<f64>,
+    spinup: f64,
+    average: f64,
+}
+
+impl MeasuredCommon {
+    fn from_args(a: &MeasuredArgs, case: Case) -> Result<Self> {
+        use crate::cfd::measured::Extent;
+        use crate::cfd::measured_case::Perturbation;
+        let pos = |flag: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(v)
+            } else {
+                Err(Error::bad_arg(
+                    flag,
+                    format!("{v} is not positive"),
+                    "give a positive number",
+                ))
+            }
+        };
+        let pick = |aij: f64, cube: f64, array: f64| match case {
+            Case::Aij => aij,
+            Case::Cube => cube,
+            Case::Array => array,
+        };
+        let cells_per_b = pos(
+            "--cells-per-b",
+            a.cells_per_b.unwrap_or(pick(10.0, 10.0, 6.0)),
+        )?;
+        let b = pos("--b", a.b.unwrap_or(pick(20.0, 25.0, 15.0)))?;
+        let spinup = pos("--spinup", a.spinup.unwrap_or(pick(1.0, 2.0, 1.0)))?;
+        let average = pos("--average", a.average.unwrap_or(pick(1.0, 2.0, 1.0)))?;
+        let dz_cells_per_b = pos(
+            "--dz-cells-per-b",
+            a.dz_cells_per_b.unwrap_or(pick(cells_per_b, 16.0, 8.0)),
+        )?;
+        let perturbation = if a.perturbation == "measured" {
+            Perturbation::Measured
+        } else {
+            match a.perturbation.parse::<f64>() {
+                Ok(v) if v.is_finite() && v >= 0.0 => Perturbation::Fixed(v),
+                _ => {
+                    return Err(Error::bad_arg(
+                        "--perturbation",
+                        format!("{} is neither \"measured\" nor a fraction", a.perturbation),
+                        "give --perturbation measured or e.g. --perturbation 0.05",
+                    ));
+                }
+            }
+        };
+        let extent = a
+            .extent
+            .as_deref()
+            .map(|text| {
+                let ext: Vec<f64> = text
+                    .split(',')
+                    .map(|v| v.trim().parse::<f64>())
+                    .collect::<std::result::Result<_, _>>()
+                    .ok()
+                    .filter(|v: &Vec<f64>| {
+                        v.len() == 4 && v.iter().all(|x| x.is_finite() && *x > 0.0)
+                    })
+                    .ok_or_else(|| {
+                        Error::bad_arg(
+                            "--extent",
+                            format!("{text} is not four positive numbers"),
+                            "give UPSTREAM,DOWNSTREAM,LATERAL,TOP in b, e.g. --extent 4,8,4,8",
+                        )
+                    })?;
+                Ok(Extent {
+                    upstream: ext[0],
+                    downstream: ext[1],
+                    lateral: ext[2],
+                    top: ext[3],
+                })
+            })
+            .transpose()?;
+        Ok(MeasuredCommon {
+            b,
+            cells_per_b,
+            dz_cells_per_b,
+            extent,
+            perturbation,
+            inflow_length: a
+                .inflow_length
+                .map(|l| pos("--inflow-length", l))
+                .transpose()?,
+            spinup,
+            average,
+        })
+    }
+}
+
+fn print_hits(h: &serde_json::Value, names: &[&str]) {
+    for c in names {
         println!(
             "hit rate {c}: q = {:.3} ({} of {} points; W = 0.01: q = {:.3})",
             h[c]["all"]["q"].as_f64().unwrap_or(f64::NAN),
@@ -232,6 +291,27 @@ fn measured(a: MeasuredArgs) -> Result<()> {
             h[c]["all_W0.01"]["q"].as_f64().unwrap_or(f64::NAN),
         );
     }
+}
+
+fn measured_aij(a: &MeasuredArgs, c: MeasuredCommon) -> Result<()> {
+    use crate::cfd::measured_case::{self as mc, AijSettings};
+    let st = AijSettings {
+        b_m: c.b,
+        cells_per_b: c.cells_per_b,
+        dz_cells_per_b: c.dz_cells_per_b,
+        extent: c.extent.unwrap_or(AijSettings::default().extent),
+        perturbation: c.perturbation,
+        inflow_length_b: c.inflow_length,
+        z0_m: a.z0,
+        seed: a.seed,
+        spinup_t: c.spinup,
+        average_t: c.average,
+        ..AijSettings::default()
+    };
+    let data = mc::load_aij(&a.data)?;
+    let r = mc::run_aij(&data, &st, &a.out, a.resume, a.reuse, !a.quiet)?;
+    let h = &r["hit_rate"]["by_component"];
+    print_hits(h, &["U", "V", "W"]);
     for (section, _) in &mc::AIJ_FILES[1..] {
         println!(
             "  U, {section}: q = {:.3}",
@@ -243,6 +323,76 @@ fn measured(a: MeasuredArgs) -> Result<()> {
         "recirculation length behind the rear face: ours {} b, measured {} b",
         xr["ours"], xr["measured_interpolated"]
     );
+    println!("wrote {}", a.out.join("results.json").display());
+    Ok(())
+}
+
+fn measured_cube(a: &MeasuredArgs, c: MeasuredCommon) -> Result<()> {
+    use crate::cfd::measured_cube::{self as cube, CubeSettings};
+    let st = CubeSettings {
+        h_m: c.b,
+        cells_per_h: c.cells_per_b,
+        dz_cells_per_h: c.dz_cells_per_b,
+        extent: c.extent.unwrap_or(CubeSettings::default().extent),
+        perturbation: c.perturbation,
+        inflow_length_h: c.inflow_length,
+        z0_m: a.z0,
+        seed: a.seed,
+        spinup_t: c.spinup,
+        average_t: c.average,
+        ..CubeSettings::default()
+    };
+    let data = cube::load_cube(&a.data)?;
+    let r = cube::run_cube(&data, &st, &a.out, a.resume, a.reuse, !a.quiet)?;
+    let h = &r["hit_rate"]["by_component"];
+    print_hits(h, &["U", "V (vertical)", "W (spanwise)"]);
+    println!(
+        "  U up to 1.5 H: q = {:.3}; at the inflow station: q = {:.3}",
+        h["U"]["z_up_to_1.5H"]["q"].as_f64().unwrap_or(f64::NAN),
+        h["U"]["inflow_station"]["q"].as_f64().unwrap_or(f64::NAN),
+    );
+    for (what, key) in [
+        (
+            "front separation ahead of the front face",
+            "front_separation_H",
+        ),
+        ("reattachment behind the rear face", "reattachment_length_H"),
+    ] {
+        println!(
+            "{what}: ours {} H, measured {} H",
+            r[key]["ours"], r[key]["measured"]
+        );
+    }
+    println!("wrote {}", a.out.join("results.json").display());
+    Ok(())
+}
+
+fn measured_array(a: &MeasuredArgs, c: MeasuredCommon) -> Result<()> {
+    use crate::cfd::measured_array::{self as array, ArraySettings};
+    let st = ArraySettings {
+        h_m: c.b,
+        cells_per_h: c.cells_per_b,
+        dz_cells_per_h: c.dz_cells_per_b,
+        extent: c.extent.unwrap_or(ArraySettings::default().extent),
+        perturbation: c.perturbation,
+        inflow_length_h: c.inflow_length,
+        z0_m: a.z0,
+        seed: a.seed,
+        spinup_t: c.spinup,
+        average_t: c.average,
+        ..ArraySettings::default()
+    };
+    let data = array::load_array(&a.data)?;
+    let r = array::run_array(&data, &st, &a.out, a.resume, a.reuse, !a.quiet)?;
+    let h = &r["hit_rate"]["by_component"];
+    print_hits(h, &["U", "V", "W"]);
+    for part in ["vertical", "lateral", "within_array"] {
+        println!(
+            "  U, {part}: q = {:.3} ({} points)",
+            h["U"][part]["q"].as_f64().unwrap_or(f64::NAN),
+            h["U"][part]["points"]
+        );
+    }
     println!("wrote {}", a.out.join("results.json").display());
     Ok(())
 }
