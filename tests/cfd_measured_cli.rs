@@ -140,6 +140,31 @@ fn bad_arguments_are_clear_errors() {
             "--extent",
         ),
         (
+            vec![
+                "--case",
+                "aij-a",
+                "--data",
+                ds,
+                "--out",
+                os,
+                "--three-component",
+            ],
+            "--three-component",
+        ),
+        (
+            vec![
+                "--case",
+                "aij-a",
+                "--data",
+                ds,
+                "--out",
+                os,
+                "--smagorinsky",
+                "0.9",
+            ],
+            "--smagorinsky",
+        ),
+        (
             vec!["--case", "aij-a", "--data", "/nonexistent/aij", "--out", os],
             "--data: /nonexistent/aij has no CaseA_sheet1_Inflow.csv",
         ),

@@ -43,6 +43,14 @@ impl Sampler<'_> {
             .then(|| self.inflow.value_at(c, p[2]))
     }
 
+    /// The value the air beyond an inflow side carries in (with the tangential perturbations
+    /// of a three-component inflow), else None.
+    #[inline(always)]
+    fn transported_beyond_inflow(&self, c: Comp, p: [f64; 3]) -> Option<f64> {
+        self.is_beyond_inflow(p)
+            .then(|| self.inflow.transported_value(self.grid, c, p))
+    }
+
     #[inline(always)]
     fn index_of(&self, c: Comp, p: [f64; 3]) -> [f64; 3] {
         let o = c.offset();
@@ -68,7 +76,7 @@ impl Sampler<'_> {
     /// [`Sampler::cubic`]; `WIDE` only in code compiled with AVX2 (see `cubic_3d_in`).
     #[inline(always)]
     fn cubic_in<const WIDE: bool>(&self, c: Comp, p: [f64; 3]) -> f64 {
-        if let Some(v) = self.beyond_inflow(c, p) {
+        if let Some(v) = self.transported_beyond_inflow(c, p) {
             return v;
         }
         let dims = self.grid.dims(c);

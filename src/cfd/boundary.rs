@@ -68,6 +68,11 @@ pub struct Inflow {
     /// (m) on each side and is interpolated to the faces (`None`: one value per face, white in
     /// space, the default).
     pub lattice: Option<Lattice>,
+    /// Three-component inflow: with a lattice and a table with across-wind and vertical
+    /// intensities, `noise` holds two more lattices after the streamwise one, and the air
+    /// beyond an inflow side carries the tangential perturbations σ_v ξ_v n + σ_w ξ_w ẑ
+    /// (n the horizontal normal to d) into the domain ([`Inflow::transported_value`]).
+    pub tangential: bool,
 }
 
 /// Node counts of the perturbation lattice on each side: spacing `l` m, nodes along z and
@@ -129,6 +134,9 @@ impl Inflow {
             .as_ref()
             .and_then(|t| t.length_scale)
             .map(|l| Lattice::new(g, l));
+        let tangential =
+            lattice.is_some() && table.as_ref().is_some_and(|t| t.cross_intensity.is_some());
+        let lattices = if tangential { 3 } else { 1 };
         let mut inflow = Inflow {
             d: wind.toward(),
             speed: wind.speed,
@@ -139,8 +147,9 @@ impl Inflow {
             // Frozen turbulence: an eddy of the lattice size passes in L / U.
             correlation_s: lattice.map_or(2.0, |la| la.l / wind.speed),
             seed,
-            noise: vec![0.0; lattice.map_or(2 * g.nz * (g.nx + g.ny), |la| la.len())],
+            noise: vec![0.0; lattice.map_or(2 * g.nz * (g.nx + g.ny), |la| lattices * la.len())],
             lattice,
+            tangential,
         };
         // A stationary start: draw the initial state from the AR(1) process's own distribution.
         let mut rng = inflow.rng(u64::MAX);
@@ -209,14 +218,28 @@ impl Inflow {
         k: usize,
         along: usize,
     ) -> f64 {
-        let (width, h, base) = match side {
-            WEST => (la.n_we, g.dy, 0),
-            EAST => (la.n_we, g.dy, la.nz * la.n_we),
-            SOUTH => (la.n_sn, g.dx, 2 * la.nz * la.n_we),
-            _ => (la.n_sn, g.dx, 2 * la.nz * la.n_we + la.nz * la.n_sn),
+        let h = if side <= EAST { g.dy } else { g.dx };
+        self.lattice_value(
+            la,
+            0,
+            side,
+            (k as f64 + 0.5) * g.dz,
+            (along as f64 + 0.5) * h,
+        )
+    }
+
+    /// Lattice `field` (0 streamwise, 1 across-wind, 2 vertical) of `side` at height z and
+    /// distance `s` along the side, m: bilinear, normalized to unit variance.
+    fn lattice_value(&self, la: &Lattice, field: usize, side: usize, z: f64, s: f64) -> f64 {
+        let (width, base) = match side {
+            WEST => (la.n_we, 0),
+            EAST => (la.n_we, la.nz * la.n_we),
+            SOUTH => (la.n_sn, 2 * la.nz * la.n_we),
+            _ => (la.n_sn, 2 * la.nz * la.n_we + la.nz * la.n_sn),
         };
-        let fz = (k as f64 + 0.5) * g.dz / la.l;
-        let fs = (along as f64 + 0.5) * h / la.l;
+        let base = base + field * la.len();
+        let fz = z.max(0.0) / la.l;
+        let fs = s.max(0.0) / la.l;
         let (mz, ms) = (fz.floor() as usize, fs.floor() as usize);
         let (tz, ts) = (fz - mz as f64, fs - ms as f64);
         let node =
@@ -232,6 +255,42 @@ impl Inflow {
             + w[2] * node(mz + 1, ms)
             + w[3] * node(mz + 1, ms + 1);
         v / w.iter().map(|x| x * x).sum::<f64>().sqrt()
+    }
+
+    /// The value of component `c` that the air at `p` (m, beyond an inflow side) carries into
+    /// the domain: [`Inflow::value_at`], plus the tangential perturbations of a
+    /// three-component inflow. Used for the advected quantity; the back-trace velocity stays
+    /// the mean inflow.
+    pub fn transported_value(&self, g: &MacGrid, c: Comp, p: [f64; 3]) -> f64 {
+        let base = self.value_at(c, p[2]);
+        let (true, Some(la), Some(t)) = (self.tangential, self.lattice, self.table.as_ref()) else {
+            return base;
+        };
+        let Some((lat, vert)) = t.cross_intensity_at(p[2]) else {
+            return base;
+        };
+        let (lx, ly) = (g.nx as f64 * g.dx, g.ny as f64 * g.dy);
+        let enters = |side: usize| g.sides[side] == SideKind::Inflow;
+        let (side, along) = if p[0] < 0.0 && enters(WEST) {
+            (WEST, p[1])
+        } else if p[0] > lx && enters(EAST) {
+            (EAST, p[1])
+        } else if p[1] < 0.0 && enters(SOUTH) {
+            (SOUTH, p[0])
+        } else if p[1] > ly && enters(NORTH) {
+            (NORTH, p[0])
+        } else {
+            return base;
+        };
+        let u = t.speed_at(p[2]);
+        match c {
+            Comp::W => base + u * vert * self.lattice_value(&la, 2, side, p[2], along),
+            _ => {
+                // n = d turned a quarter counter-clockwise: the across-wind direction.
+                let n = [-self.d[1], self.d[0]];
+                base + u * lat * self.lattice_value(&la, 1, side, p[2], along) * n[c.axis()]
+            }
+        }
     }
 
     /// Impose the boundary values: zero on fixed faces, the perturbed profile on inflow faces.
@@ -473,5 +532,56 @@ mod tests {
             }
         }
         assert!((prod / sq).abs() < 0.2);
+    }
+
+    #[test]
+    fn three_component_inflow_carries_tangential_perturbations_of_the_measured_size() {
+        let (nx, ny, nz) = (20, 40, 30);
+        let solid = vec![0u8; nx * ny * nz];
+        let wind = Wind {
+            speed: 4.0,
+            dir_deg: 270.0,
+        };
+        let g = MacGrid::new(nx, ny, nz, 2.0, 2.0, 2.0, &solid, classify(wind.toward()));
+        let mut table = InflowProfile::new(vec![1.0, 100.0], vec![4.0, 4.0], None).unwrap();
+        table.length_scale = Some(6.0);
+        let plain = super::Inflow::with_table(&g, &wind, 0.05, 7, Some(table.clone()));
+        let table = table
+            .with_cross_intensity(vec![0.2, 0.2], vec![0.1, 0.1])
+            .unwrap();
+        let three = super::Inflow::with_table(&g, &wind, 0.05, 7, Some(table));
+        assert!(three.tangential && !plain.tangential);
+        let la = three.lattice.unwrap();
+        assert_eq!(three.noise.len(), 3 * la.len());
+        // The streamwise state is the same draw as without the tangential lattices.
+        assert_eq!(&three.noise[..la.len()], &plain.noise[..]);
+        let (mut sv, mut sw, mut n) = (0.0, 0.0, 0.0);
+        for j in 0..ny {
+            for k in 0..nz {
+                let p = [-0.7, (j as f64 + 0.5) * 2.0, (k as f64 + 0.5) * 2.0];
+                // Without cross intensities the transported value is the plain one.
+                for c in Comp::ALL {
+                    assert_eq!(plain.transported_value(&g, c, p), plain.value_at(c, p[2]));
+                }
+                // The streamwise component is not perturbed beyond the side, wind from 270°
+                // (up to the rounding of d = (cos, sin) of 270°).
+                let du = three.transported_value(&g, Comp::U, p) - three.value_at(Comp::U, p[2]);
+                assert!(du.abs() < 1e-12, "{du}");
+                sv += three.transported_value(&g, Comp::V, p).powi(2);
+                sw += three.transported_value(&g, Comp::W, p).powi(2);
+                n += 1.0;
+            }
+        }
+        // RMS about σ = U·intensity: 0.8 m/s across, 0.4 m/s vertical (one random draw of
+        // a few hundred lattice nodes).
+        let (rv, rw) = ((sv / n).sqrt(), (sw / n).sqrt());
+        assert!((0.5..1.1).contains(&rv), "lateral rms {rv}");
+        assert!((0.25..0.55).contains(&rw), "vertical rms {rw}");
+        // Inside the domain nothing changes.
+        let inside = [10.0, 10.0, 10.0];
+        assert_eq!(
+            three.transported_value(&g, Comp::V, inside),
+            three.value_at(Comp::V, inside[2])
+        );
     }
 }

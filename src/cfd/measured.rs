@@ -78,9 +78,10 @@ pub fn parse_aij_points(text: &str, section: &str) -> std::result::Result<Vec<Po
 }
 
 /// The AIJ Case A inflow sheet as CSV (`index, z/b, U, σu, σv, σw, k`) as a profile in units of
-/// b and m/s, with turbulence intensity σu/U.
+/// b and m/s, with turbulence intensity σu/U and the cross intensities σv/U, σw/U.
 pub fn parse_aij_inflow(text: &str) -> std::result::Result<InflowProfile, String> {
     let (mut z, mut u, mut ti) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut lat, mut vert) = (Vec::new(), Vec::new());
     for line in text.lines() {
         let Some(v) = numbers(line) else { continue };
         if v.len() < 4 {
@@ -92,8 +93,18 @@ pub fn parse_aij_inflow(text: &str) -> std::result::Result<InflowProfile, String
         z.push(v[o]);
         u.push(v[o + 1]);
         ti.push(v[o + 2] / v[o + 1]);
+        // σv (across, y) and σw (vertical), where the row has them.
+        if v.len() >= o + 5 {
+            lat.push(v[o + 3] / v[o + 1]);
+            vert.push(v[o + 4] / v[o + 1]);
+        }
     }
-    InflowProfile::new(z, u, Some(ti)).map_err(|e| e.to_string())
+    let p = InflowProfile::new(z, u, Some(ti)).map_err(|e| e.to_string())?;
+    if lat.len() == p.z.len() {
+        p.with_cross_intensity(lat, vert).map_err(|e| e.to_string())
+    } else {
+        Ok(p)
+    }
 }
 
 /// Hit rate after VDI 3783 Part 9 (2017): the fraction of points where the prediction P

@@ -24,6 +24,12 @@ use std::path::{Path, PathBuf};
 
 /// Cube side of the experiment, mm.
 pub const H_LAB_MM: f64 = 150.0;
+/// Roughness length of the array's smooth cubes and floor over H: the z₀ / H of the smooth
+/// channel wall fitted in the Martinuzzi case (0.0025 m at H = 25 m). The approach flow's own
+/// log-law fit (z₀ = 4.7 mm in the tunnel, 0.03 H) belongs to the upstream roughness blocks;
+/// on the roofs it would be a 40 times larger wall stress at this grid.
+pub const SMOOTH_Z0_OVER_H: f64 = 1e-4;
+
 /// The approach-flow station X, mm: the inflow of the simulation.
 pub const INFLOW_X_MM: f64 = -500.0;
 
@@ -294,8 +300,34 @@ pub fn load_array(dir: &Path) -> Result<ArrayData> {
         .iter()
         .map(|r| r.rms / r.mean.abs().max(1e-9))
         .collect();
-    let inflow = InflowProfile::new(z, u, Some(ti))
+    let mut inflow = InflowProfile::new(z, u, Some(ti))
         .map_err(|e| Error::bad_file(&p, e.to_string(), "give the distribution's 3DU.txt"))?;
+    // Cross intensities for a three-component inflow: σ_v, σ_w of the approach station's V
+    // and W profiles, moved onto the U heights.
+    let sigma = |comp: usize| -> Option<Vec<f64>> {
+        let mut rows: Vec<(f64, f64)> = readings
+            .iter()
+            .filter(|r| {
+                r.comp == comp
+                    && r.traverse == Traverse::Vertical
+                    && r.pos_mm[0] == INFLOW_X_MM
+                    && r.pos_mm[1] == 0.0
+            })
+            .map(|r| (r.pos_mm[2], r.rms))
+            .collect();
+        rows.sort_by(|a, b| a.0.total_cmp(&b.0));
+        (!rows.is_empty()).then(|| {
+            let (zs, vs): (Vec<f64>, Vec<f64>) = rows.into_iter().unzip();
+            InflowProfile::resample(&zs, &vs, &inflow.z)
+        })
+    };
+    if let (Some(lat), Some(vert)) = (sigma(1), sigma(2)) {
+        let u = inflow.u.clone();
+        let by_u = |s: Vec<f64>| s.iter().zip(&u).map(|(s, u)| s / u).collect();
+        inflow = inflow
+            .with_cross_intensity(by_u(lat), by_u(vert))
+            .map_err(|e| Error::bad_file(&p, e.to_string(), "give the distribution's tables"))?;
+    }
     Ok(ArrayData {
         cubes_mm,
         readings,
@@ -316,10 +348,14 @@ pub struct ArraySettings {
     pub extent: Extent,
     pub perturbation: Perturbation,
     pub inflow_length_h: Option<f64>,
-    /// Roughness length of floor and roofs, m; `None`: log-law fit of the approach flow up
-    /// to H.
+    /// Roughness length of floor and roofs, m; `None`: smooth, `SMOOTH_Z0_OVER_H` · H.
     pub z0_m: Option<f64>,
     pub seed: u64,
+    /// Smagorinsky constant C_s (the solver's default 0.1; docs/cfd.md).
+    pub smagorinsky: f64,
+    /// Perturb the across-wind and vertical inflow too, with the measured σ_v, σ_w
+    /// (needs `inflow_length`; docs/cfd.md, "three-component inflow").
+    pub three_component: bool,
     pub cfl: f64,
     pub spinup_t: f64,
     pub average_t: f64,
@@ -343,6 +379,8 @@ impl Default for ArraySettings {
             inflow_length_h: None,
             z0_m: None,
             seed: 0,
+            smagorinsky: 0.1,
+            three_component: false,
             cfl: 1.5,
             spinup_t: 1.0,
             average_t: 1.0,
@@ -374,6 +412,9 @@ pub fn run_array(
     let scale = h / H_LAB_MM;
     let mut profile = data.inflow.scaled(scale, 1.0);
     profile.length_scale = st.inflow_length_h.map(|l| l * h);
+    if !st.three_component {
+        profile.cross_intensity = None;
+    }
     let amplitude = match st.perturbation {
         Perturbation::Measured => 0.05,
         Perturbation::Fixed(a) => {
@@ -397,11 +438,9 @@ pub fn run_array(
         })
         .collect();
     let domain = super::measured::block_domain(h, st.extent, dx, dz, &blocks)?;
-    let z0 = match st.z0_m {
-        Some(z) => z,
-        None => log_law_z0(&profile, h)
-            .ok_or_else(|| Error::Numerical("no log law fits the approach flow below H".into()))?,
-    };
+    let z0 = st.z0_m.unwrap_or(SMOOTH_Z0_OVER_H * h);
+    // For the record: the approach flow's own roughness (not used on the array's surfaces).
+    let z0_approach = log_law_z0(&profile, h);
     let field_path: PathBuf = out_dir.join("epa_cfd.npy");
     let t = domain.flow_through_s(&wind);
     let schedule = Schedule {
@@ -413,7 +452,7 @@ pub fn run_array(
     };
     let solver = SolverSettings {
         cfl: st.cfl,
-        smagorinsky: 0.1,
+        smagorinsky: st.smagorinsky,
         z0,
         perturbation: amplitude,
         divergence_tol: 1e-6,
@@ -535,7 +574,7 @@ pub fn run_array(
         "case": "EPA wind tunnel: 7 x 11 array of cubes H, spaced H apart (Brown, Lawson, DeCroix & Lee 2000)",
         "scale": {"H_m": h, "U_H_m_s": u_h, "normalization": "velocities / U_H, the approach flow at z = H, X = -500 mm"},
         "grid": {"dims_xyz": domain.dims, "dx_m": dx, "dz_m": dz, "cells_per_H": st.cells_per_h, "cells_per_H_vertical": st.dz_cells_per_h, "extent_H": st.extent, "cells": domain.n_cells(), "x_origin": "leading edge of the array", "cubes": blocks.len()},
-        "settings": {"z0_m": z0, "perturbation": match st.perturbation { Perturbation::Measured => json!("measured u'/U at X = -500 mm"), Perturbation::Fixed(a) => json!(a) }, "inflow_length_H": st.inflow_length_h, "seed": st.seed, "cfl": st.cfl, "spinup_T": st.spinup_t, "average_T": st.average_t, "mean_tol": st.mean_tol, "flow_through_s": t},
+        "settings": {"z0_m": z0, "z0_approach_fit_m": z0_approach, "perturbation": match st.perturbation { Perturbation::Measured => json!("measured u'/U at X = -500 mm"), Perturbation::Fixed(a) => json!(a) }, "inflow_length_H": st.inflow_length_h, "seed": st.seed, "smagorinsky": st.smagorinsky, "three_component_inflow": st.three_component, "cfl": st.cfl, "spinup_T": st.spinup_t, "average_T": st.average_t, "mean_tol": st.mean_tol, "flow_through_s": t},
         "hit_rate": {"definition": "VDI 3783 Part 9: |P-O|/|O| <= D or |P-O| <= W, on velocities normalized by U_H; repeated readings averaged; the inflow station X = -500 mm excluded", "D": HIT_D, "W": HIT_W, "goal_q": HIT_GOAL, "by_component": hits},
         "goal_met_U": q_u >= HIT_GOAL,
         "readings": {"total": data.readings.len(), "dropped_inside_cubes_or_outside_domain": dropped, "skipped_blocks": data.skipped_blocks, "inflow_readings_left_out_sigma_above_mean": data.inflow_dropped},

@@ -176,7 +176,23 @@ pub fn load_cube(dir: &Path) -> Result<CubeData> {
         .zip(&u)
         .map(|(s, u)| s.1.max(0.0).sqrt() / u)
         .collect();
-    let inflow = InflowProfile::new(z, u, Some(ti))?;
+    let mut inflow = InflowProfile::new(z, u, Some(ti))?;
+    // Cross intensities for a three-component inflow: the wall-normal v'² of the approach
+    // station; the spanwise w'² is measured first at x/H = -1 (fww_0201), the nearest
+    // upstream station, and is moved onto the approach heights.
+    let (fvv, fww) = (dir.join("fvv_0101.dat"), dir.join("fww_0201.dat"));
+    if fvv.is_file() && fww.is_file() {
+        let sigma_on = |p: &Profile| {
+            let (zs, vs): (Vec<f64>, Vec<f64>) =
+                p.rows.iter().map(|r| (r.0, r.1.max(0.0).sqrt())).unzip();
+            InflowProfile::resample(&zs, &vs, &inflow.z)
+        };
+        let vert = sigma_on(&read_profile(&fvv, 'v')?);
+        let lat = sigma_on(&read_profile(&fww, 'w')?);
+        let u = inflow.u.clone();
+        let by_u = |s: Vec<f64>| s.iter().zip(&u).map(|(s, u)| s / u).collect();
+        inflow = inflow.with_cross_intensity(by_u(lat), by_u(vert))?;
+    }
     Ok(CubeData { profiles, inflow })
 }
 
@@ -214,6 +230,11 @@ pub struct CubeSettings {
     /// below 0.3 H (the log layer of a smooth channel wall).
     pub z0_m: Option<f64>,
     pub seed: u64,
+    /// Smagorinsky constant C_s (the solver's default 0.1; docs/cfd.md).
+    pub smagorinsky: f64,
+    /// Perturb the across-wind and vertical inflow too, with the measured σ_v, σ_w
+    /// (needs `inflow_length`; docs/cfd.md, "three-component inflow").
+    pub three_component: bool,
     /// Courant number at the peak approach speed.
     pub cfl: f64,
     /// Spin-up, minimum and maximum averaging, flow-through times.
@@ -239,6 +260,8 @@ impl Default for CubeSettings {
             inflow_length_h: None,
             z0_m: None,
             seed: 0,
+            smagorinsky: 0.1,
+            three_component: false,
             cfl: 1.5,
             spinup_t: 2.0,
             average_t: 2.0,
@@ -262,6 +285,9 @@ pub fn run_cube(
     let h = st.h_m;
     let mut profile = data.inflow.scaled(h, 1.0);
     profile.length_scale = st.inflow_length_h.map(|l| l * h);
+    if !st.three_component {
+        profile.cross_intensity = None;
+    }
     let amplitude = match st.perturbation {
         Perturbation::Measured => 0.05,
         Perturbation::Fixed(a) => {
@@ -306,7 +332,7 @@ pub fn run_cube(
     };
     let solver = SolverSettings {
         cfl,
-        smagorinsky: 0.1,
+        smagorinsky: st.smagorinsky,
         z0,
         perturbation: amplitude,
         divergence_tol: 1e-6,
@@ -435,7 +461,7 @@ pub fn run_cube(
         "case": "Martinuzzi & Tropea: surface-mounted cube H in a channel of height 2H (ERCOFTAC 6.3)",
         "scale": {"H_m": h, "U_b_m_s": u_b, "peak_inflow_m_s": peak, "normalization": "velocities / U_b, the bulk velocity of the approach profile over 0–2H"},
         "grid": {"dims_xyz": domain.dims, "dx_m": dx, "dz_m": dz, "cells_per_H": st.cells_per_h, "cells_per_H_vertical": st.dz_cells_per_h, "extent_H": st.extent, "cells": domain.n_cells(), "x_origin": "front face of the cube", "top": "free slip at 2H (the channel's upper wall is not modelled)"},
-        "settings": {"z0_m": z0, "perturbation": match st.perturbation { Perturbation::Measured => json!("measured sqrt(u'2)/U at x/H = -3"), Perturbation::Fixed(a) => json!(a) }, "inflow_length_H": st.inflow_length_h, "seed": st.seed, "cfl_at_peak": st.cfl, "solver_cfl": cfl, "spinup_T": st.spinup_t, "average_T": st.average_t, "mean_tol": st.mean_tol, "flow_through_s": t},
+        "settings": {"z0_m": z0, "perturbation": match st.perturbation { Perturbation::Measured => json!("measured sqrt(u'2)/U at x/H = -3"), Perturbation::Fixed(a) => json!(a) }, "inflow_length_H": st.inflow_length_h, "seed": st.seed, "smagorinsky": st.smagorinsky, "three_component_inflow": st.three_component, "cfl_at_peak": st.cfl, "solver_cfl": cfl, "spinup_T": st.spinup_t, "average_T": st.average_t, "mean_tol": st.mean_tol, "flow_through_s": t},
         "hit_rate": {"definition": "VDI 3783 Part 9: |P-O|/|O| <= D or |P-O| <= W, on velocities normalized by U_b; the inflow station x/H = -3 is scored apart", "D": HIT_D, "W": HIT_W, "goal_q": HIT_GOAL, "by_component": hits},
         "goal_met_U": q_u >= HIT_GOAL,
         "front_separation_H": {"definition": "ahead of the front face, where U first turns negative along y = 0 at the lowest cell centre", "ours": ours_xf, "measured": MEASURED_XF_H},

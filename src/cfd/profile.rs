@@ -24,6 +24,19 @@ pub struct InflowProfile {
     /// without, white in space with the solver's 2 s correlation time.
     #[serde(default)]
     pub length_scale: Option<f64>,
+    /// Across-wind (horizontal) and vertical turbulence intensities σ_v/U and σ_w/U at each
+    /// height, if measured. With a `length_scale` they perturb the tangential inflow too
+    /// (`boundary::Inflow`, "three-component inflow" in docs/cfd.md); absent, the inflow is
+    /// as before and the profile serializes as before.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cross_intensity: Option<CrossIntensity>,
+}
+
+/// σ_v/U (across the wind, horizontal) and σ_w/U (vertical) at the table's heights.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CrossIntensity {
+    pub lateral: Vec<f64>,
+    pub vertical: Vec<f64>,
 }
 
 impl InflowProfile {
@@ -60,7 +73,58 @@ impl InflowProfile {
             u,
             intensity,
             length_scale: None,
+            cross_intensity: None,
         })
+    }
+
+    /// The profile with across-wind and vertical intensities (σ_v/U, σ_w/U) at its heights.
+    pub fn with_cross_intensity(mut self, lateral: Vec<f64>, vertical: Vec<f64>) -> Result<Self> {
+        let n = self.z.len();
+        if lateral.len() != n
+            || vertical.len() != n
+            || lateral
+                .iter()
+                .chain(&vertical)
+                .any(|&v| !(v.is_finite() && v >= 0.0))
+        {
+            return Err(Error::bad_arg(
+                "inflow profile",
+                format!(
+                    "{} lateral and {} vertical intensities for {n} heights, or one negative",
+                    lateral.len(),
+                    vertical.len()
+                ),
+                "give one σ_v/U and one σ_w/U of 0 or more per height",
+            ));
+        }
+        self.cross_intensity = Some(CrossIntensity { lateral, vertical });
+        Ok(self)
+    }
+
+    /// (σ_v/U, σ_w/U) at height z, if the table has them (held constant outside it).
+    pub fn cross_intensity_at(&self, z: f64) -> Option<(f64, f64)> {
+        let c = self.cross_intensity.as_ref()?;
+        let (i, t) = self.bracket(z.max(self.z[0]));
+        let at = |v: &[f64]| v[i] + t * (v[i + 1] - v[i]);
+        Some((at(&c.lateral), at(&c.vertical)))
+    }
+
+    /// Linear interpolation of a table (zs, values), held constant outside it: to bring a
+    /// quantity measured at other heights onto this profile's heights.
+    pub fn resample(zs: &[f64], values: &[f64], at: &[f64]) -> Vec<f64> {
+        at.iter()
+            .map(|&z| {
+                let i = zs.partition_point(|&v| v <= z);
+                if i == 0 {
+                    values[0]
+                } else if i >= zs.len() {
+                    values[zs.len() - 1]
+                } else {
+                    let t = (z - zs[i - 1]) / (zs[i] - zs[i - 1]);
+                    values[i - 1] + t * (values[i] - values[i - 1])
+                }
+            })
+            .collect()
     }
 
     /// Read a CSV of `z,U[,TI]` (m, m/s, fraction); lines starting with `#` and a first line
@@ -141,6 +205,7 @@ impl InflowProfile {
             u: self.u.iter().map(|v| v * speed).collect(),
             intensity: self.intensity.clone(),
             length_scale: self.length_scale.map(|l| l * length),
+            cross_intensity: self.cross_intensity.clone(),
         }
     }
 }
@@ -169,6 +234,22 @@ mod tests {
         assert!((p.intensity_at(3.0).unwrap() - 0.15).abs() < 1e-12);
         assert_eq!(p.intensity_at(0.1), Some(0.3));
         assert_eq!(p.intensity_at(10.0), Some(0.1));
+    }
+
+    #[test]
+    fn cross_intensities_interpolate_and_resample_holds_the_ends() {
+        let p = table()
+            .with_cross_intensity(vec![0.2, 0.1, 0.0], vec![0.1, 0.1, 0.3])
+            .unwrap();
+        let (l, v) = p.cross_intensity_at(3.0).unwrap();
+        assert!((l - 0.05).abs() < 1e-12 && (v - 0.2).abs() < 1e-12);
+        assert_eq!(p.cross_intensity_at(0.1), Some((0.2, 0.1)));
+        assert_eq!(table().cross_intensity_at(2.0), None);
+        assert!(table().with_cross_intensity(vec![0.1], vec![0.1]).is_err());
+        // Absent, the profile serializes exactly as before (checkpoint fingerprints).
+        assert!(!serde_json::to_string(&table()).unwrap().contains("cross"));
+        let r = InflowProfile::resample(&[1.0, 3.0], &[10.0, 30.0], &[0.5, 2.0, 5.0]);
+        assert_eq!(r, vec![10.0, 20.0, 30.0]);
     }
 
     #[test]

@@ -75,7 +75,7 @@ pub struct MeasuredArgs {
     #[arg(long, value_name = "B")]
     pub inflow_length: Option<f64>,
     /// Roughness length of ground and roof in metres (default: log-law fit of the measured
-    /// inflow below the roof).
+    /// inflow below the roof for aij-a, below 0.3 H for martinuzzi; smooth, 1e-4 H, for epa).
     #[arg(long, value_name = "METRES")]
     pub z0: Option<f64>,
     /// Domain extent in b: UPSTREAM,DOWNSTREAM,LATERAL,TOP (default 4,8,4,8 for aij-a, from
@@ -93,6 +93,13 @@ pub struct MeasuredArgs {
     /// Seed of the inflow perturbations.
     #[arg(long, value_name = "N", default_value_t = 0)]
     pub seed: u64,
+    /// Perturb the across-wind and vertical inflow components too, with the measured σ_v and
+    /// σ_w (needs --inflow-length; docs/cfd.md, "three-component inflow").
+    #[arg(long)]
+    pub three_component: bool,
+    /// Smagorinsky constant C_s, for sensitivity studies (geowind cfd always uses 0.1).
+    #[arg(long, value_name = "CS", default_value_t = 0.1)]
+    pub smagorinsky: f64,
     /// Continue an interrupted run from its checkpoint.
     #[arg(long)]
     pub resume: bool,
@@ -182,6 +189,7 @@ enum Case {
 
 /// The settings both cases share, checked, with each case's defaults filled in.
 struct MeasuredCommon {
+    smagorinsky: f64,
     b: f64,
     cells_per_b: f64,
     dz_cells_per_b: f64,
@@ -265,7 +273,22 @@ impl MeasuredCommon {
                 })
             })
             .transpose()?;
+        if a.three_component && a.inflow_length.is_none() {
+            return Err(Error::bad_arg(
+                "--three-component",
+                "needs correlated perturbations, and --inflow-length is not given",
+                "add e.g. --inflow-length 1 (one b)",
+            ));
+        }
+        if !(a.smagorinsky.is_finite() && (0.0..=0.5).contains(&a.smagorinsky)) {
+            return Err(Error::bad_arg(
+                "--smagorinsky",
+                format!("{} is not a constant between 0 and 0.5", a.smagorinsky),
+                "give e.g. --smagorinsky 0.1 (the solver's default)",
+            ));
+        }
         Ok(MeasuredCommon {
+            smagorinsky: a.smagorinsky,
             b,
             cells_per_b,
             dz_cells_per_b,
@@ -304,6 +327,8 @@ fn measured_aij(a: &MeasuredArgs, c: MeasuredCommon) -> Result<()> {
         inflow_length_b: c.inflow_length,
         z0_m: a.z0,
         seed: a.seed,
+        smagorinsky: c.smagorinsky,
+        three_component: a.three_component,
         spinup_t: c.spinup,
         average_t: c.average,
         ..AijSettings::default()
@@ -338,6 +363,8 @@ fn measured_cube(a: &MeasuredArgs, c: MeasuredCommon) -> Result<()> {
         inflow_length_h: c.inflow_length,
         z0_m: a.z0,
         seed: a.seed,
+        smagorinsky: c.smagorinsky,
+        three_component: a.three_component,
         spinup_t: c.spinup,
         average_t: c.average,
         ..CubeSettings::default()
@@ -378,6 +405,8 @@ fn measured_array(a: &MeasuredArgs, c: MeasuredCommon) -> Result<()> {
         inflow_length_h: c.inflow_length,
         z0_m: a.z0,
         seed: a.seed,
+        smagorinsky: c.smagorinsky,
+        three_component: a.three_component,
         spinup_t: c.spinup,
         average_t: c.average,
         ..ArraySettings::default()
