@@ -203,6 +203,62 @@ impl CentredField<'_> {
     }
 }
 
+/// What a measured case hands to the solver: its domain, reference wind, measured inflow,
+/// settings and where the mean field goes.
+pub struct CaseRun<'a> {
+    /// Short name for the log lines, e.g. "aij-a".
+    pub label: &'a str,
+    /// The sidecar's description of the geometry.
+    pub source: &'a str,
+    pub domain: &'a Domain,
+    pub wind: crate::wind::Wind,
+    pub profile: &'a InflowProfile,
+    pub solver: super::solver::SolverSettings,
+    pub schedule: super::run::Schedule,
+    pub field_path: &'a Path,
+}
+
+/// Run the case's CFD, or with `reuse` take the field already at its path, and read the mean
+/// field back, checked against the grid. Returns the run's sidecar (`None` when reused) and
+/// the field, (nz, ny, nx, 3) in C order.
+pub fn run_or_reuse(
+    c: &CaseRun,
+    resume: bool,
+    reuse: bool,
+    progress: bool,
+) -> Result<(Option<serde_json::Value>, Vec<f64>)> {
+    let sidecar = if reuse && c.field_path.exists() {
+        eprintln!("{}: reusing {}", c.label, c.field_path.display());
+        None
+    } else {
+        let cfg = super::run::RunConfig {
+            out: c.field_path.to_path_buf(),
+            solver: c.solver,
+            schedule: c.schedule.clone(),
+            resume,
+            progress,
+            checkpoint_every_s: 60.0,
+            source_city: c.source.into(),
+        };
+        let summary = super::run::execute_with_profile(c.domain, c.wind, &cfg, Some(c.profile))?;
+        Some(summary.sidecar)
+    };
+    let what = format!("the {} mean field", c.label);
+    let arr = crate::io::npy::read_vector_field(c.field_path, &what)?;
+    let [nx, ny, nz] = c.domain.dims;
+    if arr.shape[..3] != [nz, ny, nx] {
+        return Err(Error::bad_file(
+            c.field_path,
+            format!(
+                "has shape {:?}, not this grid's ({nz}, {ny}, {nx}, 3)",
+                arr.shape
+            ),
+            "run without --reuse to recompute it for these settings",
+        ));
+    }
+    Ok((sidecar, arr.data))
+}
+
 /// Extent of the computational domain around one building of width b at the origin, in b.
 #[derive(Clone, Copy, Debug, Serialize)]
 pub struct Extent {

@@ -10,11 +10,13 @@
 //! the centreline (through the middle column), Z up, all in mm. We run at full scale with
 //! 1 H = `h_m` metres and the speeds as measured.
 
-use super::measured::{Block, CentredField, Extent, ScoredValue, log_law_z0, q_json};
+use super::measured::{
+    Block, CaseRun, CentredField, Extent, ScoredValue, log_law_z0, q_json, run_or_reuse,
+};
 use super::measured_case::{HIT_D, HIT_GOAL, HIT_W, Perturbation};
 use super::measured_figures::{Axes, Panel, Series, panels, scatter};
 use super::profile::InflowProfile;
-use super::run::{self, RunConfig, Schedule};
+use super::run::Schedule;
 use super::solver::SolverSettings;
 use crate::error::{Error, Result};
 use crate::wind::Wind;
@@ -466,42 +468,26 @@ pub fn run_array(
         st.cells_per_h,
         st.dz_cells_per_h
     );
-    let run_summary = if reuse && field_path.exists() {
-        eprintln!("epa: reusing {}", field_path.display());
-        None
-    } else {
-        let cfg = RunConfig {
-            out: field_path.clone(),
+    let (run_sidecar, mean) = run_or_reuse(
+        &CaseRun {
+            label: "epa",
+            source: "EPA 7 x 11 cube array, Brown et al. 2000 (cfd::measured_array)",
+            domain: &domain,
+            wind,
+            profile: &profile,
             solver,
             schedule,
-            resume,
-            progress,
-            checkpoint_every_s: 60.0,
-            source_city: "EPA 7 x 11 cube array, Brown et al. 2000 (cfd::measured_array)".into(),
-        };
-        Some(run::execute_with_profile(
-            &domain,
-            wind,
-            &cfg,
-            Some(&profile),
-        )?)
-    };
-    let arr = crate::io::npy::read_vector_field(&field_path, "the EPA array's mean field")?;
-    if arr.shape[..3] != [nz, ny, nx] {
-        return Err(Error::bad_file(
-            &field_path,
-            format!(
-                "has shape {:?}, not this grid's ({nz}, {ny}, {nx}, 3)",
-                arr.shape
-            ),
-            "run without --reuse to recompute it for these settings",
-        ));
-    }
+            field_path: &field_path,
+        },
+        resume,
+        reuse,
+        progress,
+    )?;
     let field = CentredField {
         dims: domain.dims,
         origin: domain.origin,
         spacing: domain.spacing,
-        data: &arr.data,
+        data: &mean,
     };
     // Positions in H (mm / 150), velocities / U_H.
     let sample_h = |p: [f64; 3]| field.sample(p.map(|c| c * h)).map(|c| c / u_h);
@@ -578,7 +564,7 @@ pub fn run_array(
         "hit_rate": {"definition": "VDI 3783 Part 9: |P-O|/|O| <= D or |P-O| <= W, on velocities normalized by U_H; repeated readings averaged; the inflow station X = -500 mm excluded", "D": HIT_D, "W": HIT_W, "goal_q": HIT_GOAL, "by_component": hits},
         "goal_met_U": q_u >= HIT_GOAL,
         "readings": {"total": data.readings.len(), "dropped_inside_cubes_or_outside_domain": dropped, "skipped_blocks": data.skipped_blocks, "inflow_readings_left_out_sigma_above_mean": data.inflow_dropped},
-        "run": run_summary.as_ref().map(|s| s.sidecar.clone()),
+        "run": run_sidecar,
         "field": field_path.display().to_string(),
         "figures": figures,
         "points": scored.iter().map(|(t, s)| json!({"traverse": traverse_name(*t), "value": s})).collect::<Vec<_>>(),

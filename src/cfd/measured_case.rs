@@ -4,12 +4,12 @@
 //! `results.json` and the figures. CLI: `geowind cfd-validate measured` (src/cli/cfd_validate.rs).
 
 use super::measured::{
-    Block, CentredField, Extent, Point, block_domain, hit_rate, log_law_z0, parse_aij_inflow,
-    read_aij_points, reattachment,
+    Block, CaseRun, CentredField, Extent, Point, block_domain, hit_rate, log_law_z0,
+    parse_aij_inflow, read_aij_points, reattachment, run_or_reuse,
 };
 use super::measured_figures::{Axes, Panel, Series, panels, scatter};
 use super::profile::InflowProfile;
-use super::run::{self, RunConfig, Schedule};
+use super::run::Schedule;
 use super::solver::SolverSettings;
 use crate::error::{Error, Result};
 use crate::wind::Wind;
@@ -209,42 +209,26 @@ pub fn run_aij(
         st.cells_per_b,
         2.0 * st.dz_cells_per_b
     );
-    let run_summary = if reuse && field_path.exists() {
-        eprintln!("aij-a: reusing {}", field_path.display());
-        None
-    } else {
-        let cfg = RunConfig {
-            out: field_path.clone(),
+    let (run_sidecar, mean) = run_or_reuse(
+        &CaseRun {
+            label: "aij-a",
+            source: "AIJ Case A 1:1:2 block (cfd::measured_case)",
+            domain: &domain,
+            wind,
+            profile: &profile,
             solver,
             schedule,
-            resume,
-            progress,
-            checkpoint_every_s: 60.0,
-            source_city: "AIJ Case A 1:1:2 block (cfd::measured_case)".into(),
-        };
-        Some(run::execute_with_profile(
-            &domain,
-            wind,
-            &cfg,
-            Some(&profile),
-        )?)
-    };
-    let arr = crate::io::npy::read_vector_field(&field_path, "the AIJ Case A mean field")?;
-    if arr.shape[..3] != [nz, ny, nx] {
-        return Err(Error::bad_file(
-            &field_path,
-            format!(
-                "has shape {:?}, not this grid's ({nz}, {ny}, {nx}, 3)",
-                arr.shape
-            ),
-            "run without --reuse to recompute it for these settings",
-        ));
-    }
+            field_path: &field_path,
+        },
+        resume,
+        reuse,
+        progress,
+    )?;
     let field = CentredField {
         dims: domain.dims,
         origin: domain.origin,
         spacing: domain.spacing,
-        data: &arr.data,
+        data: &mean,
     };
     let sample_b = |p: [f64; 3]| {
         let v = field.sample([p[0] * b, p[1] * b, p[2] * b]);
@@ -297,7 +281,7 @@ pub fn run_aij(
         "hit_rate": {"definition": "VDI 3783 Part 9: |P-O|/|O| <= D or |P-O| <= W, on velocities normalized by U_H", "D": HIT_D, "W": HIT_W, "goal_q": HIT_GOAL, "by_component": hits},
         "goal_met_U": q_u >= HIT_GOAL,
         "recirculation_length_b": {"definition": "from the rear face to where U first returns to >= 0 along y = 0, z = 0.125 b", "ours": ours_xr, "measured_interpolated": measured_xr},
-        "run": run_summary.as_ref().map(|s| s.sidecar.clone()),
+        "run": run_sidecar,
         "field": field_path.display().to_string(),
         "figures": figures,
         "points": scored,

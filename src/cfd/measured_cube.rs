@@ -14,11 +14,14 @@
 //! Limitation (docs/cfd-validation.md): our domain top is free-slip, so the channel's upper
 //! wall is a symmetry plane at 2H; its boundary layer enters with the inflow profile only.
 
-use super::measured::{Block, CentredField, Extent, ScoredValue, log_law_z0, q_json, reattachment};
+use super::measured::{
+    Block, CaseRun, CentredField, Extent, ScoredValue, log_law_z0, q_json, reattachment,
+    run_or_reuse,
+};
 use super::measured_case::{HIT_D, HIT_GOAL, HIT_W, Perturbation};
 use super::measured_figures::{Axes, Panel, Series, panels, scatter};
 use super::profile::InflowProfile;
-use super::run::{self, RunConfig, Schedule};
+use super::run::Schedule;
 use super::solver::SolverSettings;
 use crate::error::{Error, Result};
 use crate::wind::Wind;
@@ -344,42 +347,26 @@ pub fn run_cube(
          across, {} up), U_b = {u_b:.3} m/s (peak {peak:.2}), z0 = {z0:.5} m, flow-through {t:.1} s",
         st.cells_per_h, st.dz_cells_per_h
     );
-    let run_summary = if reuse && field_path.exists() {
-        eprintln!("martinuzzi: reusing {}", field_path.display());
-        None
-    } else {
-        let cfg = RunConfig {
-            out: field_path.clone(),
+    let (run_sidecar, mean) = run_or_reuse(
+        &CaseRun {
+            label: "martinuzzi",
+            source: "Martinuzzi & Tropea cube in a 2H channel (cfd::measured_cube)",
+            domain: &domain,
+            wind,
+            profile: &profile,
             solver,
             schedule,
-            resume,
-            progress,
-            checkpoint_every_s: 60.0,
-            source_city: "Martinuzzi & Tropea cube in a 2H channel (cfd::measured_cube)".into(),
-        };
-        Some(run::execute_with_profile(
-            &domain,
-            wind,
-            &cfg,
-            Some(&profile),
-        )?)
-    };
-    let arr = crate::io::npy::read_vector_field(&field_path, "the cube case's mean field")?;
-    if arr.shape[..3] != [nz, ny, nx] {
-        return Err(Error::bad_file(
-            &field_path,
-            format!(
-                "has shape {:?}, not this grid's ({nz}, {ny}, {nx}, 3)",
-                arr.shape
-            ),
-            "run without --reuse to recompute it for these settings",
-        ));
-    }
+            field_path: &field_path,
+        },
+        resume,
+        reuse,
+        progress,
+    )?;
     let field = CentredField {
         dims: domain.dims,
         origin: domain.origin,
         spacing: domain.spacing,
-        data: &arr.data,
+        data: &mean,
     };
     let sample_h = |p: [f64; 3]| {
         field
@@ -466,7 +453,7 @@ pub fn run_cube(
         "goal_met_U": q_u >= HIT_GOAL,
         "front_separation_H": {"definition": "ahead of the front face, where U first turns negative along y = 0 at the lowest cell centre", "ours": ours_xf, "measured": MEASURED_XF_H},
         "reattachment_length_H": {"definition": "behind the rear face, where U first returns to >= 0 along y = 0 at the lowest cell centre", "ours": ours_xr, "measured": MEASURED_XR_H},
-        "run": run_summary.as_ref().map(|s| s.sidecar.clone()),
+        "run": run_sidecar,
         "field": field_path.display().to_string(),
         "figures": figures,
         "points": scored,
