@@ -11,8 +11,9 @@
 //! ∂u/∂t + U·∇u = 0.
 
 use super::boundary::{Inflow, SideKind};
-use super::interp::{cubic_3d_in, linear_3d};
+use super::interp::{clamped_cubic_3d, cubic_3d_in, linear_3d};
 use super::mac::{Comp, EAST, MacGrid, NORTH, Role, SOUTH, Velocity, WEST};
+use super::solver::Interpolant;
 use rayon::prelude::*;
 
 /// Reads the staggered velocity at arbitrary points of the domain.
@@ -20,6 +21,7 @@ pub struct Sampler<'a> {
     pub grid: &'a MacGrid,
     pub vel: &'a Velocity,
     pub inflow: &'a Inflow,
+    pub interpolant: Interpolant,
 }
 
 impl Sampler<'_> {
@@ -81,6 +83,9 @@ impl Sampler<'_> {
         }
         let dims = self.grid.dims(c);
         let data = self.vel.comp(c);
+        if self.interpolant == Interpolant::ClampedCubic {
+            return clamped_cubic_3d(data, dims, self.index_of(c, p));
+        }
         cubic_3d_in::<WIDE>(data, dims, self.index_of(c, p))
     }
 
@@ -121,11 +126,19 @@ impl Sampler<'_> {
 
 /// Advect `old` by itself over `dt` into `out` (same shapes). Faces that are not open or
 /// outflow keep their boundary value.
-pub fn advect(g: &MacGrid, old: &Velocity, inflow: &Inflow, dt: f64, out: &mut Velocity) {
+pub fn advect(
+    g: &MacGrid,
+    old: &Velocity,
+    inflow: &Inflow,
+    dt: f64,
+    interpolant: Interpolant,
+    out: &mut Velocity,
+) {
     let s = Sampler {
         grid: g,
         vel: old,
         inflow,
+        interpolant,
     };
     let wide = simd_available();
     for c in Comp::ALL {

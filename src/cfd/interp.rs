@@ -294,6 +294,45 @@ pub fn cubic_3d_in<const WIDE: bool>(data: &[f64], dims: [usize; 3], f: [f64; 3]
     monotone_cubic_w(planes, &hk)
 }
 
+/// Tensor-product Catmull–Rom cubic (Hermite with centred-difference slopes, no limiting) at
+/// fractional index `f`, clamped to the range of the 8 samples of the cell that holds `f`.
+/// The clamp keeps semi-Lagrangian advection free of new extrema in the sense of the cell's
+/// corners (as the limiter of BFECC in Selle et al. 2008, J. Sci. Comput. 35:350), but unlike
+/// Fritsch–Carlson slopes it does not flatten a peak at a sample into a plateau. Linear data
+/// are reproduced exactly. Scalar only: an option for validation runs
+/// (`solver::Interpolant::ClampedCubic`).
+pub fn clamped_cubic_3d(data: &[f64], dims: [usize; 3], f: [f64; 3]) -> f64 {
+    let [ni, nj, nk] = dims;
+    let (bi, ti) = bracket(f[0], ni);
+    let (bj, tj) = bracket(f[1], nj);
+    let (bk, tk) = bracket(f[2], nk);
+    let (hi, hj, hk) = (hermite(ti), hermite(tj), hermite(tk));
+    let catmull_rom = |v: [f64; 4], h: &[f64; 4]| {
+        h[0] * v[1] + h[1] * 0.5 * (v[2] - v[0]) + h[2] * v[2] + h[3] * 0.5 * (v[3] - v[1])
+    };
+    let si = stencil(bi, ni);
+    let sj = stencil(bj, nj).map(|j| j * ni);
+    let sk = stencil(bk, nk).map(|k| k * ni * nj);
+    let mut planes = [0.0; 4];
+    let (mut lo, mut hi_v) = (f64::INFINITY, f64::NEG_INFINITY);
+    for (a, &k) in sk.iter().enumerate() {
+        let mut rows = [0.0; 4];
+        for (b, &j) in sj.iter().enumerate() {
+            let row = &data[k + j..];
+            let v = [row[si[0]], row[si[1]], row[si[2]], row[si[3]]];
+            if (1..=2).contains(&a) && (1..=2).contains(&b) {
+                for &c in &v[1..=2] {
+                    lo = lo.min(c);
+                    hi_v = hi_v.max(c);
+                }
+            }
+            rows[b] = catmull_rom(v, &hi);
+        }
+        planes[a] = catmull_rom(rows, &hj);
+    }
+    catmull_rom(planes, &hk).clamp(lo, hi_v)
+}
+
 /// Trilinear interpolation of `data` (dims (ni, nj, nk)), used for the smooth back-tracing
 /// velocity.
 #[inline(always)]
@@ -466,6 +505,32 @@ mod tests {
                 assert!(v >= lo - 1e-12 && v <= hi + 1e-12, "{c:?}: {v}");
             }
         }
+    }
+
+    #[test]
+    fn clamped_cubic_reproduces_linear_data_and_stays_in_the_cell_range() {
+        let dims = [7, 6, 5];
+        let lin: Vec<f64> = (0..dims.iter().product::<usize>())
+            .map(|n| {
+                let (i, j, k) = (n % 7, (n / 7) % 6, n / 42);
+                1.0 + 0.5 * i as f64 - 0.25 * j as f64 + 2.0 * k as f64
+            })
+            .collect();
+        // Away from the ends, where the stencil is clamped (zero normal gradient).
+        for f in [[2.3, 1.7, 2.2], [1.2, 3.6, 1.9], [4.9, 2.0, 2.99]] {
+            let want = 1.0 + 0.5 * f[0] - 0.25 * f[1] + 2.0 * f[2];
+            assert!(
+                (clamped_cubic_3d(&lin, dims, f) - want).abs() < 1e-12,
+                "{f:?}"
+            );
+        }
+        // A single spike: the monotone cubic flattens it next to the sample, the clamped
+        // Catmull–Rom keeps more of it, and both stay within the cell's corners.
+        let mut spike = vec![0.0; 7 * 6 * 5];
+        spike[(2 * 6 + 3) * 7 + 3] = 1.0;
+        let f = [3.25, 3.0, 2.0];
+        let (c, m) = (clamped_cubic_3d(&spike, dims, f), cubic_3d(&spike, dims, f));
+        assert!(c > m && c <= 1.0 && m >= 0.0, "clamped {c}, monotone {m}");
     }
 
     #[test]

@@ -358,6 +358,8 @@ pub struct ArraySettings {
     /// Perturb the across-wind and vertical inflow too, with the measured σ_v, σ_w
     /// (needs `inflow_length`; docs/cfd.md, "three-component inflow").
     pub three_component: bool,
+    /// The advected-value interpolant (the solver's default: monotone cubic).
+    pub interpolant: super::solver::Interpolant,
     pub cfl: f64,
     pub spinup_t: f64,
     pub average_t: f64,
@@ -383,6 +385,7 @@ impl Default for ArraySettings {
             seed: 0,
             smagorinsky: 0.1,
             three_component: false,
+            interpolant: Default::default(),
             cfl: 1.5,
             spinup_t: 1.0,
             average_t: 1.0,
@@ -459,6 +462,7 @@ pub fn run_array(
         perturbation: amplitude,
         divergence_tol: 1e-6,
         seed: st.seed,
+        interpolant: st.interpolant,
     };
     let [nx, ny, nz] = domain.dims;
     eprintln!(
@@ -560,7 +564,7 @@ pub fn run_array(
         "case": "EPA wind tunnel: 7 x 11 array of cubes H, spaced H apart (Brown, Lawson, DeCroix & Lee 2000)",
         "scale": {"H_m": h, "U_H_m_s": u_h, "normalization": "velocities / U_H, the approach flow at z = H, X = -500 mm"},
         "grid": {"dims_xyz": domain.dims, "dx_m": dx, "dz_m": dz, "cells_per_H": st.cells_per_h, "cells_per_H_vertical": st.dz_cells_per_h, "extent_H": st.extent, "cells": domain.n_cells(), "x_origin": "leading edge of the array", "cubes": blocks.len()},
-        "settings": {"z0_m": z0, "z0_approach_fit_m": z0_approach, "perturbation": match st.perturbation { Perturbation::Measured => json!("measured u'/U at X = -500 mm"), Perturbation::Fixed(a) => json!(a) }, "inflow_length_H": st.inflow_length_h, "seed": st.seed, "smagorinsky": st.smagorinsky, "three_component_inflow": st.three_component, "cfl": st.cfl, "spinup_T": st.spinup_t, "average_T": st.average_t, "mean_tol": st.mean_tol, "flow_through_s": t},
+        "settings": {"z0_m": z0, "z0_approach_fit_m": z0_approach, "perturbation": match st.perturbation { Perturbation::Measured => json!("measured u'/U at X = -500 mm"), Perturbation::Fixed(a) => json!(a) }, "inflow_length_H": st.inflow_length_h, "seed": st.seed, "smagorinsky": st.smagorinsky, "three_component_inflow": st.three_component, "interpolant": st.interpolant, "cfl": st.cfl, "spinup_T": st.spinup_t, "average_T": st.average_t, "mean_tol": st.mean_tol, "flow_through_s": t},
         "hit_rate": {"definition": "VDI 3783 Part 9: |P-O|/|O| <= D or |P-O| <= W, on velocities normalized by U_H; repeated readings averaged; the inflow station X = -500 mm excluded", "D": HIT_D, "W": HIT_W, "goal_q": HIT_GOAL, "by_component": hits},
         "goal_met_U": q_u >= HIT_GOAL,
         "readings": {"total": data.readings.len(), "dropped_inside_cubes_or_outside_domain": dropped, "skipped_blocks": data.skipped_blocks, "inflow_readings_left_out_sigma_above_mean": data.inflow_dropped},

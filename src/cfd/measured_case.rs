@@ -53,6 +53,8 @@ pub struct AijSettings {
     /// Perturb the across-wind and vertical inflow too, with the measured σ_v, σ_w
     /// (needs `inflow_length`; docs/cfd.md, "three-component inflow").
     pub three_component: bool,
+    /// The advected-value interpolant (the solver's default: monotone cubic).
+    pub interpolant: super::solver::Interpolant,
     pub cfl: f64,
     /// Spin-up and minimum averaging, flow-through times.
     pub spinup_t: f64,
@@ -79,6 +81,7 @@ impl Default for AijSettings {
             seed: 0,
             smagorinsky: 0.1,
             three_component: false,
+            interpolant: Default::default(),
             cfl: 1.5,
             spinup_t: 1.0,
             average_t: 1.0,
@@ -201,6 +204,7 @@ pub fn run_aij(
         perturbation: amplitude,
         divergence_tol: 1e-6,
         seed: st.seed,
+        interpolant: st.interpolant,
     };
     let [nx, ny, nz] = domain.dims;
     eprintln!(
@@ -277,7 +281,7 @@ pub fn run_aij(
         "case": "AIJ Case A: isolated 1:1:2 block (b × b × 2b), wind normal to a face",
         "scale": {"b_m": b, "H_m": h, "U_H_m_s": u_h, "normalization": "velocities / U_H, the measured inflow at z = H = 2b"},
         "grid": {"dims_xyz": domain.dims, "dx_m": dx, "dz_m": dz, "cells_per_b": st.cells_per_b, "cells_per_H_vertical": 2.0 * st.dz_cells_per_b, "extent_b": st.extent, "cells": domain.n_cells()},
-        "settings": {"z0_m": z0, "perturbation": match st.perturbation { Perturbation::Measured => json!("measured sigma_u/U"), Perturbation::Fixed(a) => json!(a) }, "inflow_length_b": st.inflow_length_b, "seed": st.seed, "smagorinsky": st.smagorinsky, "three_component_inflow": st.three_component, "cfl": st.cfl, "spinup_T": st.spinup_t, "average_T": st.average_t, "mean_tol": st.mean_tol, "flow_through_s": t},
+        "settings": {"z0_m": z0, "perturbation": match st.perturbation { Perturbation::Measured => json!("measured sigma_u/U"), Perturbation::Fixed(a) => json!(a) }, "inflow_length_b": st.inflow_length_b, "seed": st.seed, "smagorinsky": st.smagorinsky, "three_component_inflow": st.three_component, "interpolant": st.interpolant, "cfl": st.cfl, "spinup_T": st.spinup_t, "average_T": st.average_t, "mean_tol": st.mean_tol, "flow_through_s": t},
         "hit_rate": {"definition": "VDI 3783 Part 9: |P-O|/|O| <= D or |P-O| <= W, on velocities normalized by U_H", "D": HIT_D, "W": HIT_W, "goal_q": HIT_GOAL, "by_component": hits},
         "goal_met_U": q_u >= HIT_GOAL,
         "recirculation_length_b": {"definition": "from the rear face to where U first returns to >= 0 along y = 0, z = 0.125 b", "ours": ours_xr, "measured_interpolated": measured_xr},

@@ -238,6 +238,8 @@ pub struct CubeSettings {
     /// Perturb the across-wind and vertical inflow too, with the measured σ_v, σ_w
     /// (needs `inflow_length`; docs/cfd.md, "three-component inflow").
     pub three_component: bool,
+    /// The advected-value interpolant (the solver's default: monotone cubic).
+    pub interpolant: super::solver::Interpolant,
     /// Courant number at the peak approach speed.
     pub cfl: f64,
     /// Spin-up, minimum and maximum averaging, flow-through times.
@@ -265,6 +267,7 @@ impl Default for CubeSettings {
             seed: 0,
             smagorinsky: 0.1,
             three_component: false,
+            interpolant: Default::default(),
             cfl: 1.5,
             spinup_t: 2.0,
             average_t: 2.0,
@@ -340,6 +343,7 @@ pub fn run_cube(
         perturbation: amplitude,
         divergence_tol: 1e-6,
         seed: st.seed,
+        interpolant: st.interpolant,
     };
     let [nx, ny, nz] = domain.dims;
     eprintln!(
@@ -448,7 +452,7 @@ pub fn run_cube(
         "case": "Martinuzzi & Tropea: surface-mounted cube H in a channel of height 2H (ERCOFTAC 6.3)",
         "scale": {"H_m": h, "U_b_m_s": u_b, "peak_inflow_m_s": peak, "normalization": "velocities / U_b, the bulk velocity of the approach profile over 0–2H"},
         "grid": {"dims_xyz": domain.dims, "dx_m": dx, "dz_m": dz, "cells_per_H": st.cells_per_h, "cells_per_H_vertical": st.dz_cells_per_h, "extent_H": st.extent, "cells": domain.n_cells(), "x_origin": "front face of the cube", "top": "free slip at 2H (the channel's upper wall is not modelled)"},
-        "settings": {"z0_m": z0, "perturbation": match st.perturbation { Perturbation::Measured => json!("measured sqrt(u'2)/U at x/H = -3"), Perturbation::Fixed(a) => json!(a) }, "inflow_length_H": st.inflow_length_h, "seed": st.seed, "smagorinsky": st.smagorinsky, "three_component_inflow": st.three_component, "cfl_at_peak": st.cfl, "solver_cfl": cfl, "spinup_T": st.spinup_t, "average_T": st.average_t, "mean_tol": st.mean_tol, "flow_through_s": t},
+        "settings": {"z0_m": z0, "perturbation": match st.perturbation { Perturbation::Measured => json!("measured sqrt(u'2)/U at x/H = -3"), Perturbation::Fixed(a) => json!(a) }, "inflow_length_H": st.inflow_length_h, "seed": st.seed, "smagorinsky": st.smagorinsky, "three_component_inflow": st.three_component, "interpolant": st.interpolant, "cfl_at_peak": st.cfl, "solver_cfl": cfl, "spinup_T": st.spinup_t, "average_T": st.average_t, "mean_tol": st.mean_tol, "flow_through_s": t},
         "hit_rate": {"definition": "VDI 3783 Part 9: |P-O|/|O| <= D or |P-O| <= W, on velocities normalized by U_b; the inflow station x/H = -3 is scored apart", "D": HIT_D, "W": HIT_W, "goal_q": HIT_GOAL, "by_component": hits},
         "goal_met_U": q_u >= HIT_GOAL,
         "front_separation_H": {"definition": "ahead of the front face, where U first turns negative along y = 0 at the lowest cell centre", "ours": ours_xf, "measured": MEASURED_XF_H},

@@ -28,6 +28,30 @@ pub struct SolverSettings {
     /// Pressure solve tolerance: max |∇·u|·Δx/U after projection.
     pub divergence_tol: f64,
     pub seed: u64,
+    /// The advected-value interpolant (docs/cfd.md, "Advection"). Only validation runs
+    /// choose another than the default; the default is left out of the serialized settings,
+    /// so sidecars and checkpoint fingerprints read as before.
+    #[serde(default, skip_serializing_if = "Interpolant::is_default")]
+    pub interpolant: Interpolant,
+}
+
+/// How the semi-Lagrangian step reads the advected velocity at a departure point.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Interpolant {
+    /// Tensor-product monotone cubic (Fritsch–Carlson limited slopes): `geowind cfd`.
+    #[default]
+    MonotoneCubic,
+    /// Tensor-product Catmull–Rom cubic without slope limiting, clamped to the range of the
+    /// 8 samples of the cell (`interp::clamped_cubic_3d`): keeps extrema between samples that
+    /// the monotone slopes flatten.
+    ClampedCubic,
+}
+
+impl Interpolant {
+    pub fn is_default(&self) -> bool {
+        *self == Interpolant::MonotoneCubic
+    }
 }
 
 /// Speed-up over the inflow top speed the time step allows for (flow over roofs).
@@ -200,7 +224,14 @@ impl Simulation {
         let t0 = Instant::now();
         self.inflow.advance(self.step, self.dt);
         self.inflow.apply(g, &mut self.vel);
-        advect(g, &self.vel, &self.inflow, self.dt, &mut self.scratch);
+        advect(
+            g,
+            &self.vel,
+            &self.inflow,
+            self.dt,
+            self.settings.interpolant,
+            &mut self.scratch,
+        );
         let t1 = Instant::now();
         let c1 = process_cpu_seconds();
         let capped = les::eddy_viscosity(g, &self.scratch, &self.les, self.dt, &mut self.nu);

@@ -12,6 +12,7 @@ pub(crate) fn settings(seed: u64) -> SolverSettings {
         perturbation: 0.05,
         divergence_tol: 1e-6,
         seed,
+        interpolant: Default::default(),
     }
 }
 
@@ -326,7 +327,14 @@ fn kernel_timing() {
         let mut best = f64::INFINITY;
         for _ in 0..8 {
             let t = Instant::now();
-            advect(&sim.grid, &sim.vel, &sim.inflow, sim.dt, &mut out);
+            advect(
+                &sim.grid,
+                &sim.vel,
+                &sim.inflow,
+                sim.dt,
+                Default::default(),
+                &mut out,
+            );
             best = best.min(t.elapsed().as_secs_f64());
         }
         let sum: f64 = out.u.iter().chain(&out.v).chain(&out.w).sum();

@@ -168,6 +168,7 @@ pub fn run(a: CfdArgs) -> Result<()> {
         perturbation: 0.05,
         divergence_tol: 1e-6,
         seed: a.seed,
+        interpolant: Default::default(),
     };
     let [nx, ny, nz] = domain.dims;
     eprintln!(

@@ -40,7 +40,7 @@ pub enum CfdValidateCmd {
     Example: geowind cfd-validate measured --case aij-a --data /work/shared/data/validation/aij-case-a \
     --out out/aij-a"
     )]
-    Measured(MeasuredArgs),
+    Measured(Box<MeasuredArgs>),
 }
 
 #[derive(Args, Debug)]
@@ -97,6 +97,14 @@ pub struct MeasuredArgs {
     /// σ_w (needs --inflow-length; docs/cfd.md, "three-component inflow").
     #[arg(long)]
     pub three_component: bool,
+    /// Advected-value interpolant: monotone-cubic (geowind cfd's) or clamped-cubic
+    /// (Catmull–Rom clamped to the cell's corners), for sensitivity studies.
+    #[arg(long, value_name = "NAME", default_value = "monotone-cubic")]
+    pub interpolant: String,
+    /// Courant number of the step (geowind cfd's default 1.5; for the cube case referred to
+    /// the approach flow's peak), for sensitivity studies.
+    #[arg(long, value_name = "C", default_value_t = 1.5)]
+    pub cfl: f64,
     /// Smagorinsky constant C_s, for sensitivity studies (geowind cfd always uses 0.1).
     #[arg(long, value_name = "CS", default_value_t = 0.1)]
     pub smagorinsky: f64,
@@ -154,7 +162,7 @@ pub fn run(cmd: CfdValidateCmd) -> Result<()> {
     match cmd {
         CfdValidateCmd::Compare(a) => compare(a),
         CfdValidateCmd::RotateCity(a) => rotate_city(a),
-        CfdValidateCmd::Measured(a) => measured(a),
+        CfdValidateCmd::Measured(a) => measured(*a),
     }
 }
 
@@ -189,6 +197,8 @@ enum Case {
 
 /// The settings both cases share, checked, with each case's defaults filled in.
 struct MeasuredCommon {
+    interpolant: crate::cfd::solver::Interpolant,
+    cfl: f64,
     smagorinsky: f64,
     b: f64,
     cells_per_b: f64,
@@ -287,7 +297,21 @@ impl MeasuredCommon {
                 "give e.g. --smagorinsky 0.1 (the solver's default)",
             ));
         }
+        let cfl = pos("--cfl", a.cfl)?;
+        let interpolant = match a.interpolant.as_str() {
+            "monotone-cubic" => crate::cfd::solver::Interpolant::MonotoneCubic,
+            "clamped-cubic" => crate::cfd::solver::Interpolant::ClampedCubic,
+            other => {
+                return Err(Error::bad_arg(
+                    "--interpolant",
+                    format!("{other}: not an interpolant"),
+                    "give --interpolant monotone-cubic or clamped-cubic",
+                ));
+            }
+        };
         Ok(MeasuredCommon {
+            interpolant,
+            cfl,
             smagorinsky: a.smagorinsky,
             b,
             cells_per_b,
@@ -329,6 +353,8 @@ fn measured_aij(a: &MeasuredArgs, c: MeasuredCommon) -> Result<()> {
         seed: a.seed,
         smagorinsky: c.smagorinsky,
         three_component: a.three_component,
+        cfl: c.cfl,
+        interpolant: c.interpolant,
         spinup_t: c.spinup,
         average_t: c.average,
         ..AijSettings::default()
@@ -365,6 +391,8 @@ fn measured_cube(a: &MeasuredArgs, c: MeasuredCommon) -> Result<()> {
         seed: a.seed,
         smagorinsky: c.smagorinsky,
         three_component: a.three_component,
+        cfl: c.cfl,
+        interpolant: c.interpolant,
         spinup_t: c.spinup,
         average_t: c.average,
         ..CubeSettings::default()
@@ -407,6 +435,8 @@ fn measured_array(a: &MeasuredArgs, c: MeasuredCommon) -> Result<()> {
         seed: a.seed,
         smagorinsky: c.smagorinsky,
         three_component: a.three_component,
+        cfl: c.cfl,
+        interpolant: c.interpolant,
         spinup_t: c.spinup,
         average_t: c.average,
         ..ArraySettings::default()

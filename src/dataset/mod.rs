@@ -126,6 +126,7 @@ fn cfd_setup(
         perturbation: 0.05,
         divergence_tol: 1e-6,
         seed: cfg.cfd_seed,
+        interpolant: Default::default(),
     };
     Ok((domain, schedule, solver))
 }
