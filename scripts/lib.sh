@@ -4,14 +4,30 @@
 
 stamp() { date -u +%FT%TZ; }
 
+# The solver version of this checkout (src/cfd/mod.rs) and of a field's sidecar.
+solver_version() { sed -n 's/^pub const SOLVER_VERSION: u32 = \([0-9]*\);/\1/p' src/cfd/mod.rs; }
+field_solver_version() {
+  python3 -c 'import json,sys; print(json.load(open(sys.argv[1])).get("cfd", {}).get("solver_version", 0))' \
+    "${1%.npy}.json" 2>/dev/null || echo 0
+}
+
 # cached_cfd OUT_NPY CITY SPEED DIR LOG [extra geowind cfd flags…]
 # The CFD field of data/cities/CITY.npy at SPEED m/s from DIR degrees, written to OUT_NPY unless
-# it is there already; an interrupted run resumes from OUT_NPY's checkpoint. Start and end are
-# logged to stdout and appended to LOG.
+# it is there already from this solver version (a field of another version is moved aside to
+# OUT.vN.npy and recomputed); an interrupted run resumes from OUT_NPY's checkpoint. Start and
+# end are logged to stdout and appended to LOG.
 cached_cfd() {
   local f=$1 city=$2 speed=$3 dir=$4 log=$5
   shift 5
-  [ -f "$f" ] && return 0
+  if [ -f "$f" ]; then
+    local have want
+    have=$(field_solver_version "$f")
+    want=$(solver_version)
+    [ "$have" = "$want" ] && return 0
+    echo "cfd $(basename "$f"): solver version $have, this checkout's is $want: recomputing" | tee -a "$log"
+    mv "$f" "${f%.npy}.v$have.npy"
+    mv "${f%.npy}.json" "${f%.npy}.v$have.json" 2>/dev/null || true
+  fi
   local resume=()
   [ -f "${f%.npy}.ckpt" ] && resume=(--resume)
   local name

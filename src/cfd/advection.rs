@@ -1,9 +1,10 @@
 //! Semi-Lagrangian advection (Stam 1999, "Stable Fluids", SIGGRAPH): every face value is
 //! replaced by the value found at the point the flow carried to it one step ago. The departure
 //! point is traced back with the second-order midpoint rule (RK2) on trilinearly interpolated
-//! velocity, and the advected component is read there with the monotone cubic of [`interp`],
-//! which keeps the scheme unconditionally stable, free of new extrema and far less diffusive
-//! than trilinear reading.
+//! velocity, and the advected component is read there with a cubic of [`interp`]: the
+//! Catmull–Rom cubic clamped to its cell's corners (the default since solver version 4) or the
+//! monotone cubic (version 3). Both keep the scheme unconditionally stable and free of new
+//! extrema, and are far less diffusive than trilinear reading.
 //!
 //! Departure points outside the domain behind an inflow side take the inflow profile; elsewhere
 //! they are clamped to the nearest samples (zero normal gradient: outflow, symmetry, top).

@@ -1,4 +1,6 @@
-//! The advection interpolant: tensor-product monotone cubic Hermite interpolation.
+//! The advection interpolants: the clamped Catmull–Rom cubic (`clamped_cubic_3d`, the
+//! solver's default since version 4) and the tensor-product monotone cubic Hermite
+//! interpolation described here (version 3, with SIMD kernels).
 //!
 //! Along each axis the cubic through the four nearest samples uses centred-difference slopes,
 //! limited after Fritsch & Carlson (1980, SIAM J. Numer. Anal. 17:238): a slope is zero where
@@ -299,8 +301,9 @@ pub fn cubic_3d_in<const WIDE: bool>(data: &[f64], dims: [usize; 3], f: [f64; 3]
 /// The clamp keeps semi-Lagrangian advection free of new extrema in the sense of the cell's
 /// corners (as the limiter of BFECC in Selle et al. 2008, J. Sci. Comput. 35:350), but unlike
 /// Fritsch–Carlson slopes it does not flatten a peak at a sample into a plateau. Linear data
-/// are reproduced exactly. Scalar only: an option for validation runs
-/// (`solver::Interpolant::ClampedCubic`).
+/// are reproduced exactly. Scalar (`solver::Interpolant::ClampedCubic`); it costs less than the
+/// SIMD monotone kernel (advection 0.151 against 0.182 CPU s per step on the 374 400-cell
+/// cube case, one thread), because it has no limiter.
 pub fn clamped_cubic_3d(data: &[f64], dims: [usize; 3], f: [f64; 3]) -> f64 {
     let [ni, nj, nk] = dims;
     let (bi, ti) = bracket(f[0], ni);

@@ -17,8 +17,9 @@
 /// that stays bit-identical keeps it): the training-set builder records it and refuses to mix
 /// labels of different versions, and every CFD sidecar carries it.
 /// 1: the first solver; 2: a 40 m open-ground margin around the city; 3: backflow prevention
-/// on outflow faces.
-pub const SOLVER_VERSION: u32 = 3;
+/// on outflow faces; 4: the advected value read with the clamped Catmull–Rom cubic instead of
+/// the monotone cubic (`solver::Interpolant`).
+pub const SOLVER_VERSION: u32 = 4;
 
 pub mod advection;
 pub mod averaging;

@@ -462,7 +462,7 @@ pub fn execute_with_profile(
     let summary_json = json!({
         "solver_version": super::SOLVER_VERSION,
         "method": "LES, incompressible Navier–Stokes on a MAC grid (docs/cfd.md)",
-        "advection": "semi-Lagrangian, RK2 back-trace, monotone cubic (Fritsch–Carlson) interpolation",
+        "advection": cfg.solver.interpolant.describe(),
         "turbulence": {"model": "Smagorinsky", "C_s": cfg.solver.smagorinsky, "wall_damping": "mixing length min(C_s Δ, κ d_wall), κ = 0.41"},
         "walls": {"ground_and_roofs": "log-law stress", "z0_m": cfg.solver.z0, "lateral": "no-slip"},
         "pressure": {"solver": "multigrid-preconditioned CG", "tolerance_max_div_dx_over_U": cfg.solver.divergence_tol},

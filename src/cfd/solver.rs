@@ -28,9 +28,9 @@ pub struct SolverSettings {
     /// Pressure solve tolerance: max |∇·u|·Δx/U after projection.
     pub divergence_tol: f64,
     pub seed: u64,
-    /// The advected-value interpolant (docs/cfd.md, "Advection"). Only validation runs
-    /// choose another than the default; the default is left out of the serialized settings,
-    /// so sidecars and checkpoint fingerprints read as before.
+    /// The advected-value interpolant (docs/cfd.md, "Advection"). The default is left out of
+    /// the serialized settings (the solver version says which it is); validation runs can
+    /// choose the monotone cubic of solver version 3 for comparison.
     #[serde(default, skip_serializing_if = "Interpolant::is_default")]
     pub interpolant: Interpolant,
 }
@@ -39,18 +39,31 @@ pub struct SolverSettings {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Interpolant {
-    /// Tensor-product monotone cubic (Fritsch–Carlson limited slopes): `geowind cfd`.
-    #[default]
-    MonotoneCubic,
     /// Tensor-product Catmull–Rom cubic without slope limiting, clamped to the range of the
-    /// 8 samples of the cell (`interp::clamped_cubic_3d`): keeps extrema between samples that
-    /// the monotone slopes flatten.
+    /// 8 samples of the cell (`interp::clamped_cubic_3d`): keeps the extrema at samples that
+    /// monotone slopes flatten. The solver's default since version 4.
+    #[default]
     ClampedCubic,
+    /// Tensor-product monotone cubic (Fritsch–Carlson limited slopes, SIMD kernels): the
+    /// default up to solver version 3, kept for comparisons.
+    MonotoneCubic,
 }
 
 impl Interpolant {
     pub fn is_default(&self) -> bool {
-        *self == Interpolant::MonotoneCubic
+        *self == Interpolant::default()
+    }
+
+    /// For sidecars.
+    pub fn describe(&self) -> &'static str {
+        match self {
+            Interpolant::ClampedCubic => {
+                "semi-Lagrangian, RK2 back-trace, Catmull–Rom cubic clamped to the cell's corners"
+            }
+            Interpolant::MonotoneCubic => {
+                "semi-Lagrangian, RK2 back-trace, monotone cubic (Fritsch–Carlson) interpolation"
+            }
+        }
     }
 }
 

@@ -97,9 +97,9 @@ pub struct MeasuredArgs {
     /// σ_w (needs --inflow-length; docs/cfd.md, "three-component inflow").
     #[arg(long)]
     pub three_component: bool,
-    /// Advected-value interpolant: monotone-cubic (geowind cfd's) or clamped-cubic
-    /// (Catmull–Rom clamped to the cell's corners), for sensitivity studies.
-    #[arg(long, value_name = "NAME", default_value = "monotone-cubic")]
+    /// Advected-value interpolant: clamped-cubic (Catmull–Rom clamped to the cell's corners,
+    /// geowind cfd's since solver version 4) or monotone-cubic (version 3's), for comparisons.
+    #[arg(long, value_name = "NAME", default_value = "clamped-cubic")]
     pub interpolant: String,
     /// Courant number of the step (geowind cfd's default 1.5; for the cube case referred to
     /// the approach flow's peak), for sensitivity studies.
