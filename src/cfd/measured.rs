@@ -203,6 +203,116 @@ impl CentredField<'_> {
     }
 }
 
+/// Inflow perturbation amplitude.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Perturbation {
+    /// The measured σ_u/U of each height.
+    Measured,
+    /// A fixed fraction of the local speed (the solver's default is 0.05).
+    Fixed(f64),
+}
+
+/// Settings of a measured case's run. Lengths are in the case's scale L (the building width b
+/// for AIJ Case A, the cube side H for the other two); each case module gives its defaults.
+#[derive(Clone, Debug)]
+pub struct CaseSettings {
+    /// L at full scale, m.
+    pub length_m: f64,
+    /// Horizontal and vertical cells per L.
+    pub cells_per_l: f64,
+    pub dz_cells_per_l: f64,
+    /// Domain extent in L; what it is measured from is the case's.
+    pub extent: Extent,
+    pub perturbation: Perturbation,
+    /// Correlation length of the inflow perturbations in L (`None`: white in space).
+    pub inflow_length_l: Option<f64>,
+    /// Roughness length of ground and roofs, m; `None`: the case's rule.
+    pub z0_m: Option<f64>,
+    pub seed: u64,
+    /// Smagorinsky constant C_s (the solver's 0.1; docs/cfd.md).
+    pub smagorinsky: f64,
+    /// Perturb the across-wind and vertical inflow too, with the measured σ_v, σ_w (needs
+    /// `inflow_length_l`; docs/cfd.md, "three-component inflow").
+    pub three_component: bool,
+    /// The advected-value interpolant (the solver's default: the clamped cubic).
+    pub interpolant: super::solver::Interpolant,
+    /// Courant number (the cube case refers it to the approach flow's peak).
+    pub cfl: f64,
+    /// Spin-up, minimum and maximum averaging, and the averaging window, in flow-through
+    /// times; the window-to-window tolerance of the mean.
+    pub spinup_t: f64,
+    pub average_t: f64,
+    pub max_average_t: f64,
+    pub window_t: f64,
+    pub mean_tol: f64,
+}
+
+impl CaseSettings {
+    /// The measured inflow at full scale (`scale` m per table unit) with this run's
+    /// perturbation structure, and the solver's perturbation amplitude.
+    pub fn inflow(&self, table: &InflowProfile, scale: f64) -> (InflowProfile, f64) {
+        let mut profile = table.scaled(scale, 1.0);
+        profile.length_scale = self.inflow_length_l.map(|l| l * self.length_m);
+        if !self.three_component {
+            profile.cross_intensity = None;
+        }
+        let amplitude = match self.perturbation {
+            Perturbation::Measured => 0.05,
+            Perturbation::Fixed(a) => {
+                profile.intensity = None;
+                a
+            }
+        };
+        (profile, amplitude)
+    }
+
+    /// The schedule for a flow-through time of `t` s.
+    pub fn schedule(&self, t: f64) -> super::run::Schedule {
+        super::run::Schedule {
+            spinup_s: self.spinup_t * t,
+            average_s: self.average_t * t,
+            max_average_s: self.max_average_t.max(self.average_t) * t,
+            window_s: self.window_t * t,
+            mean_tol: self.mean_tol,
+        }
+    }
+
+    /// Solver settings with roughness `z0` and Courant number `cfl`.
+    pub fn solver(&self, z0: f64, cfl: f64, amplitude: f64) -> super::solver::SolverSettings {
+        super::solver::SolverSettings {
+            cfl,
+            smagorinsky: self.smagorinsky,
+            z0,
+            perturbation: amplitude,
+            divergence_tol: 1e-6,
+            seed: self.seed,
+            interpolant: self.interpolant,
+        }
+    }
+
+    /// The settings block of a case's results.json.
+    pub fn to_json(&self, z0: f64, flow_through_s: f64) -> serde_json::Value {
+        serde_json::json!({
+            "z0_m": z0,
+            "perturbation": match self.perturbation {
+                Perturbation::Measured => serde_json::json!("measured sigma_u/U of the inflow"),
+                Perturbation::Fixed(a) => serde_json::json!(a),
+            },
+            "inflow_length_L": self.inflow_length_l,
+            "seed": self.seed,
+            "smagorinsky": self.smagorinsky,
+            "three_component_inflow": self.three_component,
+            "interpolant": self.interpolant,
+            "cfl": self.cfl,
+            "spinup_T": self.spinup_t,
+            "average_T": self.average_t,
+            "window_T": self.window_t,
+            "mean_tol": self.mean_tol,
+            "flow_through_s": flow_through_s,
+        })
+    }
+}
+
 /// What a measured case hands to the solver: its domain, reference wind, measured inflow,
 /// settings and where the mean field goes.
 pub struct CaseRun<'a> {

@@ -11,13 +11,12 @@
 //! 1 H = `h_m` metres and the speeds as measured.
 
 use super::measured::{
-    Block, CaseRun, CentredField, Extent, ScoredValue, log_law_z0, q_json, run_or_reuse,
+    Block, CaseRun, CaseSettings, CentredField, Extent, Perturbation, ScoredValue, log_law_z0,
+    q_json, run_or_reuse,
 };
-use super::measured_case::{HIT_D, HIT_GOAL, HIT_W, Perturbation};
+use super::measured_case::{HIT_D, HIT_GOAL, HIT_W};
 use super::measured_figures::{Axes, Panel, Series, panels, scatter};
 use super::profile::InflowProfile;
-use super::run::Schedule;
-use super::solver::SolverSettings;
 use crate::error::{Error, Result};
 use crate::wind::Wind;
 use serde_json::{Value, json};
@@ -339,59 +338,33 @@ pub fn load_array(dir: &Path) -> Result<ArrayData> {
     })
 }
 
-#[derive(Clone, Debug)]
-pub struct ArraySettings {
-    /// Cube side at full scale, m.
-    pub h_m: f64,
-    pub cells_per_h: f64,
-    pub dz_cells_per_h: f64,
-    /// Upstream (to the inflow, from the leading edge), downstream (from the leading edge),
-    /// lateral (half width) and top, in H.
-    pub extent: Extent,
-    pub perturbation: Perturbation,
-    pub inflow_length_h: Option<f64>,
-    /// Roughness length of floor and roofs, m; `None`: smooth, `SMOOTH_Z0_OVER_H` · H.
-    pub z0_m: Option<f64>,
-    pub seed: u64,
-    /// Smagorinsky constant C_s (the solver's default 0.1; docs/cfd.md).
-    pub smagorinsky: f64,
-    /// Perturb the across-wind and vertical inflow too, with the measured σ_v, σ_w
-    /// (needs `inflow_length`; docs/cfd.md, "three-component inflow").
-    pub three_component: bool,
-    /// The advected-value interpolant (the solver's default: monotone cubic).
-    pub interpolant: super::solver::Interpolant,
-    pub cfl: f64,
-    pub spinup_t: f64,
-    pub average_t: f64,
-    pub max_average_t: f64,
-    pub mean_tol: f64,
-}
-
-impl Default for ArraySettings {
-    fn default() -> Self {
-        ArraySettings {
-            h_m: 15.0,
-            cells_per_h: 6.0,
-            dz_cells_per_h: 8.0,
-            extent: Extent {
-                upstream: -INFLOW_X_MM / H_LAB_MM,
-                downstream: 22.0,
-                lateral: 12.0,
-                top: 8.0,
-            },
-            perturbation: Perturbation::Measured,
-            inflow_length_h: None,
-            z0_m: None,
-            seed: 0,
-            smagorinsky: 0.1,
-            three_component: false,
-            interpolant: Default::default(),
-            cfl: 1.5,
-            spinup_t: 1.0,
-            average_t: 1.0,
-            max_average_t: 4.0,
-            mean_tol: 0.01,
-        }
+/// The array case's defaults: L = H = 15 m, 6 cells per H across and 8 up, domain X ∈
+/// [−3.33 H, 22 H] from the array's leading edge (the inflow at X = −500 mm), Y ∈ ±12 H, up to
+/// 8 H; smooth surfaces; averaging in windows of T/4 for 1–4 T after 1 T of spin-up.
+pub fn array_defaults() -> CaseSettings {
+    CaseSettings {
+        length_m: 15.0,
+        cells_per_l: 6.0,
+        dz_cells_per_l: 8.0,
+        extent: Extent {
+            upstream: -INFLOW_X_MM / H_LAB_MM,
+            downstream: 22.0,
+            lateral: 12.0,
+            top: 8.0,
+        },
+        perturbation: Perturbation::Measured,
+        inflow_length_l: None,
+        z0_m: None,
+        seed: 0,
+        smagorinsky: 0.1,
+        three_component: false,
+        interpolant: Default::default(),
+        cfl: 1.5,
+        spinup_t: 1.0,
+        average_t: 1.0,
+        max_average_t: 4.0,
+        window_t: 0.25,
+        mean_tol: 0.01,
     }
 }
 
@@ -407,32 +380,21 @@ fn traverse_name(t: Traverse) -> &'static str {
 /// Run (or reuse) the case and write `results.json` and the PNGs under `out_dir`.
 pub fn run_array(
     data: &ArrayData,
-    st: &ArraySettings,
+    st: &CaseSettings,
     out_dir: &Path,
     resume: bool,
     reuse: bool,
     progress: bool,
 ) -> Result<Value> {
-    let h = st.h_m;
+    let h = st.length_m;
     let scale = h / H_LAB_MM;
-    let mut profile = data.inflow.scaled(scale, 1.0);
-    profile.length_scale = st.inflow_length_h.map(|l| l * h);
-    if !st.three_component {
-        profile.cross_intensity = None;
-    }
-    let amplitude = match st.perturbation {
-        Perturbation::Measured => 0.05,
-        Perturbation::Fixed(a) => {
-            profile.intensity = None;
-            a
-        }
-    };
+    let (profile, amplitude) = st.inflow(&data.inflow, scale);
     let u_h = profile.speed_at(h);
     let wind = Wind {
         speed: u_h,
         dir_deg: 270.0,
     };
-    let (dx, dz) = (h / st.cells_per_h, h / st.dz_cells_per_h);
+    let (dx, dz) = (h / st.cells_per_l, h / st.dz_cells_per_l);
     let blocks: Vec<Block> = data
         .cubes_mm
         .iter()
@@ -448,29 +410,15 @@ pub fn run_array(
     let z0_approach = log_law_z0(&profile, h);
     let field_path: PathBuf = out_dir.join("epa_cfd.npy");
     let t = domain.flow_through_s(&wind);
-    let schedule = Schedule {
-        spinup_s: st.spinup_t * t,
-        average_s: st.average_t * t,
-        max_average_s: st.max_average_t.max(st.average_t) * t,
-        window_s: 0.25 * t,
-        mean_tol: st.mean_tol,
-    };
-    let solver = SolverSettings {
-        cfl: st.cfl,
-        smagorinsky: st.smagorinsky,
-        z0,
-        perturbation: amplitude,
-        divergence_tol: 1e-6,
-        seed: st.seed,
-        interpolant: st.interpolant,
-    };
+    let schedule = st.schedule(t);
+    let solver = st.solver(z0, st.cfl, amplitude);
     let [nx, ny, nz] = domain.dims;
     eprintln!(
         "epa: {} cubes of H = {h} m, {nx} × {ny} × {nz} cells of {dx} × {dx} × {dz} m ({} cells \
          per H across, {} up), U_H = {u_h:.3} m/s, z0 = {z0:.4} m, flow-through {t:.1} s",
         blocks.len(),
-        st.cells_per_h,
-        st.dz_cells_per_h
+        st.cells_per_l,
+        st.dz_cells_per_l
     );
     let (run_sidecar, mean) = run_or_reuse(
         &CaseRun {
@@ -560,11 +508,13 @@ pub fn run_array(
     }
     let figures = draw(&scored, &sample_h, out_dir)?;
     let q_u = hits["U"]["all"]["q"].as_f64().unwrap_or(f64::NAN);
+    let mut settings = st.to_json(z0, t);
+    settings["z0_approach_fit_m"] = json!(z0_approach);
     let results = json!({
         "case": "EPA wind tunnel: 7 x 11 array of cubes H, spaced H apart (Brown, Lawson, DeCroix & Lee 2000)",
         "scale": {"H_m": h, "U_H_m_s": u_h, "normalization": "velocities / U_H, the approach flow at z = H, X = -500 mm"},
-        "grid": {"dims_xyz": domain.dims, "dx_m": dx, "dz_m": dz, "cells_per_H": st.cells_per_h, "cells_per_H_vertical": st.dz_cells_per_h, "extent_H": st.extent, "cells": domain.n_cells(), "x_origin": "leading edge of the array", "cubes": blocks.len()},
-        "settings": {"z0_m": z0, "z0_approach_fit_m": z0_approach, "perturbation": match st.perturbation { Perturbation::Measured => json!("measured u'/U at X = -500 mm"), Perturbation::Fixed(a) => json!(a) }, "inflow_length_H": st.inflow_length_h, "seed": st.seed, "smagorinsky": st.smagorinsky, "three_component_inflow": st.three_component, "interpolant": st.interpolant, "cfl": st.cfl, "spinup_T": st.spinup_t, "average_T": st.average_t, "mean_tol": st.mean_tol, "flow_through_s": t},
+        "grid": {"dims_xyz": domain.dims, "dx_m": dx, "dz_m": dz, "cells_per_H": st.cells_per_l, "cells_per_H_vertical": st.dz_cells_per_l, "extent_H": st.extent, "cells": domain.n_cells(), "x_origin": "leading edge of the array", "cubes": blocks.len()},
+        "settings": settings,
         "hit_rate": {"definition": "VDI 3783 Part 9: |P-O|/|O| <= D or |P-O| <= W, on velocities normalized by U_H; repeated readings averaged; the inflow station X = -500 mm excluded", "D": HIT_D, "W": HIT_W, "goal_q": HIT_GOAL, "by_component": hits},
         "goal_met_U": q_u >= HIT_GOAL,
         "readings": {"total": data.readings.len(), "dropped_inside_cubes_or_outside_domain": dropped, "skipped_blocks": data.skipped_blocks, "inflow_readings_left_out_sigma_above_mean": data.inflow_dropped},
@@ -770,9 +720,9 @@ mod tests {
         assert_eq!(data.inflow_dropped, 1);
         assert_eq!(data.inflow.z, vec![30.0, 45.0, 150.0]);
         assert_eq!(data.readings.len(), 15);
-        let st = ArraySettings {
-            cells_per_h: 2.0,
-            dz_cells_per_h: 2.0,
+        let st = CaseSettings {
+            cells_per_l: 2.0,
+            dz_cells_per_l: 2.0,
             extent: Extent {
                 upstream: 3.4,
                 downstream: 4.0,
@@ -784,7 +734,7 @@ mod tests {
             max_average_t: 0.2,
             // A tiny grid's mean is not converged; the test is of the plumbing.
             mean_tol: 1.0,
-            ..ArraySettings::default()
+            ..array_defaults()
         };
         let r = run_array(&data, &st, &out, false, false, false).unwrap();
         assert_eq!(r["grid"]["cubes"], 2);

@@ -4,13 +4,11 @@
 //! `results.json` and the figures. CLI: `geowind cfd-validate measured` (src/cli/cfd_validate.rs).
 
 use super::measured::{
-    Block, CaseRun, CentredField, Extent, Point, block_domain, hit_rate, log_law_z0,
-    parse_aij_inflow, read_aij_points, reattachment, run_or_reuse,
+    Block, CaseRun, CaseSettings, CentredField, Extent, Perturbation, Point, block_domain,
+    hit_rate, log_law_z0, parse_aij_inflow, read_aij_points, reattachment, run_or_reuse,
 };
 use super::measured_figures::{Axes, Panel, Series, panels, scatter};
 use super::profile::InflowProfile;
-use super::run::Schedule;
-use super::solver::SolverSettings;
 use crate::error::{Error, Result};
 use crate::wind::Wind;
 use serde_json::{Value, json};
@@ -23,71 +21,33 @@ pub const HIT_W: f64 = 0.03;
 /// The guideline's acceptance: at least this fraction of points hit.
 pub const HIT_GOAL: f64 = 0.66;
 
-/// Inflow perturbation amplitude.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum Perturbation {
-    /// The measured σ_u/U of each height.
-    Measured,
-    /// A fixed fraction of the local speed (the solver's default is 0.05).
-    Fixed(f64),
-}
-
-#[derive(Clone, Debug)]
-pub struct AijSettings {
-    /// Building width b at full scale, m (height 2b).
-    pub b_m: f64,
-    /// Horizontal cells per b.
-    pub cells_per_b: f64,
-    /// Vertical cells per b.
-    pub dz_cells_per_b: f64,
-    pub extent: Extent,
-    pub perturbation: Perturbation,
-    /// Correlation length of the inflow perturbations in b (`None`: white in space).
-    pub inflow_length_b: Option<f64>,
-    /// Roughness length of ground and roof, m; `None`: the log-law fit of the measured inflow
-    /// below the roof height.
-    pub z0_m: Option<f64>,
-    pub seed: u64,
-    /// Smagorinsky constant C_s (the solver's default 0.1; docs/cfd.md).
-    pub smagorinsky: f64,
-    /// Perturb the across-wind and vertical inflow too, with the measured σ_v, σ_w
-    /// (needs `inflow_length`; docs/cfd.md, "three-component inflow").
-    pub three_component: bool,
-    /// The advected-value interpolant (the solver's default: monotone cubic).
-    pub interpolant: super::solver::Interpolant,
-    pub cfl: f64,
-    /// Spin-up and minimum averaging, flow-through times.
-    pub spinup_t: f64,
-    pub average_t: f64,
-    pub max_average_t: f64,
-    pub mean_tol: f64,
-}
-
-impl Default for AijSettings {
-    fn default() -> Self {
-        AijSettings {
-            b_m: 20.0,
-            cells_per_b: 10.0,
-            dz_cells_per_b: 10.0,
-            extent: Extent {
-                upstream: 4.0,
-                downstream: 8.0,
-                lateral: 4.0,
-                top: 8.0,
-            },
-            perturbation: Perturbation::Measured,
-            inflow_length_b: None,
-            z0_m: None,
-            seed: 0,
-            smagorinsky: 0.1,
-            three_component: false,
-            interpolant: Default::default(),
-            cfl: 1.5,
-            spinup_t: 1.0,
-            average_t: 1.0,
-            max_average_t: 5.0,
-            mean_tol: 0.01,
-        }
+/// The AIJ Case A defaults: L = b = 20 m, 10 cells per b, domain x ∈ [−4 b, 8 b], y ∈ ±4 b, up
+/// to 8 b (= 4 H) around the block centre; z₀ from the inflow below the roof; averaging in
+/// windows of T/4 for 1–5 T after 1 T of spin-up.
+pub fn aij_defaults() -> CaseSettings {
+    CaseSettings {
+        length_m: 20.0,
+        cells_per_l: 10.0,
+        dz_cells_per_l: 10.0,
+        extent: Extent {
+            upstream: 4.0,
+            downstream: 8.0,
+            lateral: 4.0,
+            top: 8.0,
+        },
+        perturbation: Perturbation::Measured,
+        inflow_length_l: None,
+        z0_m: None,
+        seed: 0,
+        smagorinsky: 0.1,
+        three_component: false,
+        interpolant: Default::default(),
+        cfl: 1.5,
+        spinup_t: 1.0,
+        average_t: 1.0,
+        max_average_t: 5.0,
+        window_t: 0.25,
+        mean_tol: 0.01,
     }
 }
 
@@ -150,32 +110,21 @@ fn hits_json(s: &[&Scored], comp: usize, w: f64) -> Value {
 /// Run (or reuse) the case and write `results.json` and the PNGs under `out_dir`.
 pub fn run_aij(
     data: &AijData,
-    st: &AijSettings,
+    st: &CaseSettings,
     out_dir: &Path,
     resume: bool,
     reuse: bool,
     progress: bool,
 ) -> Result<Value> {
-    let b = st.b_m;
+    let b = st.length_m;
     let h = 2.0 * b;
-    let mut profile = data.inflow.scaled(b, 1.0);
-    profile.length_scale = st.inflow_length_b.map(|l| l * b);
-    if !st.three_component {
-        profile.cross_intensity = None;
-    }
-    let amplitude = match st.perturbation {
-        Perturbation::Measured => 0.05,
-        Perturbation::Fixed(a) => {
-            profile.intensity = None;
-            a
-        }
-    };
+    let (profile, amplitude) = st.inflow(&data.inflow, b);
     let u_h = profile.speed_at(h);
     let wind = Wind {
         speed: u_h,
         dir_deg: 270.0,
     };
-    let (dx, dz) = (b / st.cells_per_b, b / st.dz_cells_per_b);
+    let (dx, dz) = (b / st.cells_per_l, b / st.dz_cells_per_l);
     let block = Block {
         x: [-0.5 * b, 0.5 * b],
         y: [-0.5 * b, 0.5 * b],
@@ -190,28 +139,14 @@ pub fn run_aij(
     };
     let field_path: PathBuf = out_dir.join("aij_a_cfd.npy");
     let t = domain.flow_through_s(&wind);
-    let schedule = Schedule {
-        spinup_s: st.spinup_t * t,
-        average_s: st.average_t * t,
-        max_average_s: st.max_average_t.max(st.average_t) * t,
-        window_s: 0.25 * t,
-        mean_tol: st.mean_tol,
-    };
-    let solver = SolverSettings {
-        cfl: st.cfl,
-        smagorinsky: st.smagorinsky,
-        z0,
-        perturbation: amplitude,
-        divergence_tol: 1e-6,
-        seed: st.seed,
-        interpolant: st.interpolant,
-    };
+    let schedule = st.schedule(t);
+    let solver = st.solver(z0, st.cfl, amplitude);
     let [nx, ny, nz] = domain.dims;
     eprintln!(
         "aij-a: b = {b} m, {nx} × {ny} × {nz} cells of {dx} × {dx} × {dz} m ({} cells per b, {} per H), \
          U_H = {u_h:.3} m/s, z0 = {z0:.4} m, flow-through {t:.1} s",
-        st.cells_per_b,
-        2.0 * st.dz_cells_per_b
+        st.cells_per_l,
+        2.0 * st.dz_cells_per_l
     );
     let (run_sidecar, mean) = run_or_reuse(
         &CaseRun {
@@ -280,8 +215,8 @@ pub fn run_aij(
     let results = json!({
         "case": "AIJ Case A: isolated 1:1:2 block (b × b × 2b), wind normal to a face",
         "scale": {"b_m": b, "H_m": h, "U_H_m_s": u_h, "normalization": "velocities / U_H, the measured inflow at z = H = 2b"},
-        "grid": {"dims_xyz": domain.dims, "dx_m": dx, "dz_m": dz, "cells_per_b": st.cells_per_b, "cells_per_H_vertical": 2.0 * st.dz_cells_per_b, "extent_b": st.extent, "cells": domain.n_cells()},
-        "settings": {"z0_m": z0, "perturbation": match st.perturbation { Perturbation::Measured => json!("measured sigma_u/U"), Perturbation::Fixed(a) => json!(a) }, "inflow_length_b": st.inflow_length_b, "seed": st.seed, "smagorinsky": st.smagorinsky, "three_component_inflow": st.three_component, "interpolant": st.interpolant, "cfl": st.cfl, "spinup_T": st.spinup_t, "average_T": st.average_t, "mean_tol": st.mean_tol, "flow_through_s": t},
+        "grid": {"dims_xyz": domain.dims, "dx_m": dx, "dz_m": dz, "cells_per_b": st.cells_per_l, "cells_per_H_vertical": 2.0 * st.dz_cells_per_l, "extent_b": st.extent, "cells": domain.n_cells()},
+        "settings": st.to_json(z0, t),
         "hit_rate": {"definition": "VDI 3783 Part 9: |P-O|/|O| <= D or |P-O| <= W, on velocities normalized by U_H", "D": HIT_D, "W": HIT_W, "goal_q": HIT_GOAL, "by_component": hits},
         "goal_met_U": q_u >= HIT_GOAL,
         "recirculation_length_b": {"definition": "from the rear face to where U first returns to >= 0 along y = 0, z = 0.125 b", "ours": ours_xr, "measured_interpolated": measured_xr},

@@ -15,14 +15,12 @@
 //! wall is a symmetry plane at 2H; its boundary layer enters with the inflow profile only.
 
 use super::measured::{
-    Block, CaseRun, CentredField, Extent, ScoredValue, log_law_z0, q_json, reattachment,
-    run_or_reuse,
+    Block, CaseRun, CaseSettings, CentredField, Extent, Perturbation, ScoredValue, log_law_z0,
+    q_json, reattachment, run_or_reuse,
 };
-use super::measured_case::{HIT_D, HIT_GOAL, HIT_W, Perturbation};
+use super::measured_case::{HIT_D, HIT_GOAL, HIT_W};
 use super::measured_figures::{Axes, Panel, Series, panels, scatter};
 use super::profile::InflowProfile;
-use super::run::Schedule;
-use super::solver::SolverSettings;
 use crate::error::{Error, Result};
 use crate::wind::Wind;
 use serde_json::{Value, json};
@@ -217,63 +215,34 @@ pub fn bulk_velocity(p: &InflowProfile, height: f64) -> f64 {
     area / height
 }
 
-#[derive(Clone, Debug)]
-pub struct CubeSettings {
-    /// Cube side at full scale, m.
-    pub h_m: f64,
-    /// Horizontal and vertical cells per H.
-    pub cells_per_h: f64,
-    pub dz_cells_per_h: f64,
-    /// Upstream (to the inflow), downstream (from the front face), lateral (half width) and
-    /// top, in H; the top is the channel height 2H.
-    pub extent: Extent,
-    pub perturbation: Perturbation,
-    pub inflow_length_h: Option<f64>,
-    /// Roughness length of the floor and roof, m; `None`: log-law fit of the approach flow
-    /// below 0.3 H (the log layer of a smooth channel wall).
-    pub z0_m: Option<f64>,
-    pub seed: u64,
-    /// Smagorinsky constant C_s (the solver's default 0.1; docs/cfd.md).
-    pub smagorinsky: f64,
-    /// Perturb the across-wind and vertical inflow too, with the measured σ_v, σ_w
-    /// (needs `inflow_length`; docs/cfd.md, "three-component inflow").
-    pub three_component: bool,
-    /// The advected-value interpolant (the solver's default: monotone cubic).
-    pub interpolant: super::solver::Interpolant,
-    /// Courant number at the peak approach speed.
-    pub cfl: f64,
-    /// Spin-up, minimum and maximum averaging, flow-through times.
-    pub spinup_t: f64,
-    pub average_t: f64,
-    pub max_average_t: f64,
-    pub mean_tol: f64,
-}
-
-impl Default for CubeSettings {
-    fn default() -> Self {
-        CubeSettings {
-            h_m: 25.0,
-            cells_per_h: 10.0,
-            dz_cells_per_h: 16.0,
-            extent: Extent {
-                upstream: -INFLOW_X_H,
-                downstream: 10.0,
-                lateral: 4.5,
-                top: 2.0,
-            },
-            perturbation: Perturbation::Measured,
-            inflow_length_h: None,
-            z0_m: None,
-            seed: 0,
-            smagorinsky: 0.1,
-            three_component: false,
-            interpolant: Default::default(),
-            cfl: 1.5,
-            spinup_t: 2.0,
-            average_t: 2.0,
-            max_average_t: 8.0,
-            mean_tol: 0.01,
-        }
+/// The cube case's defaults: L = H = 25 m, 10 cells per H across and 16 up, domain x ∈ [−3H,
+/// 10H] from the front face (the inflow at the approach station), y ∈ ±4.5 H, up to the channel
+/// height 2H; z₀ from the approach flow below 0.3 H; CFL referred to the approach flow's peak;
+/// averaging in windows of T/2 for 2–8 T after 2 T of spin-up.
+pub fn cube_defaults() -> CaseSettings {
+    CaseSettings {
+        length_m: 25.0,
+        cells_per_l: 10.0,
+        dz_cells_per_l: 16.0,
+        extent: Extent {
+            upstream: -INFLOW_X_H,
+            downstream: 10.0,
+            lateral: 4.5,
+            top: 2.0,
+        },
+        perturbation: Perturbation::Measured,
+        inflow_length_l: None,
+        z0_m: None,
+        seed: 0,
+        smagorinsky: 0.1,
+        three_component: false,
+        interpolant: Default::default(),
+        cfl: 1.5,
+        spinup_t: 2.0,
+        average_t: 2.0,
+        max_average_t: 8.0,
+        window_t: 0.5,
+        mean_tol: 0.01,
     }
 }
 
@@ -282,25 +251,14 @@ const COMP_NAMES: [&str; 3] = ["U", "W (spanwise)", "V (vertical)"];
 /// Run (or reuse) the case and write `results.json` and the PNGs under `out_dir`.
 pub fn run_cube(
     data: &CubeData,
-    st: &CubeSettings,
+    st: &CaseSettings,
     out_dir: &Path,
     resume: bool,
     reuse: bool,
     progress: bool,
 ) -> Result<Value> {
-    let h = st.h_m;
-    let mut profile = data.inflow.scaled(h, 1.0);
-    profile.length_scale = st.inflow_length_h.map(|l| l * h);
-    if !st.three_component {
-        profile.cross_intensity = None;
-    }
-    let amplitude = match st.perturbation {
-        Perturbation::Measured => 0.05,
-        Perturbation::Fixed(a) => {
-            profile.intensity = None;
-            a
-        }
-    };
+    let h = st.length_m;
+    let (profile, amplitude) = st.inflow(&data.inflow, h);
     let top = st.extent.top * h;
     let u_b = bulk_velocity(&profile, top);
     let peak = profile.u.iter().copied().fold(0.0, f64::max);
@@ -308,7 +266,7 @@ pub fn run_cube(
         speed: u_b,
         dir_deg: 270.0,
     };
-    let (dx, dz) = (h / st.cells_per_h, h / st.dz_cells_per_h);
+    let (dx, dz) = (h / st.cells_per_l, h / st.dz_cells_per_l);
     // The solver sizes its step by the inflow speed at the domain top; the channel profile
     // peaks at mid-height, so the Courant number is referred to the peak instead.
     let top_speed = profile.speed_at(top);
@@ -329,27 +287,13 @@ pub fn run_cube(
     };
     let field_path: PathBuf = out_dir.join("martinuzzi_cfd.npy");
     let t = domain.flow_through_s(&wind);
-    let schedule = Schedule {
-        spinup_s: st.spinup_t * t,
-        average_s: st.average_t * t,
-        max_average_s: st.max_average_t.max(st.average_t) * t,
-        window_s: 0.5 * t,
-        mean_tol: st.mean_tol,
-    };
-    let solver = SolverSettings {
-        cfl,
-        smagorinsky: st.smagorinsky,
-        z0,
-        perturbation: amplitude,
-        divergence_tol: 1e-6,
-        seed: st.seed,
-        interpolant: st.interpolant,
-    };
+    let schedule = st.schedule(t);
+    let solver = st.solver(z0, cfl, amplitude);
     let [nx, ny, nz] = domain.dims;
     eprintln!(
         "martinuzzi: H = {h} m, {nx} × {ny} × {nz} cells of {dx} × {dx} × {dz} m ({} cells per H \
          across, {} up), U_b = {u_b:.3} m/s (peak {peak:.2}), z0 = {z0:.5} m, flow-through {t:.1} s",
-        st.cells_per_h, st.dz_cells_per_h
+        st.cells_per_l, st.dz_cells_per_l
     );
     let (run_sidecar, mean) = run_or_reuse(
         &CaseRun {
@@ -448,11 +392,13 @@ pub fn run_cube(
     floor.sort_by(|a, b| a.0.total_cmp(&b.0));
     let figures = draw(&scored, &sample_h, &xs, &us, &floor, out_dir)?;
     let q_u = hits["U"]["all"]["q"].as_f64().unwrap_or(f64::NAN);
+    let mut settings = st.to_json(z0, t);
+    settings["solver_cfl"] = json!(cfl);
     let results = json!({
         "case": "Martinuzzi & Tropea: surface-mounted cube H in a channel of height 2H (ERCOFTAC 6.3)",
         "scale": {"H_m": h, "U_b_m_s": u_b, "peak_inflow_m_s": peak, "normalization": "velocities / U_b, the bulk velocity of the approach profile over 0–2H"},
-        "grid": {"dims_xyz": domain.dims, "dx_m": dx, "dz_m": dz, "cells_per_H": st.cells_per_h, "cells_per_H_vertical": st.dz_cells_per_h, "extent_H": st.extent, "cells": domain.n_cells(), "x_origin": "front face of the cube", "top": "free slip at 2H (the channel's upper wall is not modelled)"},
-        "settings": {"z0_m": z0, "perturbation": match st.perturbation { Perturbation::Measured => json!("measured sqrt(u'2)/U at x/H = -3"), Perturbation::Fixed(a) => json!(a) }, "inflow_length_H": st.inflow_length_h, "seed": st.seed, "smagorinsky": st.smagorinsky, "three_component_inflow": st.three_component, "interpolant": st.interpolant, "cfl_at_peak": st.cfl, "solver_cfl": cfl, "spinup_T": st.spinup_t, "average_T": st.average_t, "mean_tol": st.mean_tol, "flow_through_s": t},
+        "grid": {"dims_xyz": domain.dims, "dx_m": dx, "dz_m": dz, "cells_per_H": st.cells_per_l, "cells_per_H_vertical": st.dz_cells_per_l, "extent_H": st.extent, "cells": domain.n_cells(), "x_origin": "front face of the cube", "top": "free slip at 2H (the channel's upper wall is not modelled)"},
+        "settings": settings,
         "hit_rate": {"definition": "VDI 3783 Part 9: |P-O|/|O| <= D or |P-O| <= W, on velocities normalized by U_b; the inflow station x/H = -3 is scored apart", "D": HIT_D, "W": HIT_W, "goal_q": HIT_GOAL, "by_component": hits},
         "goal_met_U": q_u >= HIT_GOAL,
         "front_separation_H": {"definition": "ahead of the front face, where U first turns negative along y = 0 at the lowest cell centre", "ours": ours_xf, "measured": MEASURED_XF_H},

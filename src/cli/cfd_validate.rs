@@ -1,6 +1,8 @@
 //! `geowind cfd-validate compare | rotate-city`: self-consistency checks of CFD fields
 //! (yaw symmetry, seed noise floor, speed similarity). Protocol: docs/cfd-validation.md.
 
+use crate::cfd::measured::{CaseSettings, Extent, Perturbation};
+use crate::cfd::solver::Interpolant;
 use crate::cfd::validate::{self, Field};
 use crate::city::{self, City, rotate::rotate_quarter};
 use crate::error::{Error, Result};
@@ -167,10 +169,11 @@ pub fn run(cmd: CfdValidateCmd) -> Result<()> {
 }
 
 fn measured(a: MeasuredArgs) -> Result<()> {
-    let case = match a.case.as_str() {
-        "aij-a" => Case::Aij,
-        "martinuzzi" => Case::Cube,
-        "epa" => Case::Array,
+    use crate::cfd::{measured_array as array, measured_case as aij, measured_cube as cube};
+    let (case, defaults) = match a.case.as_str() {
+        "aij-a" => (Case::Aij, aij::aij_defaults()),
+        "martinuzzi" => (Case::Cube, cube::cube_defaults()),
+        "epa" => (Case::Array, array::array_defaults()),
         other => {
             return Err(Error::bad_arg(
                 "--case",
@@ -179,13 +182,26 @@ fn measured(a: MeasuredArgs) -> Result<()> {
             ));
         }
     };
-    let c = MeasuredCommon::from_args(&a, case)?;
+    let st = settings(&a, defaults)?;
     std::fs::create_dir_all(&a.out).map_err(|e| Error::io(&a.out, e))?;
-    match case {
-        Case::Aij => measured_aij(&a, c),
-        Case::Cube => measured_cube(&a, c),
-        Case::Array => measured_array(&a, c),
-    }
+    let progress = !a.quiet;
+    let r = match case {
+        Case::Aij => {
+            let data = aij::load_aij(&a.data)?;
+            aij::run_aij(&data, &st, &a.out, a.resume, a.reuse, progress)?
+        }
+        Case::Cube => {
+            let data = cube::load_cube(&a.data)?;
+            cube::run_cube(&data, &st, &a.out, a.resume, a.reuse, progress)?
+        }
+        Case::Array => {
+            let data = array::load_array(&a.data)?;
+            array::run_array(&data, &st, &a.out, a.resume, a.reuse, progress)?
+        }
+    };
+    print_summary(case, &r);
+    println!("wrote {}", a.out.join("results.json").display());
+    Ok(())
 }
 
 #[derive(Clone, Copy, PartialEq)]
@@ -195,137 +211,108 @@ enum Case {
     Array,
 }
 
-/// The settings both cases share, checked, with each case's defaults filled in.
-struct MeasuredCommon {
-    interpolant: crate::cfd::solver::Interpolant,
-    cfl: f64,
-    smagorinsky: f64,
-    b: f64,
-    cells_per_b: f64,
-    dz_cells_per_b: f64,
-    /// `None`: the case's default.
-    extent: Option<crate::cfd::measured::Extent>,
-    perturbation: crate::cfd::measured_case::Perturbation,
-    inflow_length: Option<f64>,
-    spinup: f64,
-    average: f64,
-}
-
-impl MeasuredCommon {
-    fn from_args(a: &MeasuredArgs, case: Case) -> Result<Self> {
-        use crate::cfd::measured::Extent;
-        use crate::cfd::measured_case::Perturbation;
-        let pos = |flag: &str, v: f64| {
-            if v.is_finite() && v > 0.0 {
-                Ok(v)
-            } else {
-                Err(Error::bad_arg(
-                    flag,
-                    format!("{v} is not positive"),
-                    "give a positive number",
-                ))
-            }
-        };
-        let pick = |aij: f64, cube: f64, array: f64| match case {
-            Case::Aij => aij,
-            Case::Cube => cube,
-            Case::Array => array,
-        };
-        let cells_per_b = pos(
-            "--cells-per-b",
-            a.cells_per_b.unwrap_or(pick(10.0, 10.0, 6.0)),
-        )?;
-        let b = pos("--b", a.b.unwrap_or(pick(20.0, 25.0, 15.0)))?;
-        let spinup = pos("--spinup", a.spinup.unwrap_or(pick(1.0, 2.0, 1.0)))?;
-        let average = pos("--average", a.average.unwrap_or(pick(1.0, 2.0, 1.0)))?;
-        let dz_cells_per_b = pos(
-            "--dz-cells-per-b",
-            a.dz_cells_per_b.unwrap_or(pick(cells_per_b, 16.0, 8.0)),
-        )?;
-        let perturbation = if a.perturbation == "measured" {
-            Perturbation::Measured
+/// The case's defaults with the flags given on the command line, checked.
+fn settings(a: &MeasuredArgs, mut st: CaseSettings) -> Result<CaseSettings> {
+    let pos = |flag: &str, v: f64| {
+        if v.is_finite() && v > 0.0 {
+            Ok(v)
         } else {
-            match a.perturbation.parse::<f64>() {
-                Ok(v) if v.is_finite() && v >= 0.0 => Perturbation::Fixed(v),
-                _ => {
-                    return Err(Error::bad_arg(
-                        "--perturbation",
-                        format!("{} is neither \"measured\" nor a fraction", a.perturbation),
-                        "give --perturbation measured or e.g. --perturbation 0.05",
-                    ));
-                }
-            }
-        };
-        let extent = a
-            .extent
-            .as_deref()
-            .map(|text| {
-                let ext: Vec<f64> = text
-                    .split(',')
-                    .map(|v| v.trim().parse::<f64>())
-                    .collect::<std::result::Result<_, _>>()
-                    .ok()
-                    .filter(|v: &Vec<f64>| {
-                        v.len() == 4 && v.iter().all(|x| x.is_finite() && *x > 0.0)
-                    })
-                    .ok_or_else(|| {
-                        Error::bad_arg(
-                            "--extent",
-                            format!("{text} is not four positive numbers"),
-                            "give UPSTREAM,DOWNSTREAM,LATERAL,TOP in b, e.g. --extent 4,8,4,8",
-                        )
-                    })?;
-                Ok(Extent {
-                    upstream: ext[0],
-                    downstream: ext[1],
-                    lateral: ext[2],
-                    top: ext[3],
-                })
-            })
-            .transpose()?;
-        if a.three_component && a.inflow_length.is_none() {
-            return Err(Error::bad_arg(
-                "--three-component",
-                "needs correlated perturbations, and --inflow-length is not given",
-                "add e.g. --inflow-length 1 (one b)",
-            ));
+            Err(Error::bad_arg(
+                flag,
+                format!("{v} is not positive"),
+                "give a positive number",
+            ))
         }
-        if !(a.smagorinsky.is_finite() && (0.0..=0.5).contains(&a.smagorinsky)) {
-            return Err(Error::bad_arg(
-                "--smagorinsky",
-                format!("{} is not a constant between 0 and 0.5", a.smagorinsky),
-                "give e.g. --smagorinsky 0.1 (the solver's default)",
-            ));
+    };
+    if let Some(b) = a.b {
+        st.length_m = pos("--b", b)?;
+    }
+    if let Some(n) = a.cells_per_b {
+        st.cells_per_l = pos("--cells-per-b", n)?;
+        // AIJ Case A's vertical cells follow the horizontal ones unless given.
+        if a.case == "aij-a" {
+            st.dz_cells_per_l = st.cells_per_l;
         }
-        let cfl = pos("--cfl", a.cfl)?;
-        let interpolant = match a.interpolant.as_str() {
-            "monotone-cubic" => crate::cfd::solver::Interpolant::MonotoneCubic,
-            "clamped-cubic" => crate::cfd::solver::Interpolant::ClampedCubic,
-            other => {
+    }
+    if let Some(n) = a.dz_cells_per_b {
+        st.dz_cells_per_l = pos("--dz-cells-per-b", n)?;
+    }
+    if let Some(t) = a.spinup {
+        st.spinup_t = pos("--spinup", t)?;
+    }
+    if let Some(t) = a.average {
+        st.average_t = pos("--average", t)?;
+    }
+    st.perturbation = if a.perturbation == "measured" {
+        Perturbation::Measured
+    } else {
+        match a.perturbation.parse::<f64>() {
+            Ok(v) if v.is_finite() && v >= 0.0 => Perturbation::Fixed(v),
+            _ => {
                 return Err(Error::bad_arg(
-                    "--interpolant",
-                    format!("{other}: not an interpolant"),
-                    "give --interpolant monotone-cubic or clamped-cubic",
+                    "--perturbation",
+                    format!("{} is neither \"measured\" nor a fraction", a.perturbation),
+                    "give --perturbation measured or e.g. --perturbation 0.05",
                 ));
             }
+        }
+    };
+    if let Some(text) = a.extent.as_deref() {
+        let ext: Vec<f64> = text
+            .split(',')
+            .map(|v| v.trim().parse::<f64>())
+            .collect::<std::result::Result<_, _>>()
+            .ok()
+            .filter(|v: &Vec<f64>| v.len() == 4 && v.iter().all(|x| x.is_finite() && *x > 0.0))
+            .ok_or_else(|| {
+                Error::bad_arg(
+                    "--extent",
+                    format!("{text} is not four positive numbers"),
+                    "give UPSTREAM,DOWNSTREAM,LATERAL,TOP in b, e.g. --extent 4,8,4,8",
+                )
+            })?;
+        st.extent = Extent {
+            upstream: ext[0],
+            downstream: ext[1],
+            lateral: ext[2],
+            top: ext[3],
         };
-        Ok(MeasuredCommon {
-            interpolant,
-            cfl,
-            smagorinsky: a.smagorinsky,
-            b,
-            cells_per_b,
-            dz_cells_per_b,
-            extent,
-            perturbation,
-            inflow_length: a
-                .inflow_length
-                .map(|l| pos("--inflow-length", l))
-                .transpose()?,
-            spinup,
-            average,
-        })
     }
+    st.inflow_length_l = a
+        .inflow_length
+        .map(|l| pos("--inflow-length", l))
+        .transpose()?;
+    if a.three_component && a.inflow_length.is_none() {
+        return Err(Error::bad_arg(
+            "--three-component",
+            "needs correlated perturbations, and --inflow-length is not given",
+            "add e.g. --inflow-length 1 (one b)",
+        ));
+    }
+    st.three_component = a.three_component;
+    if !(a.smagorinsky.is_finite() && (0.0..=0.5).contains(&a.smagorinsky)) {
+        return Err(Error::bad_arg(
+            "--smagorinsky",
+            format!("{} is not a constant between 0 and 0.5", a.smagorinsky),
+            "give e.g. --smagorinsky 0.1 (the solver's default)",
+        ));
+    }
+    st.smagorinsky = a.smagorinsky;
+    st.cfl = pos("--cfl", a.cfl)?;
+    st.interpolant = match a.interpolant.as_str() {
+        "clamped-cubic" => Interpolant::ClampedCubic,
+        "monotone-cubic" => Interpolant::MonotoneCubic,
+        other => {
+            return Err(Error::bad_arg(
+                "--interpolant",
+                format!("{other}: not an interpolant"),
+                "give --interpolant clamped-cubic or monotone-cubic",
+            ));
+        }
+    };
+    st.z0_m = a.z0;
+    st.seed = a.seed;
+    Ok(st)
 }
 
 fn print_hits(h: &serde_json::Value, names: &[&str]) {
@@ -340,120 +327,53 @@ fn print_hits(h: &serde_json::Value, names: &[&str]) {
     }
 }
 
-fn measured_aij(a: &MeasuredArgs, c: MeasuredCommon) -> Result<()> {
-    use crate::cfd::measured_case::{self as mc, AijSettings};
-    let st = AijSettings {
-        b_m: c.b,
-        cells_per_b: c.cells_per_b,
-        dz_cells_per_b: c.dz_cells_per_b,
-        extent: c.extent.unwrap_or(AijSettings::default().extent),
-        perturbation: c.perturbation,
-        inflow_length_b: c.inflow_length,
-        z0_m: a.z0,
-        seed: a.seed,
-        smagorinsky: c.smagorinsky,
-        three_component: a.three_component,
-        cfl: c.cfl,
-        interpolant: c.interpolant,
-        spinup_t: c.spinup,
-        average_t: c.average,
-        ..AijSettings::default()
-    };
-    let data = mc::load_aij(&a.data)?;
-    let r = mc::run_aij(&data, &st, &a.out, a.resume, a.reuse, !a.quiet)?;
+/// The case's hit rates and lengths, from its results.json value.
+fn print_summary(case: Case, r: &serde_json::Value) {
     let h = &r["hit_rate"]["by_component"];
-    print_hits(h, &["U", "V", "W"]);
-    for (section, _) in &mc::AIJ_FILES[1..] {
-        println!(
-            "  U, {section}: q = {:.3}",
-            h["U"][*section]["q"].as_f64().unwrap_or(f64::NAN)
-        );
+    let q = |c: &str, part: &str| h[c][part]["q"].as_f64().unwrap_or(f64::NAN);
+    match case {
+        Case::Aij => {
+            print_hits(h, &["U", "V", "W"]);
+            for (section, _) in &crate::cfd::measured_case::AIJ_FILES[1..] {
+                println!("  U, {section}: q = {:.3}", q("U", section));
+            }
+            let xr = &r["recirculation_length_b"];
+            println!(
+                "recirculation length behind the rear face: ours {} b, measured {} b",
+                xr["ours"], xr["measured_interpolated"]
+            );
+        }
+        Case::Cube => {
+            print_hits(h, &["U", "V (vertical)", "W (spanwise)"]);
+            println!(
+                "  U up to 1.5 H: q = {:.3}; at the inflow station: q = {:.3}",
+                q("U", "z_up_to_1.5H"),
+                q("U", "inflow_station"),
+            );
+            for (what, key) in [
+                (
+                    "front separation ahead of the front face",
+                    "front_separation_H",
+                ),
+                ("reattachment behind the rear face", "reattachment_length_H"),
+            ] {
+                println!(
+                    "{what}: ours {} H, measured {} H",
+                    r[key]["ours"], r[key]["measured"]
+                );
+            }
+        }
+        Case::Array => {
+            print_hits(h, &["U", "V", "W"]);
+            for part in ["vertical", "lateral", "within_array"] {
+                println!(
+                    "  U, {part}: q = {:.3} ({} points)",
+                    q("U", part),
+                    h["U"][part]["points"]
+                );
+            }
+        }
     }
-    let xr = &r["recirculation_length_b"];
-    println!(
-        "recirculation length behind the rear face: ours {} b, measured {} b",
-        xr["ours"], xr["measured_interpolated"]
-    );
-    println!("wrote {}", a.out.join("results.json").display());
-    Ok(())
-}
-
-fn measured_cube(a: &MeasuredArgs, c: MeasuredCommon) -> Result<()> {
-    use crate::cfd::measured_cube::{self as cube, CubeSettings};
-    let st = CubeSettings {
-        h_m: c.b,
-        cells_per_h: c.cells_per_b,
-        dz_cells_per_h: c.dz_cells_per_b,
-        extent: c.extent.unwrap_or(CubeSettings::default().extent),
-        perturbation: c.perturbation,
-        inflow_length_h: c.inflow_length,
-        z0_m: a.z0,
-        seed: a.seed,
-        smagorinsky: c.smagorinsky,
-        three_component: a.three_component,
-        cfl: c.cfl,
-        interpolant: c.interpolant,
-        spinup_t: c.spinup,
-        average_t: c.average,
-        ..CubeSettings::default()
-    };
-    let data = cube::load_cube(&a.data)?;
-    let r = cube::run_cube(&data, &st, &a.out, a.resume, a.reuse, !a.quiet)?;
-    let h = &r["hit_rate"]["by_component"];
-    print_hits(h, &["U", "V (vertical)", "W (spanwise)"]);
-    println!(
-        "  U up to 1.5 H: q = {:.3}; at the inflow station: q = {:.3}",
-        h["U"]["z_up_to_1.5H"]["q"].as_f64().unwrap_or(f64::NAN),
-        h["U"]["inflow_station"]["q"].as_f64().unwrap_or(f64::NAN),
-    );
-    for (what, key) in [
-        (
-            "front separation ahead of the front face",
-            "front_separation_H",
-        ),
-        ("reattachment behind the rear face", "reattachment_length_H"),
-    ] {
-        println!(
-            "{what}: ours {} H, measured {} H",
-            r[key]["ours"], r[key]["measured"]
-        );
-    }
-    println!("wrote {}", a.out.join("results.json").display());
-    Ok(())
-}
-
-fn measured_array(a: &MeasuredArgs, c: MeasuredCommon) -> Result<()> {
-    use crate::cfd::measured_array::{self as array, ArraySettings};
-    let st = ArraySettings {
-        h_m: c.b,
-        cells_per_h: c.cells_per_b,
-        dz_cells_per_h: c.dz_cells_per_b,
-        extent: c.extent.unwrap_or(ArraySettings::default().extent),
-        perturbation: c.perturbation,
-        inflow_length_h: c.inflow_length,
-        z0_m: a.z0,
-        seed: a.seed,
-        smagorinsky: c.smagorinsky,
-        three_component: a.three_component,
-        cfl: c.cfl,
-        interpolant: c.interpolant,
-        spinup_t: c.spinup,
-        average_t: c.average,
-        ..ArraySettings::default()
-    };
-    let data = array::load_array(&a.data)?;
-    let r = array::run_array(&data, &st, &a.out, a.resume, a.reuse, !a.quiet)?;
-    let h = &r["hit_rate"]["by_component"];
-    print_hits(h, &["U", "V", "W"]);
-    for part in ["vertical", "lateral", "within_array"] {
-        println!(
-            "  U, {part}: q = {:.3} ({} points)",
-            h["U"][part]["q"].as_f64().unwrap_or(f64::NAN),
-            h["U"][part]["points"]
-        );
-    }
-    println!("wrote {}", a.out.join("results.json").display());
-    Ok(())
 }
 
 fn read_field(path: &Path) -> Result<(Field, f64)> {
