@@ -2,15 +2,18 @@
 # CFD self-consistency validation on the CI city (docs/cfd-validation.md): seed noise floor,
 # yaw symmetry (city turned 90° CCW, wind 270° → 180°) and speed similarity (2 and 8 vs 4 m/s).
 # Run from the repository root after `cargo build --release`. Five CFD runs, a few minutes each
-# on 2 cores; fields go to out/validation/ (ignored). THREADS=N overrides --threads 2.
+# on 2 cores; fields go to out/validation_vN/ (ignored; N the solver version, so fields of an
+# older solver are never reused). THREADS=N overrides --threads 2.
 set -euo pipefail
+# shellcheck source=scripts/lib.sh
+. scripts/lib.sh
 G=target/release/geowind
-V=out/validation
+V=out/validation_v$(solver_version)
 T=${THREADS:-2}
 mkdir -p "$V"
 "$G" cfd-validate rotate-city --city data/cities/ci.npy --quarter-turns 1 --out "$V/ci_rot90.npy"
 run() { # city wind seed name
-  [ -f "$V/$4.npy" ] && return 0
+  [ -f "$V/$4.npy" ] && [ "$(field_solver_version "$V/$4.npy")" = "$(solver_version)" ] && return 0
   echo "== $4: start $(date -u +%T), load $(cut -d' ' -f1-3 /proc/loadavg)"
   "$G" --threads "$T" cfd --city "$1" --wind "$2" --seed "$3" --out "$V/$4.npy" --quiet
   echo "== $4: end $(date -u +%T), load $(cut -d' ' -f1-3 /proc/loadavg)"
