@@ -163,7 +163,17 @@ pub struct CentredField<'a> {
     pub data: &'a [f64],
 }
 
-impl CentredField<'_> {
+impl<'a> CentredField<'a> {
+    /// The mean field `data` of a run on `domain`.
+    pub fn on(domain: &Domain, data: &'a [f64]) -> Self {
+        CentredField {
+            dims: domain.dims,
+            origin: domain.origin,
+            spacing: domain.spacing,
+            data,
+        }
+    }
+
     /// Trilinear interpolation of the three components at `p` (m) between cell centres,
     /// clamped to the outermost centres; solid cells count with their value 0, so next to a
     /// wall the sample falls linearly toward it.
@@ -236,7 +246,7 @@ pub struct CaseSettings {
     pub three_component: bool,
     /// The advected-value interpolant (the solver's default: the clamped cubic).
     pub interpolant: super::solver::Interpolant,
-    /// Courant number (the cube case refers it to the approach flow's peak).
+    /// Courant number, referred to the fastest inflow speed (the solver's rule).
     pub cfl: f64,
     /// Spin-up, minimum and maximum averaging, and the averaging window, in flow-through
     /// times; the window-to-window tolerance of the mean.
@@ -248,6 +258,36 @@ pub struct CaseSettings {
 }
 
 impl CaseSettings {
+    /// A case of this geometry with the shared run defaults: measured inflow intensity, white
+    /// perturbations, the case's own z₀ rule, seed 0, C_s 0.1, the solver's interpolant,
+    /// CFL 1.5, and a schedule of 1 T spin-up, 1–5 T of averaging in windows of T/4, 1 %.
+    pub fn with_geometry(
+        length_m: f64,
+        cells_per_l: f64,
+        dz_cells_per_l: f64,
+        extent: Extent,
+    ) -> Self {
+        CaseSettings {
+            length_m,
+            cells_per_l,
+            dz_cells_per_l,
+            extent,
+            perturbation: Perturbation::Measured,
+            inflow_length_l: None,
+            z0_m: None,
+            seed: 0,
+            smagorinsky: 0.1,
+            three_component: false,
+            interpolant: Default::default(),
+            cfl: 1.5,
+            spinup_t: 1.0,
+            average_t: 1.0,
+            max_average_t: 5.0,
+            window_t: 0.25,
+            mean_tol: 0.01,
+        }
+    }
+
     /// The measured inflow at full scale (`scale` m per table unit) with this run's
     /// perturbation structure, and the solver's perturbation amplitude.
     pub fn inflow(&self, table: &InflowProfile, scale: f64) -> (InflowProfile, f64) {
@@ -277,10 +317,10 @@ impl CaseSettings {
         }
     }
 
-    /// Solver settings with roughness `z0` and Courant number `cfl`.
-    pub fn solver(&self, z0: f64, cfl: f64, amplitude: f64) -> super::solver::SolverSettings {
+    /// Solver settings with roughness `z0` and perturbation amplitude `amplitude`.
+    pub fn solver(&self, z0: f64, amplitude: f64) -> super::solver::SolverSettings {
         super::solver::SolverSettings {
-            cfl,
+            cfl: self.cfl,
             smagorinsky: self.smagorinsky,
             z0,
             perturbation: amplitude,

@@ -11,8 +11,8 @@
 //! 1 H = `h_m` metres and the speeds as measured.
 
 use super::measured::{
-    Block, CaseRun, CaseSettings, CentredField, Extent, Perturbation, ScoredValue, log_law_z0,
-    q_json, run_or_reuse,
+    Block, CaseRun, CaseSettings, CentredField, Extent, ScoredValue, log_law_z0, q_json,
+    run_or_reuse,
 };
 use super::measured_case::{HIT_D, HIT_GOAL, HIT_W};
 use super::measured_figures::{Axes, Panel, Series, panels, scatter};
@@ -342,29 +342,15 @@ pub fn load_array(dir: &Path) -> Result<ArrayData> {
 /// [−3.33 H, 22 H] from the array's leading edge (the inflow at X = −500 mm), Y ∈ ±12 H, up to
 /// 8 H; smooth surfaces; averaging in windows of T/4 for 1–4 T after 1 T of spin-up.
 pub fn array_defaults() -> CaseSettings {
+    let extent = Extent {
+        upstream: -INFLOW_X_MM / H_LAB_MM,
+        downstream: 22.0,
+        lateral: 12.0,
+        top: 8.0,
+    };
     CaseSettings {
-        length_m: 15.0,
-        cells_per_l: 6.0,
-        dz_cells_per_l: 8.0,
-        extent: Extent {
-            upstream: -INFLOW_X_MM / H_LAB_MM,
-            downstream: 22.0,
-            lateral: 12.0,
-            top: 8.0,
-        },
-        perturbation: Perturbation::Measured,
-        inflow_length_l: None,
-        z0_m: None,
-        seed: 0,
-        smagorinsky: 0.1,
-        three_component: false,
-        interpolant: Default::default(),
-        cfl: 1.5,
-        spinup_t: 1.0,
-        average_t: 1.0,
         max_average_t: 4.0,
-        window_t: 0.25,
-        mean_tol: 0.01,
+        ..CaseSettings::with_geometry(15.0, 6.0, 8.0, extent)
     }
 }
 
@@ -411,7 +397,7 @@ pub fn run_array(
     let field_path: PathBuf = out_dir.join("epa_cfd.npy");
     let t = domain.flow_through_s(&wind);
     let schedule = st.schedule(t);
-    let solver = st.solver(z0, st.cfl, amplitude);
+    let solver = st.solver(z0, amplitude);
     let [nx, ny, nz] = domain.dims;
     eprintln!(
         "epa: {} cubes of H = {h} m, {nx} × {ny} × {nz} cells of {dx} × {dx} × {dz} m ({} cells \
@@ -435,12 +421,7 @@ pub fn run_array(
         reuse,
         progress,
     )?;
-    let field = CentredField {
-        dims: domain.dims,
-        origin: domain.origin,
-        spacing: domain.spacing,
-        data: &mean,
-    };
+    let field = CentredField::on(&domain, &mean);
     // Positions in H (mm / 150), velocities / U_H.
     let sample_h = |p: [f64; 3]| field.sample(p.map(|c| c * h)).map(|c| c / u_h);
     let inside_cube = |p: [f64; 3]| {

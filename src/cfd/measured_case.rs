@@ -4,8 +4,8 @@
 //! `results.json` and the figures. CLI: `geowind cfd-validate measured` (src/cli/cfd_validate.rs).
 
 use super::measured::{
-    Block, CaseRun, CaseSettings, CentredField, Extent, Perturbation, Point, block_domain,
-    hit_rate, log_law_z0, parse_aij_inflow, read_aij_points, reattachment, run_or_reuse,
+    Block, CaseRun, CaseSettings, CentredField, Extent, Point, block_domain, hit_rate, log_law_z0,
+    parse_aij_inflow, read_aij_points, reattachment, run_or_reuse,
 };
 use super::measured_figures::{Axes, Panel, Series, panels, scatter};
 use super::profile::InflowProfile;
@@ -25,30 +25,13 @@ pub const HIT_GOAL: f64 = 0.66;
 /// to 8 b (= 4 H) around the block centre; z₀ from the inflow below the roof; averaging in
 /// windows of T/4 for 1–5 T after 1 T of spin-up.
 pub fn aij_defaults() -> CaseSettings {
-    CaseSettings {
-        length_m: 20.0,
-        cells_per_l: 10.0,
-        dz_cells_per_l: 10.0,
-        extent: Extent {
-            upstream: 4.0,
-            downstream: 8.0,
-            lateral: 4.0,
-            top: 8.0,
-        },
-        perturbation: Perturbation::Measured,
-        inflow_length_l: None,
-        z0_m: None,
-        seed: 0,
-        smagorinsky: 0.1,
-        three_component: false,
-        interpolant: Default::default(),
-        cfl: 1.5,
-        spinup_t: 1.0,
-        average_t: 1.0,
-        max_average_t: 5.0,
-        window_t: 0.25,
-        mean_tol: 0.01,
-    }
+    let extent = Extent {
+        upstream: 4.0,
+        downstream: 8.0,
+        lateral: 4.0,
+        top: 8.0,
+    };
+    CaseSettings::with_geometry(20.0, 10.0, 10.0, extent)
 }
 
 /// The measured data of AIJ Case A: inflow (z in b, m/s) and the points of the three sections.
@@ -140,7 +123,7 @@ pub fn run_aij(
     let field_path: PathBuf = out_dir.join("aij_a_cfd.npy");
     let t = domain.flow_through_s(&wind);
     let schedule = st.schedule(t);
-    let solver = st.solver(z0, st.cfl, amplitude);
+    let solver = st.solver(z0, amplitude);
     let [nx, ny, nz] = domain.dims;
     eprintln!(
         "aij-a: b = {b} m, {nx} × {ny} × {nz} cells of {dx} × {dx} × {dz} m ({} cells per b, {} per H), \
@@ -163,12 +146,7 @@ pub fn run_aij(
         reuse,
         progress,
     )?;
-    let field = CentredField {
-        dims: domain.dims,
-        origin: domain.origin,
-        spacing: domain.spacing,
-        data: &mean,
-    };
+    let field = CentredField::on(&domain, &mean);
     let sample_b = |p: [f64; 3]| {
         let v = field.sample([p[0] * b, p[1] * b, p[2] * b]);
         v.map(|c| c / u_h)

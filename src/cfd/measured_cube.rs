@@ -15,8 +15,8 @@
 //! wall is a symmetry plane at 2H; its boundary layer enters with the inflow profile only.
 
 use super::measured::{
-    Block, CaseRun, CaseSettings, CentredField, Extent, Perturbation, ScoredValue, log_law_z0,
-    q_json, reattachment, run_or_reuse,
+    Block, CaseRun, CaseSettings, CentredField, Extent, ScoredValue, log_law_z0, q_json,
+    reattachment, run_or_reuse,
 };
 use super::measured_case::{HIT_D, HIT_GOAL, HIT_W};
 use super::measured_figures::{Axes, Panel, Series, panels, scatter};
@@ -220,29 +220,18 @@ pub fn bulk_velocity(p: &InflowProfile, height: f64) -> f64 {
 /// height 2H; z₀ from the approach flow below 0.3 H; CFL referred to the approach flow's peak;
 /// averaging in windows of T/2 for 2–8 T after 2 T of spin-up.
 pub fn cube_defaults() -> CaseSettings {
+    let extent = Extent {
+        upstream: -INFLOW_X_H,
+        downstream: 10.0,
+        lateral: 4.5,
+        top: 2.0,
+    };
     CaseSettings {
-        length_m: 25.0,
-        cells_per_l: 10.0,
-        dz_cells_per_l: 16.0,
-        extent: Extent {
-            upstream: -INFLOW_X_H,
-            downstream: 10.0,
-            lateral: 4.5,
-            top: 2.0,
-        },
-        perturbation: Perturbation::Measured,
-        inflow_length_l: None,
-        z0_m: None,
-        seed: 0,
-        smagorinsky: 0.1,
-        three_component: false,
-        interpolant: Default::default(),
-        cfl: 1.5,
         spinup_t: 2.0,
         average_t: 2.0,
         max_average_t: 8.0,
         window_t: 0.5,
-        mean_tol: 0.01,
+        ..CaseSettings::with_geometry(25.0, 10.0, 16.0, extent)
     }
 }
 
@@ -267,10 +256,6 @@ pub fn run_cube(
         dir_deg: 270.0,
     };
     let (dx, dz) = (h / st.cells_per_l, h / st.dz_cells_per_l);
-    // The solver sizes its step by the inflow speed at the domain top; the channel profile
-    // peaks at mid-height, so the Courant number is referred to the peak instead.
-    let top_speed = profile.speed_at(top);
-    let cfl = st.cfl * top_speed / peak;
     // block_domain centres its x range on the origin with `upstream` ahead; the cube's front
     // face is at x = 0.
     let block = Block {
@@ -288,7 +273,7 @@ pub fn run_cube(
     let field_path: PathBuf = out_dir.join("martinuzzi_cfd.npy");
     let t = domain.flow_through_s(&wind);
     let schedule = st.schedule(t);
-    let solver = st.solver(z0, cfl, amplitude);
+    let solver = st.solver(z0, amplitude);
     let [nx, ny, nz] = domain.dims;
     eprintln!(
         "martinuzzi: H = {h} m, {nx} × {ny} × {nz} cells of {dx} × {dx} × {dz} m ({} cells per H \
@@ -310,12 +295,7 @@ pub fn run_cube(
         reuse,
         progress,
     )?;
-    let field = CentredField {
-        dims: domain.dims,
-        origin: domain.origin,
-        spacing: domain.spacing,
-        data: &mean,
-    };
+    let field = CentredField::on(&domain, &mean);
     let sample_h = |p: [f64; 3]| {
         field
             .sample([p[0] * h, p[1] * h, p[2] * h])
@@ -392,8 +372,7 @@ pub fn run_cube(
     floor.sort_by(|a, b| a.0.total_cmp(&b.0));
     let figures = draw(&scored, &sample_h, &xs, &us, &floor, out_dir)?;
     let q_u = hits["U"]["all"]["q"].as_f64().unwrap_or(f64::NAN);
-    let mut settings = st.to_json(z0, t);
-    settings["solver_cfl"] = json!(cfl);
+    let settings = st.to_json(z0, t);
     let results = json!({
         "case": "Martinuzzi & Tropea: surface-mounted cube H in a channel of height 2H (ERCOFTAC 6.3)",
         "scale": {"H_m": h, "U_b_m_s": u_b, "peak_inflow_m_s": peak, "normalization": "velocities / U_b, the bulk velocity of the approach profile over 0–2H"},

@@ -191,6 +191,17 @@ impl InflowProfile {
         self.u[i] + t * (self.u[i + 1] - self.u[i])
     }
 
+    /// The fastest mean speed at or below `z_top`: the table's largest value there, or the
+    /// speed at `z_top` if that is larger (the solver sizes its step by it).
+    pub fn max_speed_below(&self, z_top: f64) -> f64 {
+        self.z
+            .iter()
+            .zip(&self.u)
+            .filter(|&(&z, _)| z <= z_top)
+            .map(|(_, &u)| u)
+            .fold(self.speed_at(z_top), f64::max)
+    }
+
     /// Turbulence intensity at height z, if the table has one.
     pub fn intensity_at(&self, z: f64) -> Option<f64> {
         let ti = self.intensity.as_ref()?;
@@ -234,6 +245,16 @@ mod tests {
         assert!((p.intensity_at(3.0).unwrap() - 0.15).abs() < 1e-12);
         assert_eq!(p.intensity_at(0.1), Some(0.3));
         assert_eq!(p.intensity_at(10.0), Some(0.1));
+    }
+
+    #[test]
+    fn max_speed_below_takes_a_peak_inside_the_domain() {
+        // Increasing table: the speed at the top.
+        assert_eq!(table().max_speed_below(3.0), 4.0);
+        // A channel-like table peaking below the top.
+        let p = InflowProfile::new(vec![1.0, 2.0, 3.0], vec![2.0, 6.0, 3.0], None).unwrap();
+        assert_eq!(p.max_speed_below(3.0), 6.0);
+        assert_eq!(p.max_speed_below(1.5), 4.0);
     }
 
     #[test]

@@ -126,7 +126,8 @@ pub struct Simulation {
     pub dt: f64,
     pub step: u64,
     pub time: f64,
-    /// Inflow speed at the domain top, m/s.
+    /// Fastest inflow speed in the domain's height, m/s: the speed at the top for the power
+    /// law and increasing tables, the peak of a channel profile.
     pub top_speed: f64,
     pub wind: Wind,
 }
@@ -169,7 +170,7 @@ impl Simulation {
         let sides = boundary::classify(wind.toward());
         let grid = MacGrid::new(nx, ny, nz, dx, dy, dz, solid, sides);
         let top_speed = match &profile {
-            Some(p) => p.speed_at(nz as f64 * dz),
+            Some(p) => p.max_speed_below(nz as f64 * dz),
             None => wind.profile_speed(nz as f64 * dz),
         };
         let inflow =
@@ -273,7 +274,7 @@ impl Simulation {
         if !max_speed.is_finite() || max_speed > DIVERGED_FACTOR * self.top_speed {
             return Err(Error::Numerical(format!(
                 "the flow diverged at step {} (t = {:.1} s): max speed {max_speed:.3e} m/s against \
-                 an inflow of {:.2} m/s at the top; lower --cfl",
+                 a fastest inflow of {:.2} m/s; lower --cfl",
                 self.step, self.time, self.top_speed
             )));
         }
