@@ -4,7 +4,7 @@
 //!
 //! `cargo bench --bench plan` (add `-- --quick` for 3 instead of 10 in-process warm starts,
 //! `-- --differenced-only` to skip the limited-memory Hessian and the CLI runs, e.g. under a
-//! profiler).
+//! profiler; `-- --differenced-only --ldl-only` also skips MUMPS).
 //! Prints wall and on-CPU time (the machine may be shared: wall time then includes waiting for
 //! a core, CPU time does not), iterations, time per Ipopt iteration, and where the time goes.
 
@@ -97,16 +97,23 @@ fn main() {
     );
     let ws = Workspace::of_grid(&grid, Some(&sdf));
     let veh = Vehicle::default();
-    let modes: &[HessianMode] = if differenced_only {
-        &[HessianMode::Differenced]
-    } else {
-        &[HessianMode::Differenced, HessianMode::LimitedMemory]
-    };
-    for &mode in modes {
-        let cfg = PlannerConfig {
+    use geowind::ipopt::LinearSolver::{GeowindLdl, Mumps};
+    let mut modes = vec![
+        (HessianMode::Differenced, GeowindLdl),
+        (HessianMode::Differenced, Mumps),
+    ];
+    if std::env::args().any(|a| a == "--ldl-only") {
+        modes.pop();
+    } else if !differenced_only {
+        modes.push((HessianMode::LimitedMemory, GeowindLdl));
+    }
+    for &(mode, linear_solver) in &modes {
+        let mut cfg = PlannerConfig {
             hessian: mode,
             ..PlannerConfig::default()
         };
+        cfg.ipopt.linear_solver = linear_solver;
+        let mut energies = Vec::new();
         let (mut wall, mut cpu, mut it, mut rrt, mut nlp, mut cb, mut ok) =
             (0.0, 0.0, 0, 0.0, 0.0, [0.0; 3], 0);
         let mut best = f64::INFINITY;
@@ -126,6 +133,10 @@ fn main() {
                     ok += 1;
                     best = best.min(t.energy);
                 }
+                energies.push(format!(
+                    "{:.4}",
+                    t.energy / d * geowind::energy::J_PER_M_TO_WH_PER_KM
+                ));
             }
             if let Some(e) = &c.error {
                 println!("  warm start {r}: {e}");
@@ -133,11 +144,13 @@ fn main() {
         }
         let n = runs as f64;
         println!(
-            "{mode:?} Hessian, {runs} warm starts in one process: {ok} feasible, best {:.3} Wh/km\n  \
+            "{mode:?} Hessian, {linear_solver:?}, {runs} warm starts in one process: {ok} feasible, best {:.3} Wh/km\n  \
+             Wh/km per warm start: {}\n  \
              per warm start: wall {:.3} s, CPU {:.3} s; RRT {:.4} s, NLP {:.3} s, {:.0} Ipopt iterations, \
              {:.2} ms per iteration\n  \
-             NLP split: objective {:.1} %, constraints + Jacobian {:.1} %, Hessian {:.1} %, Ipopt + MUMPS {:.1} %",
+             NLP split: objective {:.1} %, constraints + Jacobian {:.1} %, Hessian {:.1} %, Ipopt + linear solver {:.1} %",
             best / d * geowind::energy::J_PER_M_TO_WH_PER_KM,
+            energies.join(" "),
             wall / n,
             cpu / n,
             rrt / n,

@@ -72,6 +72,14 @@ pub struct CfdArgs {
         allow_hyphen_values = true
     )]
     pub cfl: f64,
+    /// Pressure-solve tolerance: max |∇·u|·Δx/U over fluid cells after each projection.
+    #[arg(
+        long,
+        value_name = "TOL",
+        default_value_t = 1e-6,
+        allow_hyphen_values = true
+    )]
+    pub div_tol: f64,
     /// Horizontal cell size in metres, overriding the sidecar (default 4 m without one).
     #[arg(long, value_name = "METRES", allow_hyphen_values = true)]
     pub cell: Option<f64>,
@@ -127,6 +135,7 @@ pub fn run(a: CfdArgs) -> Result<()> {
     )?;
     positive("--cfl", a.cfl, "give a CFL number such as 1.5")?;
     positive("--mean-tol", a.mean_tol, "give a fraction such as 0.01")?;
+    positive("--div-tol", a.div_tol, "give a tolerance such as 1e-6")?;
     for (flag, v) in [
         ("--spinup", a.spinup),
         ("--average", a.average),
@@ -166,7 +175,7 @@ pub fn run(a: CfdArgs) -> Result<()> {
         smagorinsky: 0.1,
         z0: crate::cfd::run::Z0_M,
         perturbation: 0.05,
-        divergence_tol: 1e-6,
+        divergence_tol: a.div_tol,
         seed: a.seed,
         interpolant: Default::default(),
     };

@@ -166,3 +166,60 @@ unsafe extern "C" {
         user_data: UserDataPtr,
     ) -> c_int;
 }
+
+/// HSL MA27's routines as Ipopt's linear-solver loader calls them (`HSLLoader.h`, installed
+/// by coinor-libipopt-dev; Fortran calling convention: every argument by pointer).
+pub type Ma27adFn = unsafe extern "C" fn(
+    n: *mut c_int,
+    nz: *mut c_int,
+    irn: *const c_int,
+    icn: *const c_int,
+    iw: *mut c_int,
+    liw: *mut c_int,
+    ikeep: *mut c_int,
+    iw1: *mut c_int,
+    nsteps: *mut c_int,
+    iflag: *mut c_int,
+    icntl: *mut c_int,
+    cntl: *mut f64,
+    info: *mut c_int,
+    ops: *mut f64,
+);
+pub type Ma27bdFn = unsafe extern "C" fn(
+    n: *mut c_int,
+    nz: *mut c_int,
+    irn: *const c_int,
+    icn: *const c_int,
+    a: *mut f64,
+    la: *mut c_int,
+    iw: *mut c_int,
+    liw: *mut c_int,
+    ikeep: *mut c_int,
+    nsteps: *mut c_int,
+    maxfrt: *mut c_int,
+    iw1: *mut c_int,
+    icntl: *mut c_int,
+    cntl: *mut f64,
+    info: *mut c_int,
+);
+pub type Ma27cdFn = unsafe extern "C" fn(
+    n: *mut c_int,
+    a: *mut f64,
+    la: *mut c_int,
+    iw: *mut c_int,
+    liw: *mut c_int,
+    w: *mut f64,
+    maxfrt: *mut c_int,
+    rhs: *mut f64,
+    iw1: *mut c_int,
+    nsteps: *mut c_int,
+    icntl: *mut c_int,
+    cntl: *mut f64,
+);
+pub type Ma27idFn = unsafe extern "C" fn(icntl: *mut c_int, cntl: *mut f64);
+
+unsafe extern "C" {
+    /// Ipopt's linear-solver loader: use these routines for `linear_solver ma27` instead of
+    /// loading them from libhsl.so.
+    pub fn LSL_setMA27(ma27ad: Ma27adFn, ma27bd: Ma27bdFn, ma27cd: Ma27cdFn, ma27id: Ma27idFn);
+}

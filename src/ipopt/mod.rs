@@ -15,6 +15,10 @@
 //! Thread safety: see docs/ipopt.md.
 
 pub mod ffi;
+pub mod ldl;
+mod ma27;
+
+pub use ma27::register as register_ldl;
 
 use crate::error::{Error, Result};
 use std::ffi::CString;
@@ -165,6 +169,30 @@ impl Options {
     fn has(&self, key: &str) -> bool {
         self.entries.iter().any(|(k, _)| k == key)
     }
+
+    /// Factorize the KKT systems with `solver`.
+    pub fn linear_solver(self, solver: LinearSolver) -> Self {
+        match solver {
+            LinearSolver::Mumps => self.str("linear_solver", "mumps"),
+            LinearSolver::GeowindLdl => {
+                register_ldl();
+                // Ipopt would otherwise look for HSL's MC19 scaling in libhsl.so.
+                self.str("linear_solver", "ma27")
+                    .str("linear_system_scaling", "none")
+            }
+        }
+    }
+}
+
+/// Sparse symmetric indefinite solver for Ipopt's KKT systems.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LinearSolver {
+    /// MUMPS 5 as Debian builds Ipopt with it (not safe in several threads at once).
+    Mumps,
+    /// geowind's frontal LDLᵀ ([`ldl`]) through Ipopt's MA27 interface.
+    #[default]
+    GeowindLdl,
 }
 
 /// The outcome of one solve.
@@ -637,6 +665,24 @@ mod tests {
     }
 
     #[test]
+    fn hs071_with_both_linear_solvers() {
+        for ls in [LinearSolver::Mumps, LinearSolver::GeowindLdl] {
+            let s = solve(
+                &mut Hs071 {
+                    exact_hessian: true,
+                },
+                &Options::default().linear_solver(ls),
+            )
+            .unwrap();
+            eprintln!(
+                "HS071 {ls:?}: f = {:.9}, {} iterations",
+                s.objective, s.iterations
+            );
+            check_hs071(&s);
+        }
+    }
+
+    #[test]
     fn hs071_with_limited_memory_hessian() {
         let s = solve(
             &mut Hs071 {
@@ -819,8 +865,9 @@ mod tests {
         threads: usize,
         rounds: usize,
         solver: fn(&mut dyn Nlp, &Options) -> Result<Solution>,
+        linear_solver: LinearSolver,
     ) -> usize {
-        let opts = Options::default();
+        let opts = Options::default().linear_solver(linear_solver);
         let ref_hs = solve(
             &mut Hs071 {
                 exact_hessian: true,
@@ -861,7 +908,7 @@ mod tests {
 
     #[test]
     fn parallel_solves_through_the_lock_match_serial() {
-        assert_eq!(parallel_mismatches(4, 10, solve), 0);
+        assert_eq!(parallel_mismatches(4, 10, solve, LinearSolver::Mumps), 0);
     }
 
     /// The experiment behind docs/ipopt.md: the same, bypassing the process-wide lock. It can
@@ -870,8 +917,18 @@ mod tests {
     #[test]
     #[ignore]
     fn experiment_unlocked_parallel_solves() {
-        let bad = parallel_mismatches(8, 50, solve_unlocked);
+        let bad = parallel_mismatches(8, 50, solve_unlocked, LinearSolver::Mumps);
         eprintln!("unlocked parallel solves: {bad} of 400 differ from serial");
+    }
+
+    /// The same with geowind's LDLᵀ, which keeps no state outside Ipopt's arrays:
+    /// `cargo test --release --lib ipopt::tests::experiment_unlocked_ldl -- --ignored --nocapture`.
+    #[test]
+    #[ignore]
+    fn experiment_unlocked_ldl_parallel_solves() {
+        let bad = parallel_mismatches(8, 50, solve_unlocked, LinearSolver::GeowindLdl);
+        eprintln!("unlocked parallel solves with geowind-ldl: {bad} of 400 differ from serial");
+        assert_eq!(bad, 0);
     }
 
     /// Heavier run of the locked path, for docs/ipopt.md:
@@ -879,7 +936,7 @@ mod tests {
     #[test]
     #[ignore]
     fn experiment_locked_parallel_solves() {
-        let bad = parallel_mismatches(8, 50, solve);
+        let bad = parallel_mismatches(8, 50, solve, LinearSolver::Mumps);
         eprintln!("locked parallel solves: {bad} of 400 differ from serial");
         assert_eq!(bad, 0);
     }

@@ -49,6 +49,8 @@ pub struct IpoptSettings {
     pub max_iter: i32,
     pub acceptable_tol: f64,
     pub mu_init: f64,
+    /// KKT factorization: "geowind-ldl" or "mumps" (docs/ipopt.md).
+    pub linear_solver: ipopt::LinearSolver,
 }
 
 /// What the trajectory may do at its two ends.
@@ -1098,7 +1100,8 @@ pub fn optimize(
         .num("tol", cfg.ipopt.tol)
         .int("max_iter", cfg.ipopt.max_iter)
         .num("acceptable_tol", cfg.ipopt.acceptable_tol)
-        .num("mu_init", cfg.ipopt.mu_init);
+        .num("mu_init", cfg.ipopt.mu_init)
+        .linear_solver(cfg.ipopt.linear_solver);
     let sol = ipopt::solve(&mut nlp, &options)?.into_success("trajectory optimization")?;
     let z = &sol.x;
     let energy = nlp.energy(z, None);
