@@ -522,11 +522,15 @@ fn cli_still_air_plan_and_json_fields() {
 /// The plan does not depend on how many worker processes run the warm starts.
 #[test]
 fn cli_plan_is_the_same_for_one_and_two_workers() {
+    // Threads with the default linear solver, worker processes with MUMPS (docs/ipopt.md):
+    // either way the plan must not depend on the worker count.
     let dir = tempfile::tempdir().unwrap();
     let city = save_city(dir.path(), "canyon.npy", &canyon_city());
-    let run = |threads: &str| {
-        let out = bin()
-            .args(["--threads", threads, "plan", "--city", s(&city)])
+    let mumps = dir.path().join("mumps.toml");
+    std::fs::write(&mumps, "[ipopt]\nlinear_solver = \"mumps\"\n").unwrap();
+    let run = |threads: &str, config: Option<&Path>| {
+        let mut cmd = bin();
+        cmd.args(["--threads", threads, "plan", "--city", s(&city)])
             .args([
                 "--wind",
                 "5,250",
@@ -536,27 +540,36 @@ fn cli_plan_is_the_same_for_one_and_two_workers() {
                 "1100,600,75",
             ])
             .args(["--inits", "3", "--seed", "42", "--json"])
-            .args(["--planning-wind", "profile"])
-            .output()
-            .unwrap();
+            .args(["--planning-wind", "profile"]);
+        if let Some(c) = config {
+            cmd.args(["--config", s(c)]);
+        }
+        let out = cmd.output().unwrap();
         assert!(
             out.status.success(),
             "{}",
             String::from_utf8_lossy(&out.stderr)
         );
         let mut doc: Value = serde_json::from_slice(&out.stdout).unwrap();
-        let workers = doc["timings"]["workers"].clone();
+        let workers = (
+            doc["timings"]["workers"].clone(),
+            doc["timings"]["workers_are"].clone(),
+        );
         doc.as_object_mut().unwrap().remove("timings");
         for c in doc["candidates"].as_array_mut().unwrap() {
             c.as_object_mut().unwrap().remove("rrt_s");
         }
         (doc, workers)
     };
-    let (one, w1) = run("1");
-    let (two, w2) = run("2");
-    assert_eq!((w1, w2), (Value::from(1), Value::from(2)));
-    assert_eq!(one, two);
-    assert_eq!(one["method"], "profile");
+    for (config, kind) in [(None, "threads"), (Some(mumps.as_path()), "processes")] {
+        let (one, w1) = run("1", config);
+        let (two, w2) = run("2", config);
+        assert_eq!(w1, (Value::from(1), Value::from(kind)));
+        assert_eq!(w2, (Value::from(2), Value::from(kind)));
+        assert_eq!(one, two, "{kind}");
+        assert_eq!(one["method"], "profile");
+        assert_eq!(one["feasible"], true);
+    }
 }
 
 #[test]

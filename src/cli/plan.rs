@@ -1,11 +1,13 @@
 //! `geowind plan`: energy-optimal trajectory for one mission (DESIGN.md §7), and the hidden
 //! `plan-worker` that runs some of its warm starts in another process.
 //!
-//! Why processes: Ipopt 3.11's MUMPS is not thread-safe (docs/ipopt.md), so the R warm starts
-//! are split over `--threads` processes. Every process rebuilds the same setup from the same
-//! inputs (city, SDF, planning wind), runs warm starts `r ≡ w (mod workers)`, and the parent
-//! merges them by index. Candidate r depends only on (inputs, seed, r) and JSON carries every
-//! f64 exactly (serde_json's float_roundtrip), so the plan is the same for any worker count.
+//! With the default linear solver (geowind's LDLᵀ, which keeps no global state) the R warm starts
+//! run on `--threads` threads of this process. With `linear_solver = "mumps"` they are split over
+//! `--threads` processes instead, because Ipopt 3.11's MUMPS is not thread-safe (docs/ipopt.md):
+//! every process rebuilds the same setup from the same inputs (city, SDF, planning wind), runs
+//! warm starts `r ≡ w (mod workers)`, and the parent merges them by index. Either way candidate r
+//! depends only on (inputs, seed, r), and JSON carries every f64 exactly (serde_json's
+//! float_roundtrip), so the plan is the same for any worker count.
 
 use crate::city;
 use crate::energy::{J_PER_M_TO_WH_PER_KM, Vehicle};
@@ -268,6 +270,42 @@ impl Setup {
         }
     }
 
+    /// The warm starts `indices` on `threads` threads of this process (only with a linear
+    /// solver that is safe in several threads at once; results in index order, the same as
+    /// serial).
+    fn run_threads(
+        &self,
+        spec: &Spec,
+        indices: &[usize],
+        threads: usize,
+    ) -> Result<Vec<Candidate>> {
+        use rayon::prelude::*;
+        let ws = self.workspace();
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .map_err(|e| {
+                Error::Numerical(format!("could not start {threads} planner threads: {e}"))
+            })?;
+        Ok(pool.install(|| {
+            indices
+                .par_iter()
+                .map(|&r| {
+                    planner::run_candidate(
+                        &self.cfg,
+                        &self.vehicle,
+                        self.wind.as_ref(),
+                        &ws,
+                        spec.start,
+                        spec.goal,
+                        spec.seed,
+                        r,
+                    )
+                })
+                .collect()
+        }))
+    }
+
     fn run(&self, spec: &Spec, indices: &[usize]) -> Vec<Candidate> {
         let ws = self.workspace();
         indices
@@ -448,6 +486,9 @@ pub fn run(a: PlanArgs, threads: Option<usize>) -> Result<()> {
     let workers = threads
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
         .clamp(1, inits.max(1));
+    // geowind's LDLᵀ keeps no global state, so its solves may share the process (no worker
+    // setup to repeat); MUMPS's may not (docs/ipopt.md).
+    let in_process = cfg.ipopt.linear_solver == crate::ipopt::LinearSolver::GeowindLdl;
 
     // Predict once here; worker processes load the file.
     let tmp = TempDir::new()?;
@@ -511,7 +552,7 @@ pub fn run(a: PlanArgs, threads: Option<usize>) -> Result<()> {
             ..base.clone()
         };
         let (mut doc, feasible, times, candidates, why) =
-            match execute(&a, &spec, inits, workers, t_total) {
+            match execute(&a, &spec, inits, workers, in_process, t_total) {
                 Ok(r) => r,
                 Err(e) if a.compare => {
                     rows.push((label, None, e.to_string()));
@@ -673,8 +714,8 @@ fn print_compare(rows: &[(String, Option<serde_json::Value>, String)], cfd: bool
     }
 }
 
-/// Plan one mission: warm starts over the worker processes, the chosen candidate, its --cfd
-/// energy. Returns plan.json, whether it is feasible, the times, the candidates, and why it is
+/// Plan one mission: warm starts over `workers` threads (`in_process`, with a thread-safe
+/// linear solver) or worker processes (MUMPS), the chosen candidate, its --cfd energy. Returns plan.json, whether it is feasible, the times, the candidates, and why it is
 /// not feasible.
 #[allow(clippy::type_complexity)]
 fn execute(
@@ -682,6 +723,7 @@ fn execute(
     spec: &Spec,
     inits: usize,
     workers: usize,
+    in_process: bool,
     t_total: Instant,
 ) -> Result<(
     serde_json::Value,
@@ -692,8 +734,9 @@ fn execute(
 )> {
     let (start, goal) = (spec.start, spec.goal);
     let spec = spec.clone();
-    let shares: Vec<Vec<usize>> = (0..workers)
-        .map(|w| (0..inits).filter(|r| r % workers == w).collect())
+    let processes = if in_process { 1 } else { workers };
+    let shares: Vec<Vec<usize>> = (0..processes)
+        .map(|w| (0..inits).filter(|r| r % processes == w).collect())
         .collect();
     // Start the workers first: their setup overlaps with ours.
     let mut children = Vec::new();
@@ -732,7 +775,11 @@ fn execute(
         eprintln!("note: {n}");
     }
     let t_cands = Instant::now();
-    let mut candidates = setup.run(&spec, &shares[0]);
+    let mut candidates = if in_process {
+        setup.run_threads(&spec, &shares[0], workers)?
+    } else {
+        setup.run(&spec, &shares[0])
+    };
     let mut worker_setups = Vec::new();
     for child in children {
         let reply = collect_worker(child)?;
@@ -781,6 +828,7 @@ fn execute(
         eval_s,
         total_s: t_total.elapsed().as_secs_f64(),
         workers,
+        in_process,
     };
     let doc = plan_json(&spec, &setup, &candidates, k, cfd.as_ref(), &times);
     let feasible = cand.feasible();
@@ -847,12 +895,15 @@ struct Times {
     eval_s: f64,
     total_s: f64,
     workers: usize,
+    /// Workers are threads of this process (else processes).
+    in_process: bool,
 }
 
 impl Times {
     fn json(&self) -> serde_json::Value {
         json!({
             "workers": self.workers,
+            "workers_are": if self.in_process { "threads" } else { "processes" },
             "load_city_s": self.setup.load_city_s,
             "geometry_s": self.setup.geometry_s,
             "planning_wind_s": self.setup.planning_wind_s,
@@ -866,11 +917,19 @@ impl Times {
     }
 
     fn detail(&self, cands: &[Candidate]) -> String {
-        let mut s = format!(
-            "timings ({} worker process{}):\n",
-            self.workers,
-            if self.workers == 1 { "" } else { "es" }
-        );
+        let mut s = if self.in_process {
+            format!(
+                "timings ({} planner thread{}):\n",
+                self.workers,
+                if self.workers == 1 { "" } else { "s" }
+            )
+        } else {
+            format!(
+                "timings ({} worker process{}):\n",
+                self.workers,
+                if self.workers == 1 { "" } else { "es" }
+            )
+        };
         for (w, t) in std::iter::once(&self.setup)
             .chain(&self.worker_setups)
             .enumerate()

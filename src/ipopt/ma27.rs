@@ -265,13 +265,19 @@ fn view<'a>(iw: &'a [c_int], a: &'a [f64], n: usize) -> Option<ldl::FactorView<'
     })
 }
 
+static REGISTER: std::sync::Once = std::sync::Once::new();
+
 /// Make Ipopt's `linear_solver ma27` run geowind's LDLᵀ (idempotent, process-wide).
 pub fn register() {
-    static ONCE: std::sync::Once = std::sync::Once::new();
-    ONCE.call_once(|| {
+    REGISTER.call_once(|| {
         // SAFETY: the four routines have the argument lists of HSLLoader.h's ma27*_t types.
         unsafe { super::ffi::LSL_setMA27(ma27ad, ma27bd, ma27cd, ma27id) };
     });
+}
+
+/// Whether [`register`] has run in this process.
+pub fn registered() -> bool {
+    REGISTER.is_completed()
 }
 
 #[cfg(test)]

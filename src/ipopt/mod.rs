@@ -170,6 +170,18 @@ impl Options {
         self.entries.iter().any(|(k, _)| k == key)
     }
 
+    /// Whether the solve may run beside others in this process: the last `linear_solver`
+    /// given is geowind's LDLᵀ (registered as "ma27" by [`Options::linear_solver`]; HSL's own
+    /// MA27 is never loaded once it is registered).
+    fn thread_safe(&self) -> bool {
+        let last = self
+            .entries
+            .iter()
+            .rev()
+            .find(|(k, _)| k == "linear_solver");
+        matches!(last, Some((_, OptionValue::Str(v))) if v == "ma27") && ma27::registered()
+    }
+
     /// Factorize the KKT systems with `solver`.
     pub fn linear_solver(self, solver: LinearSolver) -> Self {
         match solver {
@@ -424,14 +436,18 @@ impl Drop for ProblemHandle {
     }
 }
 
-/// Serializes every Ipopt solve in the process: Ipopt 3.11 with MUMPS is not safe to run from
-/// several threads at once (docs/ipopt.md). Parallelism across solves needs processes.
+/// Serializes the Ipopt solves that use MUMPS: Ipopt 3.11 with MUMPS is not safe to run from
+/// several threads at once (docs/ipopt.md). Solves with geowind's LDLᵀ do not take it.
 static IPOPT_LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 /// Solve `nlp` with `options`. Errors are setup problems (bad structure, rejected option) and
 /// panics inside callbacks; every solver outcome, failures included, is a [`Solution`].
-/// Concurrent calls from several threads wait for each other (see [`IPOPT_LOCK`]).
+/// Concurrent calls from several threads run in parallel with [`LinearSolver::GeowindLdl`] and
+/// wait for each other otherwise (see [`IPOPT_LOCK`]).
 pub fn solve(nlp: &mut dyn Nlp, options: &Options) -> Result<Solution> {
+    if options.thread_safe() {
+        return solve_unlocked(nlp, options);
+    }
     // A poisoned lock only means another solve panicked outside the callbacks; Ipopt holds no
     // state between solves, so carrying on is safe.
     let _guard = IPOPT_LOCK.lock().unwrap_or_else(|e| e.into_inner());
