@@ -30,7 +30,8 @@ use std::time::Instant;
 R RRT warm starts (--inits) in the flight band are each refined by a trapezoidal-collocation NLP \
 (Ipopt) that minimizes the rotor energy under the planning wind; the lowest-energy candidate that \
 Ipopt solved and that passes a dense post-check (clearance, limits) is returned. Warm starts run \
-in --threads worker processes; the result does not depend on their number.\n\n\
+on --threads threads (worker processes with linear_solver = \"mumps\"); the result does not \
+depend on their number.\n\n\
 Planning winds: ours (the default: the neural operator's prediction for the mission corridor, \
 `geowind predict`, with RRT and the optimizer restricted to that corridor; --full predicts the \
 whole domain and leaves the planner unrestricted), profile (the model folder's profile.json \
@@ -117,7 +118,7 @@ pub enum PlanningWind {
     Profile,
     Field(PathBuf),
     /// The neural operator's prediction (`geowind predict`), written by the parent process to
-    /// the file here so that worker processes load it instead of predicting again.
+    /// the file here (so that worker processes, with MUMPS, load it instead of predicting again).
     Ours(Option<PathBuf>),
 }
 
@@ -490,7 +491,7 @@ pub fn run(a: PlanArgs, threads: Option<usize>) -> Result<()> {
     // setup to repeat); MUMPS's may not (docs/ipopt.md).
     let in_process = cfg.ipopt.linear_solver == crate::ipopt::LinearSolver::GeowindLdl;
 
-    // Predict once here; worker processes load the file.
+    // Predict once here; worker processes (MUMPS) load the file.
     let tmp = TempDir::new()?;
     let mut predict_s = None;
     let predicted = if uses_ours {
@@ -1089,13 +1090,19 @@ fn print_summary(doc: &serde_json::Value, times: &Times) {
         None => println!("  min clearance        (no buildings)"),
     }
     println!(
-        "  time            setup {:.3} s (city {:.3}, SDF {:.3}, wind {:.3}), warm starts {:.3} s on {} process(es) (RRT {:.3} s, NLP {:.3} s, check {:.3} s in total), total {:.3} s",
+        "  time            setup {:.3} s (city {:.3}, SDF {:.3}, wind {:.3}), warm starts {:.3} s on {} {} (RRT {:.3} s, NLP {:.3} s, check {:.3} s in total), total {:.3} s",
         times.setup.load_city_s + times.setup.geometry_s + times.setup.planning_wind_s,
         times.setup.load_city_s,
         times.setup.geometry_s,
         times.setup.planning_wind_s,
         times.candidates_wall_s,
         times.workers,
+        match (times.in_process, times.workers) {
+            (true, 1) => "thread",
+            (true, _) => "threads",
+            (false, 1) => "process",
+            (false, _) => "processes",
+        },
         times.rrt_s,
         times.nlp_s,
         times.check_s,

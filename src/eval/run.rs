@@ -1,6 +1,7 @@
 //! Planning the sampled missions with every method on identical warm starts and flying the
-//! results through the CFD wind. Ipopt's MUMPS is not safe to call from several threads
-//! (docs/ipopt.md), so missions run in parallel in worker processes (`geowind eval-worker`),
+//! results through the CFD wind. Missions run in parallel in worker processes (`geowind
+//! eval-worker`; chosen when Ipopt's MUMPS, which is not safe in several threads, was the only
+//! linear solver, docs/ipopt.md; they work with either solver),
 //! each loading the city, the SDF and the wind fields once and then planning the missions it is
 //! sent, one per line.
 
