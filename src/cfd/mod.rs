@@ -18,8 +18,16 @@
 /// labels of different versions, and every CFD sidecar carries it.
 /// 1: the first solver; 2: a 40 m open-ground margin around the city; 3: backflow prevention
 /// on outflow faces; 4: the advected value read with the clamped Catmull–Rom cubic instead of
-/// the monotone cubic (`solver::Interpolant`).
-pub const SOLVER_VERSION: u32 = 4;
+/// the monotone cubic (`solver::Interpolant`); 5: the pressure solve's multigrid
+/// preconditioner in f32 (CG and its stopping test stay f64: same tolerance, different bits).
+pub const SOLVER_VERSION: u32 = 5;
+
+/// The oldest solver version whose fields this one reproduces within float noise, so that
+/// training labels and cached reference fields of versions `LABEL_VERSION..=SOLVER_VERSION`
+/// may be used together. Version 5 reproduces version 4's CI-city field (same seed) to
+/// ε_vec < 1e-6 (docs/cfd.md, "Pressure projection"); set it to SOLVER_VERSION with any change
+/// that moves fields by more.
+pub const LABEL_VERSION: u32 = 4;
 
 pub mod advection;
 pub mod averaging;

@@ -18,12 +18,63 @@
 //! Gauss–Seidel in mirrored order before and after the coarse correction, so the V-cycle is a
 //! symmetric preconditioner as CG requires.
 //!
+//! The V-cycle runs in f32 (solver version 5): its sweeps are bandwidth-bound, and a
+//! preconditioner's precision sets only the convergence rate. CG's vectors, its matrix–vector
+//! product and the max-residual stopping test stay f64, so the solve reaches the same
+//! tolerance (on the CI city the mean CG iterations per step were the same, 8.18, as with the
+//! f64 V-cycle, and the projection took 0.47 instead of 0.61 CPU s per step).
+//!
 //! Dot products are summed in fixed chunks in a fixed order, so results do not depend on the
 //! number of threads.
 
 use super::mac::{Comp, MacGrid, Role};
 use crate::error::{Error, Result};
 use rayon::prelude::*;
+
+/// The number type of a multigrid level: f64 for the operator CG applies, f32 for the
+/// V-cycle preconditioner (half the memory traffic of the bandwidth-bound sweeps; CG's own
+/// vectors, residual and stopping test stay f64, so the precision of the preconditioner only
+/// affects the convergence rate, not the solution).
+pub trait Real:
+    Copy
+    + Send
+    + Sync
+    + PartialOrd
+    + std::ops::Add<Output = Self>
+    + std::ops::Sub<Output = Self>
+    + std::ops::Mul<Output = Self>
+    + std::ops::Div<Output = Self>
+    + std::ops::AddAssign
+    + std::ops::SubAssign
+    + 'static
+{
+    const ZERO: Self;
+    fn from_f64(v: f64) -> Self;
+    /// The bit pattern (for bit-identity tests).
+    fn bits(self) -> u64;
+}
+
+impl Real for f64 {
+    const ZERO: f64 = 0.0;
+    #[inline(always)]
+    fn from_f64(v: f64) -> f64 {
+        v
+    }
+    fn bits(self) -> u64 {
+        self.to_bits()
+    }
+}
+
+impl Real for f32 {
+    const ZERO: f32 = 0.0;
+    #[inline(always)]
+    fn from_f64(v: f64) -> f32 {
+        v as f32
+    }
+    fn bits(self) -> u64 {
+        self.to_bits() as u64
+    }
+}
 
 const PRE_SWEEPS: usize = 2;
 const POST_SWEEPS: usize = 2;
@@ -46,32 +97,33 @@ const ZM: u8 = 32;
 /// words per cell. A closed face's term in the f64 form is 0·x = ±0, and adding ±0 to the
 /// partial sum (which starts at +0 and so is never −0) leaves it unchanged, so skipping those
 /// terms gives bit-identical results.
-struct FaceMask {
+#[derive(Clone)]
+struct FaceMask<T> {
     bits: Vec<u8>,
     /// 1/h² along x, y, z.
-    g: [f64; 3],
+    g: [T; 3],
 }
 
-struct Level {
+struct Level<T> {
     n: [usize; 3],
     /// Conductance to the +x, +y, +z neighbour of each cell (0 on the last layer). Emptied on
     /// the finest level once the hierarchy is built; `mask` holds that operator.
-    c: [Vec<f64>; 3],
+    c: [Vec<T>; 3],
     /// The compact operator of the finest level (None on coarse levels).
-    mask: Option<FaceMask>,
+    mask: Option<FaceMask<T>>,
     /// Dirichlet (outflow) diagonal contributions from x and y sides.
-    ex: Vec<f64>,
-    ey: Vec<f64>,
-    diag: Vec<f64>,
+    ex: Vec<T>,
+    ey: Vec<T>,
+    diag: Vec<T>,
     spacing: [f64; 3],
     /// Agglomeration factors to the next coarser level.
     factor: [usize; 3],
-    x: Vec<f64>,
-    b: Vec<f64>,
-    r: Vec<f64>,
+    x: Vec<T>,
+    b: Vec<T>,
+    r: Vec<T>,
 }
 
-impl Level {
+impl<T: Real> Level<T> {
     fn len(&self) -> usize {
         self.n[0] * self.n[1] * self.n[2]
     }
@@ -84,7 +136,7 @@ impl Level {
     fn finish(&mut self) {
         let [nx, ny, nz] = self.n;
         let len = self.len();
-        let mut diag = vec![0.0; len];
+        let mut diag = vec![T::ZERO; len];
         for k in 0..nz {
             for j in 0..ny {
                 for i in 0..nx {
@@ -105,14 +157,14 @@ impl Level {
             }
         }
         self.diag = diag;
-        self.x = vec![0.0; len];
-        self.b = vec![0.0; len];
-        self.r = vec![0.0; len];
+        self.x = vec![T::ZERO; len];
+        self.b = vec![T::ZERO; len];
+        self.r = vec![T::ZERO; len];
     }
 
     /// Σ_neighbours conductance · value, at cell (k, j, i).
     #[inline(always)]
-    fn neighbour_sum(&self, x: &[f64], k: usize, j: usize, i: usize) -> f64 {
+    fn neighbour_sum(&self, x: &[T], k: usize, j: usize, i: usize) -> T {
         let [nx, ny, nz] = self.n;
         let c = (k * ny + j) * nx + i;
         let layer = nx * ny;
@@ -125,7 +177,7 @@ impl Level {
             // every index read below is a cell of this level, and x has one value per cell
             // (asserted above).
             let at = |n: usize| unsafe { *x.get_unchecked(n) };
-            let mut s = 0.0;
+            let mut s = T::ZERO;
             if b & XP != 0 {
                 s += m.g[0] * at(c + 1);
             }
@@ -146,7 +198,7 @@ impl Level {
             }
             return s;
         }
-        let mut s = 0.0;
+        let mut s = T::ZERO;
         if i + 1 < nx {
             s += self.c[0][c] * x[c + 1];
         }
@@ -173,7 +225,7 @@ impl Level {
     /// neighbour sum can be formed without bounds tests (see [`masked_sums`]). None on
     /// boundary rows.
     #[inline(always)]
-    fn interior_row(&self, k: usize, j: usize) -> Option<RowOp<'_>> {
+    fn interior_row(&self, k: usize, j: usize) -> Option<RowOp<'_, T>> {
         let [nx, ny, nz] = self.n;
         let inside = nx >= 3 && j >= 1 && j + 1 < ny && k >= 1 && k + 1 < nz;
         if !inside {
@@ -186,14 +238,14 @@ impl Level {
     }
 
     /// out = A x.
-    fn apply(&self, x: &[f64], out: &mut [f64]) {
+    fn apply(&self, x: &[T], out: &mut [T]) {
         let [nx, ny, _] = self.n;
         for_planes(out, nx * ny, self.par(), |k, plane| {
-            let ax = |c: usize, s: f64| {
-                if self.diag[c] > 0.0 {
+            let ax = |c: usize, s: T| {
+                if self.diag[c] > T::ZERO {
                     self.diag[c] * x[c] - s
                 } else {
-                    0.0
+                    T::ZERO
                 }
             };
             for j in 0..ny {
@@ -211,10 +263,10 @@ impl Level {
                 }
                 for (i, o) in out.iter_mut().enumerate() {
                     let c = row0 + i;
-                    *o = if self.diag[c] > 0.0 {
+                    *o = if self.diag[c] > T::ZERO {
                         self.diag[c] * x[c] - self.neighbour_sum(x, k, j, i)
                     } else {
-                        0.0
+                        T::ZERO
                     };
                 }
             }
@@ -229,7 +281,7 @@ impl Level {
         let shared = SharedSlice::new(&mut x);
         let this = &*self;
         let sweep = |k: usize| {
-            let mut sums = vec![0.0; nx / 2 + 1];
+            let mut sums = vec![T::ZERO; nx / 2 + 1];
             for j in 0..ny {
                 let start = (colour + j + k) % 2;
                 if let Some(m) = this.interior_row(k, j) {
@@ -249,13 +301,13 @@ impl Level {
                     masked_updates(x, m, b, diag, row0 + first, count, nx, nx * ny, out);
                     for (t, &v) in out.iter().enumerate() {
                         let c = row0 + first + 2 * t;
-                        if diag[c] > 0.0 {
+                        if diag[c] > T::ZERO {
                             unsafe { shared.write(c, v) };
                         }
                     }
                     for i in [0, nx - 1] {
                         let c = row0 + i;
-                        if i % 2 == start && this.diag[c] > 0.0 {
+                        if i % 2 == start && this.diag[c] > T::ZERO {
                             let s = unsafe { this.neighbour_sum(shared.as_slice(), k, j, i) };
                             unsafe { shared.write(c, (this.b[c] + s) / this.diag[c]) };
                         }
@@ -264,7 +316,7 @@ impl Level {
                 }
                 for i in (start..nx).step_by(2) {
                     let c = (k * ny + j) * nx + i;
-                    if this.diag[c] > 0.0 {
+                    if this.diag[c] > T::ZERO {
                         // SAFETY: cells of one colour only read cells of the other colour, and
                         // each cell of this colour is written by exactly one task.
                         let s = unsafe { this.neighbour_sum(shared.as_slice(), k, j, i) };
@@ -287,11 +339,11 @@ impl Level {
         let mut r = std::mem::take(&mut self.r);
         let this = &*self;
         for_planes(&mut r, nx * ny, this.par(), |k, plane| {
-            let res = |c: usize, s: f64| {
-                let ax = if this.diag[c] > 0.0 {
+            let res = |c: usize, s: T| {
+                let ax = if this.diag[c] > T::ZERO {
                     this.diag[c] * this.x[c] - s
                 } else {
-                    0.0
+                    T::ZERO
                 };
                 this.b[c] - ax
             };
@@ -319,10 +371,10 @@ impl Level {
                 }
                 for (i, o) in out.iter_mut().enumerate() {
                     let c = row0 + i;
-                    let ax = if this.diag[c] > 0.0 {
+                    let ax = if this.diag[c] > T::ZERO {
                         this.diag[c] * this.x[c] - this.neighbour_sum(&this.x, k, j, i)
                     } else {
-                        0.0
+                        T::ZERO
                     };
                     *o = this.b[c] - ax;
                 }
@@ -343,15 +395,38 @@ impl Level {
             for j in 0..ny {
                 for i in 0..nx {
                     let c = (k * ny + j) * nx + i;
-                    plane[j * nx + i] = if (i + j + k) % 2 == 0 && this.diag[c] > 0.0 {
-                        (this.b[c] + 0.0) / this.diag[c]
+                    plane[j * nx + i] = if (i + j + k) % 2 == 0 && this.diag[c] > T::ZERO {
+                        (this.b[c] + T::ZERO) / this.diag[c]
                     } else {
-                        0.0
+                        T::ZERO
                     };
                 }
             }
         });
         self.x = x;
+    }
+}
+
+impl Level<f64> {
+    /// The same level in f32 (the V-cycle's copy).
+    fn to_f32(&self) -> Level<f32> {
+        let cv = |v: &Vec<f64>| v.iter().map(|&a| a as f32).collect::<Vec<f32>>();
+        Level {
+            n: self.n,
+            c: [cv(&self.c[0]), cv(&self.c[1]), cv(&self.c[2])],
+            mask: self.mask.as_ref().map(|m| FaceMask {
+                bits: m.bits.clone(),
+                g: m.g.map(|g| g as f32),
+            }),
+            ex: cv(&self.ex),
+            ey: cv(&self.ey),
+            diag: cv(&self.diag),
+            spacing: self.spacing,
+            factor: self.factor,
+            x: cv(&self.x),
+            b: cv(&self.b),
+            r: cv(&self.r),
+        }
     }
 }
 
@@ -362,15 +437,15 @@ impl Level {
 /// products added in the same order as in `Level::neighbour_sum`, so every sum is
 /// bit-identical to it.
 #[allow(clippy::too_many_arguments)]
-fn masked_sums(
-    x: &[f64],
-    op: RowOp,
+fn masked_sums<T: Real>(
+    x: &[T],
+    op: RowOp<T>,
     first: usize,
     count: usize,
     step: usize,
     nx: usize,
     layer: usize,
-    out: &mut [f64],
+    out: &mut [T],
 ) {
     #[cfg(target_arch = "x86_64")]
     if wide() {
@@ -390,22 +465,22 @@ fn wide() -> bool {
 /// The operator a row kernel applies: the fine level's face mask or a coarse level's
 /// conductance arrays.
 #[derive(Clone, Copy)]
-enum RowOp<'a> {
-    Mask(&'a FaceMask),
-    Coef(&'a [Vec<f64>; 3]),
+enum RowOp<'a, T> {
+    Mask(&'a FaceMask<T>),
+    Coef(&'a [Vec<T>; 3]),
 }
 
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn row_sums_body(
-    x: &[f64],
-    op: RowOp,
+fn row_sums_body<T: Real>(
+    x: &[T],
+    op: RowOp<T>,
     first: usize,
     count: usize,
     step: usize,
     nx: usize,
     layer: usize,
-    out: &mut [f64],
+    out: &mut [T],
 ) {
     match op {
         RowOp::Mask(m) => masked_sums_body(x, m, first, count, step, nx, layer, out),
@@ -417,15 +492,15 @@ fn row_sums_body(
 /// every term of `Level::neighbour_sum` is present), the same terms in the same order.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn coef_sums_body(
-    x: &[f64],
-    c3: &[Vec<f64>; 3],
+fn coef_sums_body<T: Real>(
+    x: &[T],
+    c3: &[Vec<T>; 3],
     first: usize,
     count: usize,
     step: usize,
     nx: usize,
     layer: usize,
-    out: &mut [f64],
+    out: &mut [T],
 ) {
     if count == 0 {
         return;
@@ -438,8 +513,8 @@ fn coef_sums_body(
         let n = first + step * t;
         // SAFETY: layer ≤ n and n + layer < len for every n of the pass (asserted), nx ≤
         // layer, and the conductance arrays have one value per cell.
-        let v = |a: &[f64], i: usize| unsafe { *a.get_unchecked(i) };
-        let mut s = 0.0;
+        let v = |a: &[T], i: usize| unsafe { *a.get_unchecked(i) };
+        let mut s = T::ZERO;
         s += v(cx, n) * v(x, n + 1);
         s += v(cx, n - 1) * v(x, n - 1);
         s += v(cy, n) * v(x, n + nx);
@@ -453,16 +528,16 @@ fn coef_sums_body(
 /// As [`masked_sums`], then the Gauss–Seidel update (b + s) / diag of each cell into `out`
 /// (meaningless where diag = 0; the caller writes only cells with diag > 0).
 #[allow(clippy::too_many_arguments)]
-fn masked_updates(
-    x: &[f64],
-    op: RowOp,
-    b: &[f64],
-    diag: &[f64],
+fn masked_updates<T: Real>(
+    x: &[T],
+    op: RowOp<T>,
+    b: &[T],
+    diag: &[T],
     first: usize,
     count: usize,
     nx: usize,
     layer: usize,
-    out: &mut [f64],
+    out: &mut [T],
 ) {
     #[cfg(target_arch = "x86_64")]
     if wide() {
@@ -476,32 +551,32 @@ fn masked_updates(
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,avx512f,avx512dq,avx512vl")]
 #[allow(clippy::too_many_arguments)]
-unsafe fn masked_updates_wide(
-    x: &[f64],
-    op: RowOp,
-    b: &[f64],
-    diag: &[f64],
+unsafe fn masked_updates_wide<T: Real>(
+    x: &[T],
+    op: RowOp<T>,
+    b: &[T],
+    diag: &[T],
     first: usize,
     count: usize,
     nx: usize,
     layer: usize,
-    out: &mut [f64],
+    out: &mut [T],
 ) {
     masked_updates_body(x, op, b, diag, first, count, nx, layer, out)
 }
 
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn masked_updates_body(
-    x: &[f64],
-    op: RowOp,
-    b: &[f64],
-    diag: &[f64],
+fn masked_updates_body<T: Real>(
+    x: &[T],
+    op: RowOp<T>,
+    b: &[T],
+    diag: &[T],
     first: usize,
     count: usize,
     nx: usize,
     layer: usize,
-    out: &mut [f64],
+    out: &mut [T],
 ) {
     if count == 0 {
         return;
@@ -524,15 +599,15 @@ fn masked_updates_body(
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,avx512f,avx512dq,avx512vl")]
 #[allow(clippy::too_many_arguments)]
-unsafe fn masked_sums_wide(
-    x: &[f64],
-    op: RowOp,
+unsafe fn masked_sums_wide<T: Real>(
+    x: &[T],
+    op: RowOp<T>,
     first: usize,
     count: usize,
     step: usize,
     nx: usize,
     layer: usize,
-    out: &mut [f64],
+    out: &mut [T],
 ) {
     if step == 2 {
         row_sums_body(x, op, first, count, 2, nx, layer, out)
@@ -543,15 +618,15 @@ unsafe fn masked_sums_wide(
 
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn masked_sums_body(
-    x: &[f64],
-    m: &FaceMask,
+fn masked_sums_body<T: Real>(
+    x: &[T],
+    m: &FaceMask<T>,
     first: usize,
     count: usize,
     step: usize,
     nx: usize,
     layer: usize,
-    out: &mut [f64],
+    out: &mut [T],
 ) {
     if count == 0 {
         return;
@@ -565,8 +640,8 @@ fn masked_sums_body(
         // SAFETY: layer ≤ c and c + layer < x.len() for every c of the pass (asserted), and
         // nx ≤ layer, so all six neighbours and the mask byte are in bounds.
         let (b, at) = unsafe { (*m.bits.get_unchecked(c), |n: usize| *x.get_unchecked(n)) };
-        let term = |bit: u8, v: f64| if b & bit != 0 { v } else { 0.0 };
-        let mut s = 0.0;
+        let term = |bit: u8, v: T| if b & bit != 0 { v } else { T::ZERO };
+        let mut s = T::ZERO;
         s += term(XP, g[0] * at(c + 1));
         s += term(XM, g[0] * at(c - 1));
         s += term(YP, g[1] * at(c + nx));
@@ -585,9 +660,9 @@ fn masked_sums_body(
 const PAR_MIN_CELLS: usize = 1 << 15;
 
 /// Run `f(k, plane_k)` over the planes of `data`, in parallel when `par`.
-fn for_planes<F>(data: &mut [f64], plane: usize, par: bool, f: F)
+fn for_planes<T: Send, F>(data: &mut [T], plane: usize, par: bool, f: F)
 where
-    F: Fn(usize, &mut [f64]) + Sync + Send,
+    F: Fn(usize, &mut [T]) + Sync + Send,
 {
     if par {
         data.par_chunks_mut(plane)
@@ -602,15 +677,15 @@ where
 
 /// Shared mutable access for red–black relaxation, where the colouring makes writes disjoint
 /// from each other and from every concurrent read.
-struct SharedSlice {
-    ptr: *mut f64,
+struct SharedSlice<T> {
+    ptr: *mut T,
     len: usize,
 }
 
-unsafe impl Sync for SharedSlice {}
+unsafe impl<T: Sync> Sync for SharedSlice<T> {}
 
-impl SharedSlice {
-    fn new(v: &mut [f64]) -> Self {
+impl<T: Copy> SharedSlice<T> {
+    fn new(v: &mut [T]) -> Self {
         SharedSlice {
             ptr: v.as_mut_ptr(),
             len: v.len(),
@@ -619,19 +694,19 @@ impl SharedSlice {
 
     /// # Safety
     /// No concurrent write may touch an element the caller reads.
-    unsafe fn as_slice(&self) -> &[f64] {
+    unsafe fn as_slice(&self) -> &[T] {
         unsafe { std::slice::from_raw_parts(self.ptr, self.len) }
     }
 
     /// # Safety
     /// Element `i` must not be read or written concurrently.
-    unsafe fn write(&self, i: usize, v: f64) {
+    unsafe fn write(&self, i: usize, v: T) {
         assert!(i < self.len);
         unsafe { *self.ptr.add(i) = v }
     }
 }
 
-fn coarsen(f: &Level) -> Option<Level> {
+fn coarsen(f: &Level<f64>) -> Option<Level<f64>> {
     let hmin = f.spacing.iter().copied().fold(f64::INFINITY, f64::min);
     let mut factor = [1usize; 3];
     for (a, fac) in factor.iter_mut().enumerate() {
@@ -697,14 +772,14 @@ fn shifts(fac: [usize; 3]) -> [u32; 3] {
 }
 
 /// Coarse b = sum of the fine residuals of its children.
-fn restrict(f: &Level, coarse: &mut Level) {
+fn restrict<T: Real>(f: &Level<T>, coarse: &mut Level<T>) {
     let [cnx, cny, _] = coarse.n;
     let [fnx, fny, fnz] = f.n;
     let fac = f.factor;
     let sh = shifts(fac);
     let par = coarse.par();
     for_planes(&mut coarse.b, cnx * cny, par, |kc, plane| {
-        plane.iter_mut().for_each(|v| *v = 0.0);
+        plane.iter_mut().for_each(|v| *v = T::ZERO);
         for k in kc * fac[2]..((kc + 1) * fac[2]).min(fnz) {
             for j in 0..fny {
                 let jc = j >> sh[1];
@@ -717,7 +792,7 @@ fn restrict(f: &Level, coarse: &mut Level) {
 }
 
 /// Fine x += coarse x (injection), on active fine cells only.
-fn prolong_add(coarse: &Level, f: &mut Level) {
+fn prolong_add<T: Real>(coarse: &Level<T>, f: &mut Level<T>) {
     let [cnx, cny, _] = coarse.n;
     let [fnx, fny, _] = f.n;
     let sh = shifts(f.factor);
@@ -728,7 +803,7 @@ fn prolong_add(coarse: &Level, f: &mut Level) {
         for j in 0..fny {
             let crow = &coarse.x[(kc * cny + (j >> sh[1])) * cnx..];
             for i in 0..fnx {
-                if diag[(k * fny + j) * fnx + i] > 0.0 {
+                if diag[(k * fny + j) * fnx + i] > T::ZERO {
                     plane[j * fnx + i] += crow[i >> sh[0]];
                 }
             }
@@ -745,7 +820,10 @@ pub struct SolveStats {
 }
 
 pub struct Poisson {
-    levels: Vec<Level>,
+    /// The finest level in f64 (face mask and diagonal only): the operator CG applies.
+    fine: Level<f64>,
+    /// The V-cycle's hierarchy in f32, finest first.
+    levels: Vec<Level<f32>>,
     r: Vec<f64>,
     z: Vec<f64>,
     p: Vec<f64>,
@@ -858,8 +936,15 @@ impl Poisson {
             g: [ix2, iy2, iz2],
         });
         fine.c = [Vec::new(), Vec::new(), Vec::new()];
+        let levels32: Vec<Level<f32>> = levels.iter().map(Level::to_f32).collect();
+        let mut fine = levels.swap_remove(0);
+        // CG never reads the fine level's x, b, r: only its operator.
+        fine.x = Vec::new();
+        fine.b = Vec::new();
+        fine.r = Vec::new();
         Poisson {
-            levels,
+            fine,
+            levels: levels32,
             r: vec![0.0; len],
             z: vec![0.0; len],
             p: vec![0.0; len],
@@ -880,7 +965,7 @@ impl Poisson {
 
     /// out = A x.
     pub fn apply(&self, x: &[f64], out: &mut [f64]) {
-        self.levels[0].apply(x, out);
+        self.fine.apply(x, out);
     }
 
     fn vcycle(&mut self, l: usize) {
@@ -917,15 +1002,19 @@ impl Poisson {
         }
     }
 
-    /// z = M⁻¹ r (one V-cycle from zero).
+    /// z = M⁻¹ r (one f32 V-cycle from zero).
     fn precondition(&mut self) {
-        // Lend r to the fine level as its right-hand side (the V-cycle only reads it) and take
-        // its x as z; the next V-cycle overwrites every value of the fine x before reading it
-        // (`relax_first_from_zero`). Swaps instead of two copies per CG iteration.
-        std::mem::swap(&mut self.levels[0].b, &mut self.r);
+        let fine = &mut self.levels[0];
+        fine.b
+            .par_chunks_mut(CHUNK)
+            .zip(self.r.par_chunks(CHUNK))
+            .for_each(|(b, r)| b.iter_mut().zip(r).for_each(|(b, &r)| *b = r as f32));
         self.vcycle(0);
-        std::mem::swap(&mut self.levels[0].b, &mut self.r);
-        std::mem::swap(&mut self.z, &mut self.levels[0].x);
+        let x = &self.levels[0].x;
+        self.z
+            .par_chunks_mut(CHUNK)
+            .zip(x.par_chunks(CHUNK))
+            .for_each(|(z, x)| z.iter_mut().zip(x).for_each(|(z, &x)| *z = x as f64));
     }
 
     /// Solve A x = b from the initial guess in `x` until max |b − A x| ≤ `tol`.
@@ -1061,70 +1150,84 @@ mod tests {
     /// The row kernels (branch-free neighbour sums on interior rows) against the plain
     /// formulation: A x, the residual and red–black sweeps on random x, including signed
     /// zeros, must give the same bits as the per-cell code with its skipped closed faces.
+    /// Checked on the f64 fine operator CG applies and on the f32 V-cycle levels 0 (face mask)
+    /// and 1 (conductance arrays).
     #[test]
-    #[allow(clippy::needless_range_loop)]
     fn row_kernels_are_bit_identical_to_the_plain_operator() {
         let g = city_grid();
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(21);
-        // Level 0 (face mask) and level 1 (conductance arrays).
-        for (lvl, trial) in [0, 1].into_iter().flat_map(|l| (0..4).map(move |t| (l, t))) {
-            let mut level = Poisson::new(&g).levels.swap_remove(lvl);
-            let len = level.len();
-            let [nx, ny, nz] = level.n;
-            assert!(nx >= 3 && ny >= 3 && nz >= 3, "{:?}", level.n);
-            let plain_ax = |level: &Level, x: &[f64], c: usize| {
-                let (i, j, k) = (c % nx, (c / nx) % ny, c / (nx * ny));
-                if level.diag[c] > 0.0 {
-                    level.diag[c] * x[c] - level.neighbour_sum(x, k, j, i)
-                } else {
-                    0.0
-                }
-            };
-            let x: Vec<f64> = (0..len)
-                .map(|_| match rng.r#gen_range(0..5) {
-                    0 => 0.0,
-                    1 => -0.0,
-                    _ => rng.r#gen::<f64>() * 2.0 - 1.0,
-                })
-                .collect();
-            if lvl == 0 {
-                let mut ax = vec![0.0; len];
-                level.apply(&x, &mut ax);
-                for c in 0..len {
-                    let want = plain_ax(&level, &x, c);
-                    assert_eq!(ax[c].to_bits(), want.to_bits(), "A x at {c}");
-                }
+        for trial in 0..4 {
+            let mut p = Poisson::new(&g);
+            let len = p.fine.len();
+            p.fine.x = vec![0.0; len];
+            p.fine.b = vec![0.0; len];
+            p.fine.r = vec![0.0; len];
+            check_kernels(p.fine, "f64 fine", trial, &mut rng);
+            for lvl in [0, 1] {
+                let level = Poisson::new(&g).levels.swap_remove(lvl);
+                check_kernels(level, &format!("f32 level {lvl}"), trial, &mut rng);
             }
-            level.x = x.clone();
-            level.b = (0..len).map(|_| rng.r#gen::<f64>() - 0.5).collect();
-            level.residual();
-            for c in 0..len {
-                let want = level.b[c] - plain_ax(&level, &x, c);
-                assert_eq!(
-                    level.r[c].to_bits(),
-                    want.to_bits(),
-                    "level {lvl} residual at {c}"
-                );
+        }
+    }
+
+    #[allow(clippy::needless_range_loop)]
+    fn check_kernels<T: Real>(
+        mut level: Level<T>,
+        name: &str,
+        trial: usize,
+        rng: &mut rand_chacha::ChaCha8Rng,
+    ) {
+        let len = level.len();
+        let [nx, ny, nz] = level.n;
+        assert!(nx >= 3 && ny >= 3 && nz >= 3, "{:?}", level.n);
+        let plain_ax = |level: &Level<T>, x: &[T], c: usize| {
+            let (i, j, k) = (c % nx, (c / nx) % ny, c / (nx * ny));
+            if level.diag[c] > T::ZERO {
+                level.diag[c] * x[c] - level.neighbour_sum(x, k, j, i)
+            } else {
+                T::ZERO
             }
-            // One red–black sweep pair against a plain sequential Gauss–Seidel of each colour.
-            let mut want = x.clone();
-            for colour in [trial % 2, 1 - trial % 2] {
-                level.relax_colour(colour);
-                for k in 0..nz {
-                    for j in 0..ny {
-                        for i in 0..nx {
-                            let c = (k * ny + j) * nx + i;
-                            if (i + j + k) % 2 == colour && level.diag[c] > 0.0 {
-                                let s = level.neighbour_sum(&want, k, j, i);
-                                want[c] = (level.b[c] + s) / level.diag[c];
-                            }
+        };
+        let x: Vec<T> = (0..len)
+            .map(|_| match rng.r#gen_range(0..5) {
+                0 => T::from_f64(0.0),
+                1 => T::from_f64(-0.0),
+                _ => T::from_f64(rng.r#gen::<f64>() * 2.0 - 1.0),
+            })
+            .collect();
+        let mut ax = vec![T::ZERO; len];
+        level.apply(&x, &mut ax);
+        for c in 0..len {
+            let want = plain_ax(&level, &x, c);
+            assert_eq!(ax[c].bits(), want.bits(), "{name}: A x at {c}");
+        }
+        level.x = x.clone();
+        level.b = (0..len)
+            .map(|_| T::from_f64(rng.r#gen::<f64>() - 0.5))
+            .collect();
+        level.residual();
+        for c in 0..len {
+            let want = level.b[c] - plain_ax(&level, &x, c);
+            assert_eq!(level.r[c].bits(), want.bits(), "{name}: residual at {c}");
+        }
+        // One red–black sweep pair against a plain sequential Gauss–Seidel of each colour.
+        let mut want = x.clone();
+        for colour in [trial % 2, 1 - trial % 2] {
+            level.relax_colour(colour);
+            for k in 0..nz {
+                for j in 0..ny {
+                    for i in 0..nx {
+                        let c = (k * ny + j) * nx + i;
+                        if (i + j + k) % 2 == colour && level.diag[c] > T::ZERO {
+                            let s = level.neighbour_sum(&want, k, j, i);
+                            want[c] = (level.b[c] + s) / level.diag[c];
                         }
                     }
                 }
-                for c in 0..len {
-                    let (got, w) = (level.x[c].to_bits(), want[c].to_bits());
-                    assert_eq!(got, w, "level {lvl} sweep at {c}");
-                }
+            }
+            for c in 0..len {
+                let (got, w) = (level.x[c].bits(), want[c].bits());
+                assert_eq!(got, w, "{name}: sweep at {c}");
             }
         }
     }

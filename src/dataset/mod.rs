@@ -62,11 +62,34 @@ fn settings(cfg: &DatasetConfig, params: &FeatureParams) -> Value {
         "mean_tol": cfg.mean_tol,
         "interior_edge_fraction": cfg.interior_edge_fraction,
         "features_version": FEATURES_VERSION,
-        "cfd_solver_version": crate::cfd::SOLVER_VERSION,
+        "cfd_label_version": crate::cfd::LABEL_VERSION,
         "features": params,
         "synth_generator_version": synth::GENERATOR_VERSION,
         "wind": {"speed": U_REF, "dir_deg": DIR_REF},
     })
+}
+
+/// A city record's settings with the solver version it was built with replaced by the label
+/// version it belongs to: records of solver versions `LABEL_VERSION..=SOLVER_VERSION` (which
+/// give the same fields within float noise) match this build's settings.
+fn label_settings(s: &Value) -> Value {
+    let mut s = s.clone();
+    if let Some(o) = s.as_object_mut()
+        && let Some(v) = o.remove("cfd_solver_version")
+    {
+        let compatible = v.as_u64().is_some_and(|v| {
+            (crate::cfd::LABEL_VERSION as u64..=crate::cfd::SOLVER_VERSION as u64).contains(&v)
+        });
+        o.insert(
+            "cfd_label_version".into(),
+            if compatible {
+                crate::cfd::LABEL_VERSION.into()
+            } else {
+                v
+            },
+        );
+    }
+    s
 }
 
 pub struct BuildOptions {
@@ -173,7 +196,7 @@ pub fn build(cfg: &DatasetConfig, opts: &BuildOptions) -> Result<Vec<CityRecord>
         let path = city_dir(&opts.out, &name).join("done.json");
         let rec = read_record(&path)?;
         if let Some(r) = &rec
-            && r.settings != want
+            && label_settings(&r.settings) != want
         {
             return Err(Error::bad_file(
                 &path,
@@ -421,5 +444,23 @@ pub fn human_duration(s: f64) -> String {
         format!("{} min", (s + 30) / 60)
     } else {
         format!("{s} s")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn records_of_label_compatible_solver_versions_match() {
+        let want = json!({"cell_m": 4.0, "cfd_label_version": crate::cfd::LABEL_VERSION});
+        for v in crate::cfd::LABEL_VERSION..=crate::cfd::SOLVER_VERSION {
+            let old = json!({"cell_m": 4.0, "cfd_solver_version": v});
+            assert_eq!(label_settings(&old), want, "solver version {v}");
+        }
+        let older = json!({"cell_m": 4.0, "cfd_solver_version": crate::cfd::LABEL_VERSION - 1});
+        assert_ne!(label_settings(&older), want);
+        // New records carry the label version already.
+        assert_eq!(label_settings(&want), want);
     }
 }
