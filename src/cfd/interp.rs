@@ -316,13 +316,21 @@ pub fn clamped_cubic_3d(data: &[f64], dims: [usize; 3], f: [f64; 3]) -> f64 {
     let si = stencil(bi, ni);
     let sj = stencil(bj, nj).map(|j| j * ni);
     let sk = stencil(bk, nk).map(|k| k * ni * nj);
+    // Every index read below is sk[a] + sj[b] + si[c] ≤ the largest of each (the stencils are
+    // non-decreasing), checked once here instead of 64 times.
+    assert!(
+        sk[3] + sj[3] + si[3] < data.len(),
+        "stencil outside the data"
+    );
+    // SAFETY: asserted above.
+    let at = |n: usize| unsafe { *data.get_unchecked(n) };
     let mut planes = [0.0; 4];
     let (mut lo, mut hi_v) = (f64::INFINITY, f64::NEG_INFINITY);
     for (a, &k) in sk.iter().enumerate() {
         let mut rows = [0.0; 4];
         for (b, &j) in sj.iter().enumerate() {
-            let row = &data[k + j..];
-            let v = [row[si[0]], row[si[1]], row[si[2]], row[si[3]]];
+            let r = k + j;
+            let v = [at(r + si[0]), at(r + si[1]), at(r + si[2]), at(r + si[3])];
             if (1..=2).contains(&a) && (1..=2).contains(&b) {
                 for &c in &v[1..=2] {
                     lo = lo.min(c);
