@@ -291,18 +291,7 @@ impl Setup {
         Ok(pool.install(|| {
             indices
                 .par_iter()
-                .map(|&r| {
-                    planner::run_candidate(
-                        &self.cfg,
-                        &self.vehicle,
-                        self.wind.as_ref(),
-                        &ws,
-                        spec.start,
-                        spec.goal,
-                        spec.seed,
-                        r,
-                    )
-                })
+                .map(|&r| self.candidate(&ws, spec, r))
                 .collect()
         }))
     }
@@ -311,19 +300,22 @@ impl Setup {
         let ws = self.workspace();
         indices
             .iter()
-            .map(|&r| {
-                planner::run_candidate(
-                    &self.cfg,
-                    &self.vehicle,
-                    self.wind.as_ref(),
-                    &ws,
-                    spec.start,
-                    spec.goal,
-                    spec.seed,
-                    r,
-                )
-            })
+            .map(|&r| self.candidate(&ws, spec, r))
             .collect()
+    }
+
+    /// Warm start r of the mission (RRT, NLP, post-check).
+    fn candidate(&self, ws: &Workspace<'_>, spec: &Spec, r: usize) -> Candidate {
+        planner::run_candidate(
+            &self.cfg,
+            &self.vehicle,
+            self.wind.as_ref(),
+            ws,
+            spec.start,
+            spec.goal,
+            spec.seed,
+            r,
+        )
     }
 }
 
