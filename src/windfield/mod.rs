@@ -363,6 +363,46 @@ impl<const C: usize> Lattice<C> {
         let tx = AxisTaps::new(p[0], g.origin[0] + 0.5 * g.dx, g.dx, g.nx, self.interp);
         let ty = AxisTaps::new(p[1], g.origin[1] + 0.5 * g.dy, g.dy, g.ny, self.interp);
         let tz = AxisTaps::new(p[2], g.origin[2] + 0.5 * g.dz, g.dz, g.nz, self.interp);
+        if tx.n == 4 && ty.n == 4 && tz.n == 4 {
+            let mut value = [0.0; C];
+            let mut grad = [[0.0; 3]; C];
+            // Interior sample (no ghost taps): the same sums in the same order with fixed trip
+            // counts and one bounds check, so the loops unroll (bit-identical to the general
+            // loop below; `interior_fast_path_is_bit_identical` checks it).
+            let last = ((tz.idx[3] * g.ny + ty.idx[3]) * g.nx + tx.idx[3]) * C + C - 1;
+            assert!(last < self.data.len());
+            for a in 0..4 {
+                for b in 0..4 {
+                    let row = (tz.idx[a] * g.ny + ty.idx[b]) * g.nx;
+                    let wzy = tz.w[a] * ty.w[b];
+                    let dz_wy = tz.dw[a] * ty.w[b];
+                    let wz_dy = tz.w[a] * ty.dw[b];
+                    for c in 0..4 {
+                        let base = (row + tx.idx[c]) * C;
+                        let w = wzy * tx.w[c];
+                        let dx = wzy * tx.dw[c];
+                        let dy = wz_dy * tx.w[c];
+                        let dz = dz_wy * tx.w[c];
+                        for k in 0..C {
+                            // SAFETY: interior taps are increasing along each axis, so every
+                            // index is at most `last` (asserted).
+                            let f = f64::from(unsafe { *self.data.get_unchecked(base + k) });
+                            value[k] += w * f;
+                            grad[k][0] += dx * f;
+                            grad[k][1] += dy * f;
+                            grad[k][2] += dz * f;
+                        }
+                    }
+                }
+            }
+            return (value, grad);
+        }
+        self.accumulate(&tx, &ty, &tz)
+    }
+
+    /// Σ over the tensor product of the taps (any tap counts, ghost taps included).
+    fn accumulate(&self, tx: &AxisTaps, ty: &AxisTaps, tz: &AxisTaps) -> ([f64; C], [[f64; 3]; C]) {
+        let g = &self.grid;
         let mut value = [0.0; C];
         let mut grad = [[0.0; 3]; C];
         for a in 0..tz.n {
@@ -557,6 +597,48 @@ impl GridScalar {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn interior_fast_path_is_bit_identical() {
+        use rand::{Rng, SeedableRng};
+        let grid = super::Grid3 {
+            nx: 9,
+            ny: 8,
+            nz: 7,
+            dx: 4.0,
+            dy: 4.0,
+            dz: 1.5,
+            origin: [10.0, -3.0, 0.0],
+        };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let data: Vec<f32> = (0..grid.len() * 3)
+            .map(|_| rng.r#gen::<f32>() - 0.5)
+            .collect();
+        let lat =
+            super::Lattice::<3>::new(grid, data, super::Interpolation::CatmullRom, "t").unwrap();
+        let mut interior = 0;
+        for _ in 0..2000 {
+            let p = [
+                rng.gen_range(5.0..50.0),
+                rng.gen_range(-8.0..32.0),
+                rng.gen_range(-1.0..12.0),
+            ];
+            let g = &lat.grid;
+            let tx = super::AxisTaps::new(p[0], g.origin[0] + 0.5 * g.dx, g.dx, g.nx, lat.interp);
+            let ty = super::AxisTaps::new(p[1], g.origin[1] + 0.5 * g.dy, g.dy, g.ny, lat.interp);
+            let tz = super::AxisTaps::new(p[2], g.origin[2] + 0.5 * g.dz, g.dz, g.nz, lat.interp);
+            interior += usize::from(tx.n == 4 && ty.n == 4 && tz.n == 4);
+            let (v, d) = lat.eval(p);
+            let (w, e) = lat.accumulate(&tx, &ty, &tz);
+            for k in 0..3 {
+                assert_eq!(v[k].to_bits(), w[k].to_bits(), "value at {p:?}");
+                for a in 0..3 {
+                    assert_eq!(d[k][a].to_bits(), e[k][a].to_bits(), "gradient at {p:?}");
+                }
+            }
+        }
+        assert!(interior > 200, "{interior} interior samples");
+    }
+
     use super::*;
     use approx::assert_abs_diff_eq;
     use rand::{Rng, SeedableRng};
