@@ -922,6 +922,16 @@ mod tests {
         })
     }
 
+    /// geowind-ldl solves run side by side without the lock (what `geowind plan` relies on
+    /// for its threads) and must still match serial solves bit for bit.
+    #[test]
+    fn parallel_ldl_solves_without_the_lock_match_serial() {
+        assert_eq!(
+            parallel_mismatches(4, 10, solve, LinearSolver::GeowindLdl),
+            0
+        );
+    }
+
     #[test]
     fn parallel_solves_through_the_lock_match_serial() {
         assert_eq!(parallel_mismatches(4, 10, solve, LinearSolver::Mumps), 0);
