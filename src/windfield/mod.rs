@@ -364,61 +364,53 @@ impl<const C: usize> Lattice<C> {
         let ty = AxisTaps::new(p[1], g.origin[1] + 0.5 * g.dy, g.dy, g.ny, self.interp);
         let tz = AxisTaps::new(p[2], g.origin[2] + 0.5 * g.dz, g.dz, g.nz, self.interp);
         if tx.n == 4 && ty.n == 4 && tz.n == 4 {
-            let mut value = [0.0; C];
-            let mut grad = [[0.0; 3]; C];
-            // Interior sample (no ghost taps): the same sums in the same order with fixed trip
-            // counts and one bounds check, so the loops unroll (bit-identical to the general
-            // loop below; `interior_fast_path_is_bit_identical` checks it).
-            let last = ((tz.idx[3] * g.ny + ty.idx[3]) * g.nx + tx.idx[3]) * C + C - 1;
-            assert!(last < self.data.len());
-            for a in 0..4 {
-                for b in 0..4 {
-                    let row = (tz.idx[a] * g.ny + ty.idx[b]) * g.nx;
-                    let wzy = tz.w[a] * ty.w[b];
-                    let dz_wy = tz.dw[a] * ty.w[b];
-                    let wz_dy = tz.w[a] * ty.dw[b];
-                    for c in 0..4 {
-                        let base = (row + tx.idx[c]) * C;
-                        let w = wzy * tx.w[c];
-                        let dx = wzy * tx.dw[c];
-                        let dy = wz_dy * tx.w[c];
-                        let dz = dz_wy * tx.w[c];
-                        for k in 0..C {
-                            // SAFETY: interior taps are increasing along each axis, so every
-                            // index is at most `last` (asserted).
-                            let f = f64::from(unsafe { *self.data.get_unchecked(base + k) });
-                            value[k] += w * f;
-                            grad[k][0] += dx * f;
-                            grad[k][1] += dy * f;
-                            grad[k][2] += dz * f;
-                        }
-                    }
-                }
-            }
-            return (value, grad);
+            self.accumulate::<true>(&tx, &ty, &tz)
+        } else {
+            self.accumulate::<false>(&tx, &ty, &tz)
         }
-        self.accumulate(&tx, &ty, &tz)
     }
 
-    /// Σ over the tensor product of the taps (any tap counts, ghost taps included).
-    fn accumulate(&self, tx: &AxisTaps, ty: &AxisTaps, tz: &AxisTaps) -> ([f64; C], [[f64; 3]; C]) {
+    /// Σ over the tensor product of the taps. `INTERIOR` (4 taps per axis, no ghost taps):
+    /// the same sums in the same order with fixed trip counts and one bounds check, so the
+    /// loops unroll; bit-identical to the general form (`interior_fast_path_is_bit_identical`).
+    fn accumulate<const INTERIOR: bool>(
+        &self,
+        tx: &AxisTaps,
+        ty: &AxisTaps,
+        tz: &AxisTaps,
+    ) -> ([f64; C], [[f64; 3]; C]) {
         let g = &self.grid;
+        let (nx, ny, nz) = if INTERIOR {
+            (4, 4, 4)
+        } else {
+            (tx.n, ty.n, tz.n)
+        };
+        if INTERIOR {
+            // Interior taps increase along each axis, so this is the largest index read.
+            let last = ((tz.idx[3] * g.ny + ty.idx[3]) * g.nx + tx.idx[3]) * C + C - 1;
+            assert!(last < self.data.len());
+        }
         let mut value = [0.0; C];
         let mut grad = [[0.0; 3]; C];
-        for a in 0..tz.n {
-            for b in 0..ty.n {
+        for a in 0..nz {
+            for b in 0..ny {
                 let row = (tz.idx[a] * g.ny + ty.idx[b]) * g.nx;
                 let wzy = tz.w[a] * ty.w[b];
                 let dz_wy = tz.dw[a] * ty.w[b];
                 let wz_dy = tz.w[a] * ty.dw[b];
-                for c in 0..tx.n {
+                for c in 0..nx {
                     let base = (row + tx.idx[c]) * C;
                     let w = wzy * tx.w[c];
                     let dx = wzy * tx.dw[c];
                     let dy = wz_dy * tx.w[c];
                     let dz = dz_wy * tx.w[c];
                     for k in 0..C {
-                        let f = f64::from(self.data[base + k]);
+                        let f = f64::from(if INTERIOR {
+                            // SAFETY: at most `last`, asserted above.
+                            unsafe { *self.data.get_unchecked(base + k) }
+                        } else {
+                            self.data[base + k]
+                        });
                         value[k] += w * f;
                         grad[k][0] += dx * f;
                         grad[k][1] += dy * f;
@@ -628,7 +620,7 @@ mod tests {
             let tz = super::AxisTaps::new(p[2], g.origin[2] + 0.5 * g.dz, g.dz, g.nz, lat.interp);
             interior += usize::from(tx.n == 4 && ty.n == 4 && tz.n == 4);
             let (v, d) = lat.eval(p);
-            let (w, e) = lat.accumulate(&tx, &ty, &tz);
+            let (w, e) = lat.accumulate::<false>(&tx, &ty, &tz);
             for k in 0..3 {
                 assert_eq!(v[k].to_bits(), w[k].to_bits(), "value at {p:?}");
                 for a in 0..3 {
