@@ -927,8 +927,13 @@ impl Times {
             .chain(&self.worker_setups)
             .enumerate()
         {
+            let whose = if self.in_process {
+                String::new()
+            } else {
+                format!(" of process {w}")
+            };
             s += &format!(
-                "  setup of process {w}: load city {:.3} s, voxels + SDF {:.3} s, planning wind {:.3} s\n",
+                "  setup{whose}: load city {:.3} s, voxels + SDF {:.3} s, planning wind {:.3} s\n",
                 t.load_city_s, t.geometry_s, t.planning_wind_s
             );
         }
