@@ -361,6 +361,9 @@ pub fn execute_with_profile(
     let bar = progress_bar(cfg.progress, total_steps(steps.min_windows), ctr.step);
     let u_scale_dx = wind.speed / domain.spacing[0].min(domain.spacing[1]);
     let mut last_ckpt = Instant::now();
+    // Checkpoints are every `checkpoint_every_s`, or rarer when writing one takes long (a
+    // 1.2 km city's is about 0.8 GB), so that writing them costs at most about 2 % of the run.
+    let mut ckpt_every_s = cfg.checkpoint_every_s;
     let mut steps_this_session = 0u64;
     let mut change = f64::NAN;
     loop {
@@ -425,8 +428,12 @@ pub fn execute_with_profile(
             break;
         }
         let gave_up = window_change.is_some() && ctr.windows >= steps.max_windows;
-        if gave_up || last_ckpt.elapsed().as_secs_f64() >= cfg.checkpoint_every_s {
+        if gave_up || last_ckpt.elapsed().as_secs_f64() >= ckpt_every_s {
+            let t = Instant::now();
             save_checkpoint(&ckpt_path, &fingerprint, &sim, &avg, &ctr)?;
+            ckpt_every_s = cfg
+                .checkpoint_every_s
+                .max(CKPT_INTERVAL_PER_WRITE * t.elapsed().as_secs_f64());
             last_ckpt = Instant::now();
         }
         if gave_up {
@@ -543,6 +550,9 @@ fn open_log(path: &Path, append: bool) -> Result<std::io::BufWriter<std::fs::Fil
     }
     Ok(w)
 }
+
+/// Wall time between checkpoints is at least this many times the time one takes to write.
+const CKPT_INTERVAL_PER_WRITE: f64 = 50.0;
 
 fn save_checkpoint(
     path: &Path,
