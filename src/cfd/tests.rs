@@ -348,3 +348,65 @@ fn kernel_timing() {
         );
     });
 }
+
+/// The AVX-512 lane kernel of the advection (`advection::lanes`) against the scalar passes,
+/// bit for bit, on a developed flow with two inflow sides (so lanes fall back to the scalar
+/// code where the back-trace leaves the domain), roughened with noise and exact ±0.
+#[test]
+fn lane_advection_is_bit_identical_to_the_scalar_passes() {
+    use super::advection::{Sampler, advect, advect_plane, simd_available};
+    use super::mac::Comp;
+    use rand::{Rng, SeedableRng};
+    if !simd_available() {
+        eprintln!("no AVX-512 on this CPU: the lane kernel is not used, nothing to compare");
+        return;
+    }
+    let (dims, spacing, solid) = small_city();
+    let wind = Wind {
+        speed: 4.0,
+        dir_deg: 235.0,
+    };
+    let mut sim = Simulation::new(dims, spacing, &solid, wind, settings(5)).unwrap();
+    for _ in 0..6 {
+        sim.step().unwrap();
+    }
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+    for c in Comp::ALL {
+        for v in sim.vel.comp_mut(c) {
+            match rng.gen_range(0..20) {
+                0 => *v = 0.0,
+                1 => *v = -0.0,
+                2 => *v *= 6.0,
+                _ => *v += rng.gen_range(-0.5..0.5),
+            }
+        }
+    }
+    let mut wide = sim.vel.clone();
+    advect(
+        &sim.grid,
+        &sim.vel,
+        &sim.inflow,
+        sim.dt,
+        Default::default(),
+        &mut wide,
+    );
+    let s = Sampler {
+        grid: &sim.grid,
+        vel: &sim.vel,
+        inflow: &sim.inflow,
+        interpolant: Default::default(),
+    };
+    let mut scalar = sim.vel.clone();
+    let mut compared = 0;
+    for c in Comp::ALL {
+        let [ni, nj, _] = sim.grid.dims(c);
+        for (k, plane) in scalar.comp_mut(c).chunks_mut(ni * nj).enumerate() {
+            advect_plane(&s, c, k, sim.dt, plane);
+        }
+        for (a, b) in wide.comp(c).iter().zip(scalar.comp(c)) {
+            assert_eq!(a.to_bits(), b.to_bits(), "component {c:?}: {a} against {b}");
+            compared += 1;
+        }
+    }
+    assert!(compared > 40_000);
+}

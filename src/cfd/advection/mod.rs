@@ -17,6 +17,9 @@ use super::mac::{Comp, EAST, MacGrid, NORTH, Role, SOUTH, Velocity, WEST};
 use super::solver::Interpolant;
 use rayon::prelude::*;
 
+#[cfg(target_arch = "x86_64")]
+mod lanes;
+
 /// Reads the staggered velocity at arbitrary points of the domain.
 pub struct Sampler<'a> {
     pub grid: &'a MacGrid,
@@ -210,6 +213,8 @@ fn advect_plane_in<const WIDE: bool>(s: &Sampler, c: Comp, k: usize, dt: f64, pl
     let o = c.offset();
     let roles = g.roles(c);
     let src = s.vel.comp(c);
+    #[cfg(target_arch = "x86_64")]
+    let lanes_ok = WIDE && s.interpolant == Interpolant::ClampedCubic && lanes::supports(s);
     let mut faces: Vec<usize> = Vec::with_capacity(ni);
     let mut pos: Vec<[f64; 3]> = Vec::with_capacity(ni);
     let mut vel: Vec<[f64; 3]> = Vec::with_capacity(ni);
@@ -225,6 +230,14 @@ fn advect_plane_in<const WIDE: bool>(s: &Sampler, c: Comp, k: usize, dt: f64, pl
             } else {
                 row[i] = src[first + i];
             }
+        }
+        #[cfg(target_arch = "x86_64")]
+        if lanes_ok {
+            // SAFETY: WIDE is only set inside `advect_plane_wide`, whose features the CPU has;
+            // the sampler uses the clamped cubic and the grid is supported (`lanes_ok`); the
+            // faces are indices into this row.
+            unsafe { lanes::advect_faces(s, c, j, k, dt, &faces, row) };
+            continue;
         }
         for &i in &faces {
             let p = [
@@ -249,4 +262,27 @@ fn advect_plane_in<const WIDE: bool>(s: &Sampler, c: Comp, k: usize, dt: f64, pl
             row[i] = s.cubic_in::<WIDE>(c, *back);
         }
     }
+}
+
+/// One face as the passes of [`advect_plane`] compute it (the same operations in the same
+/// order): the lane kernel's fallback for faces whose back-trace leaves through an inflow side.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+fn advect_face(s: &Sampler, c: Comp, [i, j, k]: [usize; 3], dt: f64) -> f64 {
+    let h = s.grid.spacing();
+    let o = c.offset();
+    let p = [
+        (i as f64 + o[0]) * h[0],
+        (j as f64 + o[1]) * h[1],
+        (k as f64 + o[2]) * h[2],
+    ];
+    let v1 = s.velocity(p);
+    let mid = [
+        p[0] - 0.5 * dt * v1[0],
+        p[1] - 0.5 * dt * v1[1],
+        p[2] - 0.5 * dt * v1[2],
+    ];
+    let v2 = s.velocity(mid);
+    let back = [p[0] - dt * v2[0], p[1] - dt * v2[1], p[2] - dt * v2[2]];
+    s.cubic(c, back)
 }
