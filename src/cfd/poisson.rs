@@ -825,7 +825,6 @@ pub struct Poisson {
     /// The V-cycle's hierarchy in f32, finest first.
     levels: Vec<Level<f32>>,
     r: Vec<f64>,
-    z: Vec<f64>,
     p: Vec<f64>,
     q: Vec<f64>,
     pub max_iterations: usize,
@@ -946,7 +945,6 @@ impl Poisson {
             fine,
             levels: levels32,
             r: vec![0.0; len],
-            z: vec![0.0; len],
             p: vec![0.0; len],
             q: vec![0.0; len],
             max_iterations: 300,
@@ -1002,19 +1000,20 @@ impl Poisson {
         }
     }
 
-    /// z = M⁻¹ r (one f32 V-cycle from zero).
+    /// z = M⁻¹ r: one f32 V-cycle from zero on the fine level's b (which holds r as f32),
+    /// leaving z in the fine level's x. CG reads z from there as f64 (exact) instead of
+    /// keeping an f64 copy: a whole-grid pass less per iteration, and a vector less.
     fn precondition(&mut self) {
+        self.vcycle(0);
+    }
+
+    /// The fine level's b = r as f32 (the V-cycle's right-hand side).
+    fn load_residual(&mut self) {
         let fine = &mut self.levels[0];
         fine.b
             .par_chunks_mut(CHUNK)
             .zip(self.r.par_chunks(CHUNK))
             .for_each(|(b, r)| b.iter_mut().zip(r).for_each(|(b, &r)| *b = r as f32));
-        self.vcycle(0);
-        let x = &self.levels[0].x;
-        self.z
-            .par_chunks_mut(CHUNK)
-            .zip(x.par_chunks(CHUNK))
-            .for_each(|(z, x)| z.iter_mut().zip(x).for_each(|(z, &x)| *z = x as f64));
     }
 
     /// Solve A x = b from the initial guess in `x` until max |b − A x| ≤ `tol`.
@@ -1032,9 +1031,13 @@ impl Poisson {
                 residual_max: res,
             });
         }
+        self.load_residual();
         self.precondition();
-        self.p.copy_from_slice(&self.z);
-        let mut rz = dot(&self.r, &self.z);
+        self.p
+            .par_chunks_mut(CHUNK)
+            .zip(self.levels[0].x.par_chunks(CHUNK))
+            .for_each(|(p, z)| p.iter_mut().zip(z).for_each(|(p, &z)| *p = z as f64));
+        let mut rz = dot_widened(&self.r, &self.levels[0].x);
         for it in 1..=self.max_iterations {
             let mut q = std::mem::take(&mut self.q);
             self.apply(&self.p, &mut q);
@@ -1049,16 +1052,19 @@ impl Poisson {
             x.par_iter_mut()
                 .zip(self.p.par_iter())
                 .for_each(|(x, p)| *x += alpha * p);
-            // r −= α q and max |r| in one pass (max is exact, so chunking does not matter).
+            // r −= α q, max |r| and the V-cycle's b = r as f32 in one pass (max is exact, so
+            // chunking does not matter; b is not read if this was the last iteration).
             res = self
                 .r
                 .par_chunks_mut(CHUNK)
                 .zip(self.q.par_chunks(CHUNK))
-                .map(|(r, q)| {
+                .zip(self.levels[0].b.par_chunks_mut(CHUNK))
+                .map(|((r, q), b32)| {
                     let mut m = 0.0f64;
-                    for (r, q) in r.iter_mut().zip(q) {
+                    for ((r, q), b32) in r.iter_mut().zip(q).zip(b32) {
                         *r -= alpha * q;
                         m = m.max(r.abs());
+                        *b32 = *r as f32;
                     }
                     m
                 })
@@ -1070,19 +1076,32 @@ impl Poisson {
                 });
             }
             self.precondition();
-            let rz_new = dot(&self.r, &self.z);
+            let z = &self.levels[0].x;
+            let rz_new = dot_widened(&self.r, z);
             let beta = rz_new / rz;
             rz = rz_new;
             self.p
                 .par_iter_mut()
-                .zip(self.z.par_iter())
-                .for_each(|(p, z)| *p = z + beta * *p);
+                .zip(z.par_iter())
+                .for_each(|(p, &z)| *p = z as f64 + beta * *p);
         }
         Err(Error::Numerical(format!(
             "pressure solve did not reach max residual {tol:e} in {} iterations (at {res:e})",
             self.max_iterations
         )))
     }
+}
+
+/// [`dot`] of `a` with `b` widened to f64: the same products, summed in the same chunks and
+/// order, as `dot(a, &b as f64)`.
+fn dot_widened(a: &[f64], b: &[f32]) -> f64 {
+    assert_eq!(a.len(), b.len());
+    a.par_chunks(CHUNK)
+        .zip(b.par_chunks(CHUNK))
+        .map(|(a, b)| a.iter().zip(b).map(|(x, &y)| x * y as f64).sum::<f64>())
+        .collect::<Vec<f64>>()
+        .iter()
+        .sum()
 }
 
 /// Deterministic parallel dot product: fixed chunks, summed in chunk order.
