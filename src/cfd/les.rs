@@ -29,17 +29,48 @@ pub struct LesParams {
     pub z0: f64,
 }
 
-/// Smagorinsky eddy viscosity at cell centres (0 in solids), capped at the explicit diffusion
-/// stability limit for `dt`. Returns the number of capped cells.
-pub fn eddy_viscosity(
-    g: &MacGrid,
-    vel: &Velocity,
-    p: &LesParams,
-    dt: f64,
-    nu: &mut [f64],
-) -> usize {
+/// The LES's arrays: the eddy viscosity of the step, the mixing length of every cell (fixed by
+/// the geometry, so computed once) and a face-viscosity buffer reused by the three components.
+pub struct LesState {
+    /// Eddy viscosity at cell centres (0 in solids), m²/s.
+    pub nu: Vec<f64>,
+    /// ℓ = min(C_s Δ, κ d_wall) of every fluid cell (0 in solids), m.
+    mixing_len: Vec<f64>,
+    face_nu: Vec<f64>,
+}
+
+impl LesState {
+    pub fn new(g: &MacGrid, p: &LesParams) -> Self {
+        let (nx, ny) = (g.nx, g.ny);
+        let delta = (g.dx * g.dy * g.dz).cbrt();
+        let mut mixing_len = vec![0.0; g.n_cells()];
+        mixing_len
+            .par_chunks_mut(nx * ny)
+            .enumerate()
+            .for_each(|(k, plane)| {
+                for j in 0..ny {
+                    for i in 0..nx {
+                        if g.fluid[g.cell(k, j, i)] {
+                            plane[j * nx + i] =
+                                (p.smagorinsky * delta).min(KARMAN * wall_distance(g, k, j, i));
+                        }
+                    }
+                }
+            });
+        LesState {
+            nu: vec![0.0; g.n_cells()],
+            mixing_len,
+            face_nu: Vec::new(),
+        }
+    }
+}
+
+/// Smagorinsky eddy viscosity at cell centres into `state.nu` (0 in solids), capped at the
+/// explicit diffusion stability limit for `dt`. Returns the number of capped cells.
+pub fn eddy_viscosity(g: &MacGrid, vel: &Velocity, dt: f64, state: &mut LesState) -> usize {
     let (nx, ny, nz) = (g.nx, g.ny, g.nz);
-    let delta = (g.dx * g.dy * g.dz).cbrt();
+    let mixing_len = &state.mixing_len;
+    let nu = &mut state.nu;
     let nu_cap =
         DIFFUSION_NUMBER / (dt * (1.0 / (g.dx * g.dx) + 1.0 / (g.dy * g.dy) + 1.0 / (g.dz * g.dz)));
     let h = g.spacing();
@@ -48,11 +79,24 @@ pub fn eddy_viscosity(
         .enumerate()
         .map(|(k, plane)| {
             let mut capped = 0;
+            let interior_plane = k >= 1 && k + 1 < nz && nx >= 3;
             for j in 0..ny {
+                let fast = interior_plane && j >= 1 && j + 1 < ny;
                 for i in 0..nx {
                     let c = g.cell(k, j, i);
                     if !g.fluid[c] {
                         plane[j * nx + i] = 0.0;
+                        continue;
+                    }
+                    if fast && i >= 1 && i + 1 < nx {
+                        let ss = interior_strain_sum(g, vel, k, j, i);
+                        let len = mixing_len[c];
+                        let mut v = NU_AIR + len * len * (2.0 * ss).sqrt();
+                        if v > nu_cap {
+                            v = nu_cap;
+                            capped += 1;
+                        }
+                        plane[j * nx + i] = v;
                         continue;
                     }
                     // Centred differences of cell-centre velocity, one-sided at the domain edge.
@@ -96,7 +140,7 @@ pub fn eddy_viscosity(
                         }
                     }
                     let strain = (2.0 * ss).sqrt();
-                    let len = (p.smagorinsky * delta).min(KARMAN * wall_distance(g, k, j, i));
+                    let len = mixing_len[c];
                     let mut v = NU_AIR + len * len * strain;
                     if v > nu_cap {
                         v = nu_cap;
@@ -109,6 +153,60 @@ pub fn eddy_viscosity(
         })
         .sum();
     capped
+}
+
+/// S̄ᵢⱼS̄ᵢⱼ at a cell whose six neighbours all exist, as the general loop of
+/// [`eddy_viscosity`] computes it (the same differences, the same 2h spans, the same order of
+/// the sum), with direct indices instead of its bounds logic, and without the centred
+/// differences of the diagonal that the face differences replace.
+#[inline(always)]
+fn interior_strain_sum(g: &MacGrid, vel: &Velocity, k: usize, j: usize, i: usize) -> f64 {
+    let (nx, ny) = (g.nx, g.ny);
+    let iu = g.idx(Comp::U, k, j, i);
+    let iv = g.idx(Comp::V, k, j, i);
+    let iw = g.idx(Comp::W, k, j, i);
+    let (u, v, w) = (&vel.u[..], &vel.v[..], &vel.w[..]);
+    // Strides of the three face arrays along x, y, z.
+    let su = [1, nx + 1, (nx + 1) * ny];
+    let sv = [1, nx, nx * (ny + 1)];
+    let sw = [1, nx, nx * ny];
+    // Cell-centre components (`Velocity::at_centre`) of the neighbour d cells away along an
+    // axis (stride of that axis in each face array).
+    let cu = |o: isize| {
+        let a = (iu as isize + o) as usize;
+        0.5 * (u[a] + u[a + 1])
+    };
+    let cv = |o: isize| {
+        let a = (iv as isize + o) as usize;
+        0.5 * (v[a] + v[a + nx])
+    };
+    let cw = |o: isize| {
+        let a = (iw as isize + o) as usize;
+        0.5 * (w[a] + w[a + nx * ny])
+    };
+    let h = g.spacing();
+    let span = [2.0 * h[0], 2.0 * h[1], 2.0 * h[2]];
+    let mut g3 = [[0.0f64; 3]; 3];
+    // Along x: ∂v/∂x, ∂w/∂x from the cells at i ± 1.
+    g3[0][1] = (cv(sv[0] as isize) - cv(-(sv[0] as isize))) / span[0];
+    g3[0][2] = (cw(sw[0] as isize) - cw(-(sw[0] as isize))) / span[0];
+    // Along y: ∂u/∂y, ∂w/∂y.
+    g3[1][0] = (cu(su[1] as isize) - cu(-(su[1] as isize))) / span[1];
+    g3[1][2] = (cw(sw[1] as isize) - cw(-(sw[1] as isize))) / span[1];
+    // Along z: ∂u/∂z, ∂v/∂z.
+    g3[2][0] = (cu(su[2] as isize) - cu(-(su[2] as isize))) / span[2];
+    g3[2][1] = (cv(sv[2] as isize) - cv(-(sv[2] as isize))) / span[2];
+    g3[0][0] = (u[iu + 1] - u[iu]) / g.dx;
+    g3[1][1] = (v[iv + nx] - v[iv]) / g.dy;
+    g3[2][2] = (w[iw + nx * ny] - w[iw]) / g.dz;
+    let mut ss = 0.0;
+    for (a, row) in g3.iter().enumerate() {
+        for (b, col) in g3.iter().enumerate() {
+            let s = 0.5 * (row[b] + col[a]);
+            ss += s * s;
+        }
+    }
+    ss
 }
 
 /// Distance from the centre of fluid cell (k, j, i) to the ground or the nearest face of a
@@ -131,10 +229,11 @@ fn wall_distance(g: &MacGrid, k: usize, j: usize, i: usize) -> f64 {
     d
 }
 
-/// Viscosity at the faces of component `c`: the mean of the (fluid) cells beside each face.
-fn face_viscosity(g: &MacGrid, c: Comp, nu: &[f64]) -> Vec<f64> {
+/// Viscosity at the faces of component `c` into `out` (resized; every value is written): the
+/// mean of the (fluid) cells beside each face.
+fn face_viscosity(g: &MacGrid, c: Comp, nu: &[f64], out: &mut Vec<f64>) {
     let [ni, nj, nk] = g.dims(c);
-    let mut out = vec![0.0; ni * nj * nk];
+    out.resize(ni * nj * nk, 0.0);
     out.par_chunks_mut(ni * nj)
         .enumerate()
         .for_each(|(k, plane)| {
@@ -178,15 +277,14 @@ fn face_viscosity(g: &MacGrid, c: Comp, nu: &[f64]) -> Vec<f64> {
                 }
             }
         });
-    out
 }
 
-/// One explicit diffusion step with viscosity `nu` (cell centres) from `vel` into `out`, then
-/// the wall stress on horizontal surfaces. Non-open faces are copied.
+/// One explicit diffusion step with viscosity `state.nu` (cell centres) from `vel` into `out`,
+/// then the wall stress on horizontal surfaces. Non-open faces are copied.
 pub fn diffuse(
     g: &MacGrid,
     vel: &Velocity,
-    nu: &[f64],
+    state: &mut LesState,
     p: &LesParams,
     dt: f64,
     out: &mut Velocity,
@@ -194,8 +292,10 @@ pub fn diffuse(
     let zp = 0.5 * g.dz;
     let log_coeff = (KARMAN / (zp / p.z0).ln()).powi(2);
     let h = g.spacing();
+    let mut nuf = std::mem::take(&mut state.face_nu);
     for c in Comp::ALL {
-        let nuf = face_viscosity(g, c, nu);
+        face_viscosity(g, c, &state.nu, &mut nuf);
+        let nuf = &nuf[..];
         let [ni, nj, nk] = g.dims(c);
         let roles = g.roles(c);
         let src = vel.comp(c);
@@ -250,6 +350,7 @@ pub fn diffuse(
                 }
             });
     }
+    state.face_nu = nuf;
 }
 
 /// Horizontal speed at a u or v face: the face value and the mean of the four nearest faces

@@ -4,7 +4,7 @@
 
 use super::advection::advect;
 use super::boundary::{self, Inflow};
-use super::les::{self, LesParams};
+use super::les::{self, LesParams, LesState};
 use super::mac::{Comp, MacGrid, Role, Velocity};
 use super::poisson::SolveStats;
 use super::profile::InflowProfile;
@@ -119,7 +119,7 @@ pub struct Simulation {
     pub inflow: Inflow,
     pub vel: Velocity,
     scratch: Velocity,
-    nu: Vec<f64>,
+    les_state: LesState,
     pub projection: Projection,
     pub les: LesParams,
     pub settings: SolverSettings,
@@ -203,11 +203,11 @@ impl Simulation {
         boundary::correct_outflow_mass(&grid, &mut vel);
         let mut projection = Projection::new(&grid);
         let scratch = vel.clone();
-        let nu = vec![0.0; grid.n_cells()];
         let les = LesParams {
             smagorinsky: settings.smagorinsky,
             z0: settings.z0,
         };
+        let les_state = LesState::new(&grid, &les);
         let tol = divergence_tol_abs(&settings, &wind, &grid);
         projection.project(&grid, &mut vel, tol)?;
         Ok(Simulation {
@@ -215,7 +215,7 @@ impl Simulation {
             inflow,
             vel,
             scratch,
-            nu,
+            les_state,
             projection,
             les,
             settings,
@@ -248,11 +248,11 @@ impl Simulation {
         );
         let t1 = Instant::now();
         let c1 = process_cpu_seconds();
-        let capped = les::eddy_viscosity(g, &self.scratch, &self.les, self.dt, &mut self.nu);
+        let capped = les::eddy_viscosity(g, &self.scratch, self.dt, &mut self.les_state);
         les::diffuse(
             g,
             &self.scratch,
-            &self.nu,
+            &mut self.les_state,
             &self.les,
             self.dt,
             &mut self.vel,
