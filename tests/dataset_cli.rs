@@ -135,6 +135,53 @@ fn builds_resumes_and_refuses_mixed_settings() {
         std::fs::read(out.join("profile.json")).unwrap()
     );
 
+    // Two cities at a time (one thread each) write the same files as one at a time.
+    let out2 = tmp.path().join("ds_jobs2");
+    let o = geowind()
+        .args([
+            "--threads",
+            "2",
+            "dataset",
+            "build",
+            "--jobs",
+            "2",
+            "--quiet",
+            "--config",
+        ])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&out2)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let m2: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out2.join("manifest.json")).unwrap()).unwrap();
+    let names = |m: &serde_json::Value| -> Vec<String> {
+        m["cities"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|c| c["name"].as_str().unwrap().to_string())
+            .collect()
+    };
+    assert_eq!(names(&m2), names(&m));
+    for name in names(&m) {
+        for f in [
+            "city.npy",
+            "cfd.npy",
+            "features.npy",
+            "target.npy",
+            "fluid.npy",
+        ] {
+            let a = std::fs::read(out.join("cities").join(&name).join(f)).unwrap();
+            let b = std::fs::read(out2.join("cities").join(&name).join(f)).unwrap();
+            assert!(a == b, "{name}/{f} differs between --jobs 1 and --jobs 2");
+        }
+    }
+    let p2: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out2.join("profile.json")).unwrap()).unwrap();
+    assert_eq!(p2["u_over_uref"], p["u_over_uref"]);
+
     // Other settings on the same folder are refused, naming the city record.
     let cfg2 = config(tmp.path(), 0.5);
     let o = geowind()
@@ -151,6 +198,19 @@ fn builds_resumes_and_refuses_mixed_settings() {
         "{err}"
     );
     assert!(err.contains("fix:"), "{err}");
+}
+
+#[test]
+fn zero_jobs_is_a_clear_error() {
+    let tmp = tempfile::tempdir().unwrap();
+    let o = geowind()
+        .args(["dataset", "build", "--jobs", "0", "--out"])
+        .arg(tmp.path().join("ds"))
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("--jobs") && err.contains("fix:"), "{err}");
 }
 
 #[test]

@@ -38,17 +38,30 @@ pub struct BuildArgs {
     /// Hide the CFD progress bars (the one-line city progress still prints).
     #[arg(long)]
     pub quiet: bool,
+    /// Cities to build at the same time, each on --threads / N worker threads (at least one).
+    /// Two 1-thread cities give more cities per hour than one 2-thread city; the files are the
+    /// same either way. Progress bars are hidden when N > 1.
+    #[arg(long, value_name = "N", default_value_t = 1)]
+    pub jobs: usize,
 }
 
 pub fn run(c: DatasetCmd) -> Result<()> {
     match c {
         DatasetCmd::Build(a) => {
             let cfg = DatasetConfig::load(&a.config)?;
+            if a.jobs == 0 {
+                return Err(crate::error::Error::bad_arg(
+                    "--jobs",
+                    "must be at least 1",
+                    "give the number of cities to build at the same time, e.g. --jobs 2",
+                ));
+            }
             let opts = BuildOptions {
                 out: a.out,
-                progress: !a.quiet && std::io::stderr().is_terminal(),
+                progress: !a.quiet && a.jobs == 1 && std::io::stderr().is_terminal(),
                 limit: a.limit,
                 profile_out: a.profile_out,
+                jobs: a.jobs,
             };
             let done = dataset::build(&cfg, &opts)?;
             println!(

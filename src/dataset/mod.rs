@@ -100,6 +100,10 @@ pub struct BuildOptions {
     pub limit: Option<usize>,
     /// Also write the profile baseline here (e.g. data/models/default/profile.json).
     pub profile_out: Option<PathBuf>,
+    /// Cities built at the same time, each on its share of the worker threads. A 2-thread CFD
+    /// runs at about 1.7× one thread, so two 1-thread cities give more cities per hour on 2
+    /// cores; the files do not depend on it (the CFD is bit-identical for any thread count).
+    pub jobs: usize,
 }
 
 fn city_dir(out: &Path, name: &str) -> PathBuf {
@@ -207,25 +211,34 @@ pub fn build(cfg: &DatasetConfig, opts: &BuildOptions) -> Result<Vec<CityRecord>
         records.push(rec);
     }
     let total_work: f64 = plans.iter().map(|p| p.5).sum();
-    for idx in 0..n {
-        if records[idx].is_some() {
-            continue;
-        }
+    let jobs = opts.jobs.clamp(1, n.max(1));
+    let threads_per_job = (rayon::current_num_threads() / jobs).max(1);
+    let records = std::sync::Mutex::new(records);
+    let lock = || records.lock().unwrap_or_else(|e| e.into_inner());
+    // Cities are handed out in list order; each job builds one at a time on its own pool.
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let failed = std::sync::atomic::AtomicBool::new(false);
+    let work_on = |idx: usize| -> Result<()> {
         let spec = &cfg.cities[idx];
         let name = spec.name(idx);
-        let (done_work, done_wall) = records
-            .iter()
-            .flatten()
-            .fold((0.0, 0.0), |(w, s), r| (w + r.cfd_work, s + r.cfd_wall_s));
-        let rate = if done_wall > 0.0 {
-            done_work / done_wall
-        } else {
-            PRIOR_CELL_UPDATES_PER_S * rayon::current_num_threads() as f64 / 2.0
+        let (rate, left) = {
+            let records = lock();
+            let (done_work, done_wall) = records
+                .iter()
+                .flatten()
+                .fold((0.0, 0.0), |(w, s), r| (w + r.cfd_work, s + r.cfd_wall_s));
+            // Cell updates per second of one job (per-city wall times), times the jobs.
+            let rate = if done_wall > 0.0 {
+                done_work / done_wall
+            } else {
+                PRIOR_CELL_UPDATES_PER_S * threads_per_job as f64 / 2.0
+            };
+            let left: f64 = (idx..n)
+                .filter(|&i| records[i].is_none())
+                .map(|i| plans[i].5)
+                .sum();
+            (rate, left)
         };
-        let left: f64 = (idx..n)
-            .filter(|&i| records[i].is_none())
-            .map(|i| plans[i].5)
-            .sum();
         let [nx, ny, nz] = plans[idx].2.dims;
         eprintln!(
             "dataset: [{}/{n}] {name}: CFD {nx} × {ny} × {nz} cells, about {} for this city; \
@@ -233,7 +246,7 @@ pub fn build(cfg: &DatasetConfig, opts: &BuildOptions) -> Result<Vec<CityRecord>
             idx + 1,
             human_duration(plans[idx].5 / rate),
             100.0 * (1.0 - left / total_work),
-            human_duration(left / rate),
+            human_duration(left / (rate * jobs as f64)),
         );
         let (hm, meta, domain, schedule, solver, work) = &plans[idx];
         let plan = (hm, meta.clone(), domain, schedule, solver, *work);
@@ -244,6 +257,7 @@ pub fn build(cfg: &DatasetConfig, opts: &BuildOptions) -> Result<Vec<CityRecord>
             human_duration(rec.wall_s),
             human_duration(rec.cfd_wall_s)
         );
+        let mut records = lock();
         records[idx] = Some(rec);
         write_manifest(&opts.out, cfg, &records)?;
         // The baseline of the cities so far, so a partly built set has one too.
@@ -251,7 +265,57 @@ pub fn build(cfg: &DatasetConfig, opts: &BuildOptions) -> Result<Vec<CityRecord>
         if done.iter().any(|r| r.spec.split == "train") {
             baseline_profile(cfg, &done, params.dz_m)?.save(&opts.out.join("profile.json"))?;
         }
+        Ok(())
+    };
+    // One job: cities in list order, each on `pool` (None: the caller's pool, so --threads is
+    // used as given when there is one job).
+    let job = |pool: Option<&rayon::ThreadPool>| -> Result<()> {
+        use std::sync::atomic::Ordering::SeqCst;
+        while !failed.load(SeqCst) {
+            let idx = next.fetch_add(1, SeqCst);
+            if idx >= n {
+                break;
+            }
+            if lock()[idx].is_some() {
+                continue;
+            }
+            let built = match pool {
+                Some(pool) => pool.install(|| work_on(idx)),
+                None => work_on(idx),
+            };
+            // After an error the other jobs finish their city and stop; it is reported.
+            built.inspect_err(|_| failed.store(true, SeqCst))?;
+        }
+        Ok(())
+    };
+    if jobs == 1 {
+        job(None)?;
+    } else {
+        let results: Vec<Result<()>> = std::thread::scope(|sc| {
+            let handles: Vec<_> = (0..jobs)
+                .map(|_| {
+                    sc.spawn(|| {
+                        let pool = rayon::ThreadPoolBuilder::new()
+                            .num_threads(threads_per_job)
+                            .build()
+                            .map_err(|e| {
+                                Error::Numerical(format!("cannot start a worker pool: {e}"))
+                            })?;
+                        job(Some(&pool))
+                    })
+                })
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| {
+                    h.join()
+                        .unwrap_or_else(|_| Err(Error::Numerical("a build job panicked".into())))
+                })
+                .collect()
+        });
+        results.into_iter().collect::<Result<Vec<()>>>()?;
     }
+    let records = records.into_inner().unwrap_or_else(|e| e.into_inner());
     write_manifest(&opts.out, cfg, &records)?;
     let done: Vec<CityRecord> = records.into_iter().flatten().collect();
     let prof = baseline_profile(cfg, &done, params.dz_m)?;
