@@ -9,7 +9,10 @@
 #
 # Environment: SUITE_CASES (space-separated CITY_SPEED_DIR names, CITY one of data/cities/*),
 # MISSIONS (256), INITS (10), METHODS (gt,profile,agnostic), CORRIDOR_CITY (A; "" skips the
-# corridor study), THREADS (all cores), OUT (results/suite).
+# corridor study), THREADS (all cores), OUT (results/suite), CFD_JOBS (1: the CFD fields one
+# at a time on THREADS threads; N > 1: all fields first, N at a time on THREADS / N threads
+# each, which gives more fields per hour because the CFD's parallel efficiency is below 1;
+# the fields are the same either way).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-results/suite}
@@ -38,6 +41,18 @@ evaluate() { # dir city name speed dir corridor
     > "$1.stdout.md"
   echo "suite: eval $1 end $(stamp)" | tee -a "$OUT/logs/suite.log"
 }
+
+CFD_JOBS=${CFD_JOBS:-1}
+if [ "$CFD_JOBS" -gt 1 ]; then
+  per=$(( ${THREADS:-$(nproc)} / CFD_JOBS ))
+  [ "$per" -ge 1 ] || per=1
+  for c in $CASES; do
+    IFS=_ read -r city speed dir <<<"$c"
+    ( T=(--threads "$per"); cfd "$c" "$city" "$speed" "$dir" ) &
+    while [ "$(jobs -rp | wc -l)" -ge "$CFD_JOBS" ]; do wait -n; done
+  done
+  while [ "$(jobs -rp | wc -l)" -gt 0 ]; do wait -n; done
+fi
 
 for c in $CASES; do
   IFS=_ read -r city speed dir <<<"$c"
