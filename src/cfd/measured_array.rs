@@ -348,9 +348,11 @@ pub fn array_defaults() -> CaseSettings {
         lateral: 12.0,
         top: 8.0,
     };
+    // 8 cells per H across and 10 up: at 6 and 8 the street-canyon flow was too weak (U hit
+    // rate 0.60); at this grid it meets the 0.66 goal (docs/cfd-validation.md, run I).
     CaseSettings {
         max_average_t: 4.0,
-        ..CaseSettings::with_geometry(15.0, 6.0, 8.0, extent)
+        ..CaseSettings::with_geometry(15.0, 8.0, 10.0, extent)
     }
 }
 

@@ -62,10 +62,10 @@ pub struct MeasuredArgs {
     /// (default 20), the cube side H for martinuzzi (default 25) and epa (default 15).
     #[arg(long, value_name = "METRES")]
     pub b: Option<f64>,
-    /// Horizontal cells per b (default 10; 6 for epa).
+    /// Horizontal cells per b (default 10; 8 for epa).
     #[arg(long, value_name = "N")]
     pub cells_per_b: Option<f64>,
-    /// Vertical cells per b (default: as --cells-per-b for aij-a, 16 for martinuzzi, 8 for
+    /// Vertical cells per b (default: as --cells-per-b for aij-a, 16 for martinuzzi, 10 for
     /// epa).
     #[arg(long, value_name = "N")]
     pub dz_cells_per_b: Option<f64>,
