@@ -580,7 +580,7 @@ pub fn run(a: PlanArgs, threads: Option<usize>) -> Result<()> {
             // Context wind under every method's picture: the CFD when given, else ours.
             let context = match (&a.cfd, &predicted) {
                 (Some(c), _) => Some((c.as_path(), "CFD")),
-                (None, Some(p)) => Some((p.as_path(), "ours (predicted)")),
+                (None, Some(p)) => Some((p.as_path(), crate::render::top::PREDICTED_LABEL)),
                 _ => None,
             };
             crate::render::top::render_plan(&doc, &a.city, a.cell, context, &path)?;

@@ -150,7 +150,7 @@ fn run_top(a: TopArgs) -> Result<()> {
         }
     }
     let slice = match &a.wind_field {
-        Some(w) => Some(top::wind_slice(w, &city, a.altitude)?),
+        Some(w) => Some(top::wind_slice(w, &city, a.altitude, false)?),
         None => None,
     };
     let color_by = match a.color_by {

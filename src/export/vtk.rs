@@ -170,6 +170,9 @@ pub struct WindVolume {
     pub notes: Vec<String>,
 }
 
+/// Why a wind field has NaN cells, in [`load_wind`]'s note (callers match on it).
+pub const NAN_NOTE: &str = "outside the predicted region";
+
 /// Read `path` (.npy (nz, ny, nx, 3)) and its sidecar. Unlike the planner's loader this keeps
 /// NaN: a field predicted only on part of the city marks the rest NaN, and showing where that is
 /// is part of the point of looking at it.
@@ -236,7 +239,7 @@ pub fn load_wind(path: &Path) -> Result<WindVolume> {
         .count();
     if nan_cells > 0 {
         notes.push(format!(
-            "{}: {nan_cells} of {} cells are NaN (outside the predicted region); kept as NaN",
+            "{}: {nan_cells} of {} cells are NaN ({NAN_NOTE}); kept as NaN",
             path.display(),
             grid.len()
         ));

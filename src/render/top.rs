@@ -21,6 +21,9 @@ pub enum ColorBy {
     Altitude,
 }
 
+/// The context label `render_plan` is given for the plan's own predicted field.
+pub const PREDICTED_LABEL: &str = "ours (predicted)";
+
 /// The horizontal wind at one altitude on the city grid, `[ny][nx]` of (u, v, ‖u‖); NaN where
 /// the field has no value.
 #[derive(Debug, Clone)]
@@ -32,9 +35,16 @@ pub struct Slice {
 /// Read a wind field (`io::npy::read_vector_field` + sidecar), check it lies on the city's
 /// horizontal grid and covers `altitude`, and interpolate linearly in z between the two layers
 /// whose cell centres bracket it (the nearest layer below the first or above the last centre).
-pub fn wind_slice(path: &Path, city: &Heights, altitude: f64) -> Result<Slice> {
+///
+/// Notes about the file (no sidecar, NaN cells) go to stderr; with `predicted`, the NaN note is
+/// left out: a predicted field is NaN outside its corridor by design (docs/predict.md).
+pub fn wind_slice(path: &Path, city: &Heights, altitude: f64, predicted: bool) -> Result<Slice> {
     let vol = crate::export::vtk::load_wind(path)?;
-    for n in &vol.notes {
+    for n in vol
+        .notes
+        .iter()
+        .filter(|n| !(predicted && n.contains(crate::export::vtk::NAN_NOTE)))
+    {
         eprintln!("note: {n}");
     }
     let g: Grid3 = vol.grid;
@@ -465,7 +475,7 @@ pub fn render_plan(
         .or_else(|| own.map(|p| (p, "planning field".to_string())));
     let z = plan.nodes.iter().map(|n| n.pos[2]).sum::<f64>() / plan.nodes.len() as f64;
     let slice = match &field {
-        Some((f, _)) => Some(wind_slice(f, &heights, z)?),
+        Some((f, label)) => Some(wind_slice(f, &heights, z, label == PREDICTED_LABEL)?),
         None => None,
     };
     let plans = [plan];
