@@ -73,7 +73,6 @@ pub fn eddy_viscosity(g: &MacGrid, vel: &Velocity, dt: f64, state: &mut LesState
     let nu = &mut state.nu;
     let nu_cap =
         DIFFUSION_NUMBER / (dt * (1.0 / (g.dx * g.dx) + 1.0 / (g.dy * g.dy) + 1.0 / (g.dz * g.dz)));
-    let h = g.spacing();
     let capped: usize = nu
         .par_chunks_mut(nx * ny)
         .enumerate()
@@ -88,57 +87,12 @@ pub fn eddy_viscosity(g: &MacGrid, vel: &Velocity, dt: f64, state: &mut LesState
                         plane[j * nx + i] = 0.0;
                         continue;
                     }
-                    if fast && i >= 1 && i + 1 < nx {
-                        let ss = interior_strain_sum(g, vel, k, j, i);
-                        let len = mixing_len[c];
-                        let mut v = NU_AIR + len * len * (2.0 * ss).sqrt();
-                        if v > nu_cap {
-                            v = nu_cap;
-                            capped += 1;
-                        }
-                        plane[j * nx + i] = v;
-                        continue;
-                    }
-                    // Centred differences of cell-centre velocity, one-sided at the domain edge.
-                    let centre = |k: usize, j: usize, i: usize| vel.at_centre(g, k, j, i);
-                    let grad = |axis: usize| -> [f64; 3] {
-                        let (n, pos) = [(nx, i), (ny, j), (nz, k)][axis];
-                        let lo = pos.saturating_sub(1);
-                        let hi = (pos + 1).min(n - 1);
-                        if hi == lo {
-                            return [0.0; 3];
-                        }
-                        let at = |q: usize| match axis {
-                            0 => centre(k, j, q),
-                            1 => centre(k, q, i),
-                            _ => centre(q, j, i),
-                        };
-                        let (a, b) = (at(lo), at(hi));
-                        let span = (hi - lo) as f64 * h[axis];
-                        [
-                            (b[0] - a[0]) / span,
-                            (b[1] - a[1]) / span,
-                            (b[2] - a[2]) / span,
-                        ]
+                    let g3 = if fast && i >= 1 && i + 1 < nx {
+                        interior_gradient(g, vel, k, j, i)
+                    } else {
+                        gradient(g, vel, k, j, i)
                     };
-                    // g3[axis][comp] = ∂u_comp/∂x_axis; the diagonal from the faces themselves.
-                    let mut g3 = [grad(0), grad(1), grad(2)];
-                    g3[0][0] = (vel.u[g.idx(Comp::U, k, j, i + 1)]
-                        - vel.u[g.idx(Comp::U, k, j, i)])
-                        / g.dx;
-                    g3[1][1] = (vel.v[g.idx(Comp::V, k, j + 1, i)]
-                        - vel.v[g.idx(Comp::V, k, j, i)])
-                        / g.dy;
-                    g3[2][2] = (vel.w[g.idx(Comp::W, k + 1, j, i)]
-                        - vel.w[g.idx(Comp::W, k, j, i)])
-                        / g.dz;
-                    let mut ss = 0.0;
-                    for (a, row) in g3.iter().enumerate() {
-                        for (b, col) in g3.iter().enumerate() {
-                            let s = 0.5 * (row[b] + col[a]);
-                            ss += s * s;
-                        }
-                    }
+                    let ss = strain_sum(&g3);
                     let strain = (2.0 * ss).sqrt();
                     let len = mixing_len[c];
                     let mut v = NU_AIR + len * len * strain;
@@ -155,12 +109,57 @@ pub fn eddy_viscosity(g: &MacGrid, vel: &Velocity, dt: f64, state: &mut LesState
     capped
 }
 
-/// S̄ᵢⱼS̄ᵢⱼ at a cell whose six neighbours all exist, as the general loop of
-/// [`eddy_viscosity`] computes it (the same differences, the same 2h spans, the same order of
-/// the sum), with direct indices instead of its bounds logic, and without the centred
+/// The velocity gradient g3[axis][comp] = ∂u_comp/∂x_axis at fluid cell (k, j, i): centred
+/// differences of cell-centre velocity, one-sided at the domain edge, and the diagonal from
+/// the cell's own faces.
+fn gradient(g: &MacGrid, vel: &Velocity, k: usize, j: usize, i: usize) -> [[f64; 3]; 3] {
+    let (nx, ny, nz) = (g.nx, g.ny, g.nz);
+    let h = g.spacing();
+    let centre = |k: usize, j: usize, i: usize| vel.at_centre(g, k, j, i);
+    let grad = |axis: usize| -> [f64; 3] {
+        let (n, pos) = [(nx, i), (ny, j), (nz, k)][axis];
+        let lo = pos.saturating_sub(1);
+        let hi = (pos + 1).min(n - 1);
+        if hi == lo {
+            return [0.0; 3];
+        }
+        let at = |q: usize| match axis {
+            0 => centre(k, j, q),
+            1 => centre(k, q, i),
+            _ => centre(q, j, i),
+        };
+        let (a, b) = (at(lo), at(hi));
+        let span = (hi - lo) as f64 * h[axis];
+        [
+            (b[0] - a[0]) / span,
+            (b[1] - a[1]) / span,
+            (b[2] - a[2]) / span,
+        ]
+    };
+    let mut g3 = [grad(0), grad(1), grad(2)];
+    g3[0][0] = (vel.u[g.idx(Comp::U, k, j, i + 1)] - vel.u[g.idx(Comp::U, k, j, i)]) / g.dx;
+    g3[1][1] = (vel.v[g.idx(Comp::V, k, j + 1, i)] - vel.v[g.idx(Comp::V, k, j, i)]) / g.dy;
+    g3[2][2] = (vel.w[g.idx(Comp::W, k + 1, j, i)] - vel.w[g.idx(Comp::W, k, j, i)]) / g.dz;
+    g3
+}
+
+/// S̄ᵢⱼS̄ᵢⱼ of the gradient g3 (S̄ = (g3 + g3ᵀ)/2), summed row by row.
+fn strain_sum(g3: &[[f64; 3]; 3]) -> f64 {
+    let mut ss = 0.0;
+    for (a, row) in g3.iter().enumerate() {
+        for (b, col) in g3.iter().enumerate() {
+            let s = 0.5 * (row[b] + col[a]);
+            ss += s * s;
+        }
+    }
+    ss
+}
+
+/// [`gradient`] at a cell whose six neighbours all exist: the same differences over the same
+/// 2h spans, with direct indices instead of its bounds logic, and without the centred
 /// differences of the diagonal that the face differences replace.
 #[inline(always)]
-fn interior_strain_sum(g: &MacGrid, vel: &Velocity, k: usize, j: usize, i: usize) -> f64 {
+fn interior_gradient(g: &MacGrid, vel: &Velocity, k: usize, j: usize, i: usize) -> [[f64; 3]; 3] {
     let (nx, ny) = (g.nx, g.ny);
     let iu = g.idx(Comp::U, k, j, i);
     let iv = g.idx(Comp::V, k, j, i);
@@ -199,14 +198,7 @@ fn interior_strain_sum(g: &MacGrid, vel: &Velocity, k: usize, j: usize, i: usize
     g3[0][0] = (u[iu + 1] - u[iu]) / g.dx;
     g3[1][1] = (v[iv + nx] - v[iv]) / g.dy;
     g3[2][2] = (w[iw + nx * ny] - w[iw]) / g.dz;
-    let mut ss = 0.0;
-    for (a, row) in g3.iter().enumerate() {
-        for (b, col) in g3.iter().enumerate() {
-            let s = 0.5 * (row[b] + col[a]);
-            ss += s * s;
-        }
-    }
-    ss
+    g3
 }
 
 /// Distance from the centre of fluid cell (k, j, i) to the ground or the nearest face of a

@@ -111,7 +111,8 @@ struct Level<T> {
     c: [Vec<T>; 3],
     /// The compact operator of the finest level (None on coarse levels).
     mask: Option<FaceMask<T>>,
-    /// Dirichlet (outflow) diagonal contributions from x and y sides.
+    /// Dirichlet (outflow) diagonal contributions from x and y sides: read only while the
+    /// hierarchy is built (`finish`, `coarsen`), emptied after.
     ex: Vec<T>,
     ey: Vec<T>,
     diag: Vec<T>,
@@ -418,8 +419,8 @@ impl Level<f64> {
                 bits: m.bits.clone(),
                 g: m.g.map(|g| g as f32),
             }),
-            ex: cv(&self.ex),
-            ey: cv(&self.ey),
+            ex: Vec::new(),
+            ey: Vec::new(),
             diag: cv(&self.diag),
             spacing: self.spacing,
             factor: self.factor,
@@ -937,10 +938,12 @@ impl Poisson {
         fine.c = [Vec::new(), Vec::new(), Vec::new()];
         let levels32: Vec<Level<f32>> = levels.iter().map(Level::to_f32).collect();
         let mut fine = levels.swap_remove(0);
-        // CG never reads the fine level's x, b, r: only its operator.
+        // CG never reads the fine level's x, b, r, ex, ey: only its operator.
         fine.x = Vec::new();
         fine.b = Vec::new();
         fine.r = Vec::new();
+        fine.ex = Vec::new();
+        fine.ey = Vec::new();
         Poisson {
             fine,
             levels: levels32,

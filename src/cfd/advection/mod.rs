@@ -240,23 +240,12 @@ fn advect_plane_in<const WIDE: bool>(s: &Sampler, c: Comp, k: usize, dt: f64, pl
             continue;
         }
         for &i in &faces {
-            let p = [
-                (i as f64 + o[0]) * h[0],
-                (j as f64 + o[1]) * h[1],
-                (k as f64 + o[2]) * h[2],
-            ];
+            let p = face_point(h, o, [i, j, k]);
             pos.push(p);
             vel.push(s.velocity(p));
         }
         for (p, v) in pos.iter_mut().zip(vel.iter()) {
-            let v1 = *v;
-            let mid = [
-                p[0] - 0.5 * dt * v1[0],
-                p[1] - 0.5 * dt * v1[1],
-                p[2] - 0.5 * dt * v1[2],
-            ];
-            let v2 = s.velocity(mid);
-            *p = [p[0] - dt * v2[0], p[1] - dt * v2[1], p[2] - dt * v2[2]];
+            *p = departure(s, *p, *v, dt);
         }
         for (&i, back) in faces.iter().zip(&pos) {
             row[i] = s.cubic_in::<WIDE>(c, *back);
@@ -264,25 +253,34 @@ fn advect_plane_in<const WIDE: bool>(s: &Sampler, c: Comp, k: usize, dt: f64, pl
     }
 }
 
-/// One face as the passes of [`advect_plane`] compute it (the same operations in the same
-/// order): the lane kernel's fallback for faces whose back-trace leaves through an inflow side.
-#[cfg(target_arch = "x86_64")]
+/// Position of face (i, j, k) of a component with staggering offset `o`, m.
 #[inline(always)]
-fn advect_face(s: &Sampler, c: Comp, [i, j, k]: [usize; 3], dt: f64) -> f64 {
-    let h = s.grid.spacing();
-    let o = c.offset();
-    let p = [
+fn face_point(h: [f64; 3], o: [f64; 3], [i, j, k]: [usize; 3]) -> [f64; 3] {
+    [
         (i as f64 + o[0]) * h[0],
         (j as f64 + o[1]) * h[1],
         (k as f64 + o[2]) * h[2],
-    ];
-    let v1 = s.velocity(p);
+    ]
+}
+
+/// The RK2 departure point of the air at `p` with velocity `v1` there: back half a step to the
+/// midpoint, then a whole step back with the midpoint's velocity.
+#[inline(always)]
+fn departure(s: &Sampler, p: [f64; 3], v1: [f64; 3], dt: f64) -> [f64; 3] {
     let mid = [
         p[0] - 0.5 * dt * v1[0],
         p[1] - 0.5 * dt * v1[1],
         p[2] - 0.5 * dt * v1[2],
     ];
     let v2 = s.velocity(mid);
-    let back = [p[0] - dt * v2[0], p[1] - dt * v2[1], p[2] - dt * v2[2]];
-    s.cubic(c, back)
+    [p[0] - dt * v2[0], p[1] - dt * v2[1], p[2] - dt * v2[2]]
+}
+
+/// One face as the passes of [`advect_plane`] compute it (the same operations in the same
+/// order): the lane kernel's fallback for faces whose back-trace leaves through an inflow side.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+fn advect_face(s: &Sampler, c: Comp, face: [usize; 3], dt: f64) -> f64 {
+    let p = face_point(s.grid.spacing(), c.offset(), face);
+    s.cubic(c, departure(s, p, s.velocity(p), dt))
 }
