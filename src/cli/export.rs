@@ -197,7 +197,7 @@ fn run_vtk(a: VtkArgs) -> Result<()> {
     if let Some(w) = &a.wind {
         want_ext("--out", &a.out, "vti", "VTK ImageData")?;
         let f = vtk::load_wind(w)?;
-        for n in &f.notes {
+        for n in f.notes.iter().chain(&f.nan_note) {
             eprintln!("note: {n}");
         }
         vtk::write_wind(&a.out, &f.grid, &f.data)?;

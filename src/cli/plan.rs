@@ -578,9 +578,18 @@ pub fn run(a: PlanArgs, threads: Option<usize>) -> Result<()> {
                 png.clone()
             };
             // Context wind under every method's picture: the CFD when given, else ours.
+            use crate::render::top::Context;
             let context = match (&a.cfd, &predicted) {
-                (Some(c), _) => Some((c.as_path(), "CFD")),
-                (None, Some(p)) => Some((p.as_path(), crate::render::top::PREDICTED_LABEL)),
+                (Some(c), _) => Some(Context {
+                    path: c,
+                    label: "CFD",
+                    predicted: false,
+                }),
+                (None, Some(p)) => Some(Context {
+                    path: p,
+                    label: "ours (predicted)",
+                    predicted: true,
+                }),
                 _ => None,
             };
             crate::render::top::render_plan(&doc, &a.city, a.cell, context, &path)?;

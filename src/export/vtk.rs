@@ -166,12 +166,12 @@ fn image_open(doc: &mut Doc, extent: [usize; 3], origin: [f64; 3], spacing: [f64
 pub struct WindVolume {
     pub grid: Grid3,
     pub data: Vec<f32>,
-    /// Facts the user should know (assumed spacing, NaN cells).
+    /// Facts the user should know (assumed spacing).
     pub notes: Vec<String>,
+    /// The note on NaN cells, if any: kept apart because a predicted field is NaN outside its
+    /// corridor by design, and callers showing one leave it out.
+    pub nan_note: Option<String>,
 }
-
-/// Why a wind field has NaN cells, in [`load_wind`]'s note (callers match on it).
-pub const NAN_NOTE: &str = "outside the predicted region";
 
 /// Read `path` (.npy (nz, ny, nx, 3)) and its sidecar. Unlike the planner's loader this keeps
 /// NaN: a field predicted only on part of the city marks the rest NaN, and showing where that is
@@ -237,14 +237,19 @@ pub fn load_wind(path: &Path) -> Result<WindVolume> {
         .chunks_exact(3)
         .filter(|c| c.iter().any(|v| v.is_nan()))
         .count();
-    if nan_cells > 0 {
-        notes.push(format!(
-            "{}: {nan_cells} of {} cells are NaN ({NAN_NOTE}); kept as NaN",
+    let nan_note = (nan_cells > 0).then(|| {
+        format!(
+            "{}: {nan_cells} of {} cells are NaN (outside the predicted region); kept as NaN",
             path.display(),
             grid.len()
-        ));
-    }
-    Ok(WindVolume { grid, data, notes })
+        )
+    });
+    Ok(WindVolume {
+        grid,
+        data,
+        notes,
+        nan_note,
+    })
 }
 
 /// Write a wind field as ImageData with point data at the cell centres: Origin is the grid

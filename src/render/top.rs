@@ -21,9 +21,6 @@ pub enum ColorBy {
     Altitude,
 }
 
-/// The context label `render_plan` is given for the plan's own predicted field.
-pub const PREDICTED_LABEL: &str = "ours (predicted)";
-
 /// The horizontal wind at one altitude on the city grid, `[ny][nx]` of (u, v, ‖u‖); NaN where
 /// the field has no value.
 #[derive(Debug, Clone)]
@@ -40,11 +37,8 @@ pub struct Slice {
 /// left out: a predicted field is NaN outside its corridor by design (docs/predict.md).
 pub fn wind_slice(path: &Path, city: &Heights, altitude: f64, predicted: bool) -> Result<Slice> {
     let vol = crate::export::vtk::load_wind(path)?;
-    for n in vol
-        .notes
-        .iter()
-        .filter(|n| !(predicted && n.contains(crate::export::vtk::NAN_NOTE)))
-    {
+    let nan_note = vol.nan_note.iter().filter(|_| !predicted);
+    for n in vol.notes.iter().chain(nan_note) {
         eprintln!("note: {n}");
     }
     let g: Grid3 = vol.grid;
@@ -451,13 +445,22 @@ fn z_range(plans: &[PlanDoc]) -> (f64, f64) {
     }
 }
 
+/// The wind field `render_plan` draws under a plan, in place of the plan's own planning field.
+pub struct Context<'a> {
+    pub path: &'a Path,
+    /// Its name in the picture's title, e.g. "CFD".
+    pub label: &'a str,
+    /// A predicted field: NaN outside its corridor by design, so not reported.
+    pub predicted: bool,
+}
+
 /// `geowind plan --png`: the top view of the plan just made, on its city, over its planning
 /// wind field when it was planned with one (at the plan's mean altitude), else buildings only.
 pub fn render_plan(
     doc: &serde_json::Value,
     city: &Path,
     cell: Option<f64>,
-    context: Option<(&Path, &str)>,
+    context: Option<Context<'_>>,
     png: &Path,
 ) -> Result<()> {
     let plan = PlanDoc::from_value(Path::new("plan"), doc.clone())?;
@@ -470,12 +473,12 @@ pub fn render_plan(
         .and_then(|w| w.get("file"))
         .and_then(|f| f.as_str())
         .map(PathBuf::from);
-    let field: Option<(PathBuf, String)> = context
-        .map(|(p, label)| (p.to_path_buf(), label.to_string()))
-        .or_else(|| own.map(|p| (p, "planning field".to_string())));
+    let field: Option<(PathBuf, String, bool)> = context
+        .map(|c| (c.path.to_path_buf(), c.label.to_string(), c.predicted))
+        .or_else(|| own.map(|p| (p, "planning field".to_string(), false)));
     let z = plan.nodes.iter().map(|n| n.pos[2]).sum::<f64>() / plan.nodes.len() as f64;
     let slice = match &field {
-        Some((f, label)) => Some(wind_slice(f, &heights, z, label == PREDICTED_LABEL)?),
+        Some((f, _, predicted)) => Some(wind_slice(f, &heights, z, *predicted)?),
         None => None,
     };
     let plans = [plan];
@@ -489,9 +492,9 @@ pub fn render_plan(
             city.display(),
             plans[0].method,
             plans[0].wh_per_km.unwrap_or(f64::NAN),
-            field
-                .as_ref()
-                .map_or(String::new(), |(_, l)| format!("; wind: {l} at {z:.0} m"))
+            field.as_ref().map_or(String::new(), |(_, l, _)| format!(
+                "; wind: {l} at {z:.0} m"
+            ))
         ),
     };
     render(&view, png, 720)?;
