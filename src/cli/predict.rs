@@ -22,8 +22,9 @@ start–goal distance, through the flight band) or on all of them (--full), over
 with raised-cosine weights, and the field is rotated back, resampled onto the city grid and \
 scaled by SPEED / 4 m/s.\n\n\
 Output: OUT.npy float32 (nz, ny, nx, 3) on the city grid (dz 1.5 m to 150 m), m/s, (u east, \
-v north, w up); NaN in air cells outside the predicted patches, 0 inside buildings; OUT.json \
-records the grid, the wind, source \"fno\", the model and the corridor."
+v north, w up); NaN in air cells outside the predicted region (the cells near the corridor, \
+or everything with --full), 0 inside buildings; OUT.json records the grid, the wind, source \
+\"fno\", the model and the corridor."
 )]
 pub struct PredictArgs {
     /// City height map (.npy, (ny, nx), metres) or 3D occupancy (.npy, (nz, ny, nx)).

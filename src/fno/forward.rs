@@ -29,8 +29,12 @@ pub struct Workspace {
     s3_mixed: Vec<f32>,
     /// The input patch in internal order (x, z, y, C), for layer 0 with the fused lifting.
     input: Vec<f32>,
-    /// Projection output in internal point order (x, z, y, out).
+    /// Projection output in internal point order (x, z, y, out), or for a masked projection
+    /// one row per needed point in `points` order.
     proj: Vec<f32>,
+    /// A masked projection's needed points (internal indices) and their gathered latents.
+    points: Vec<u32>,
+    gathered: Vec<f32>,
 }
 
 fn sized(v: &mut Vec<f32>, n: usize) -> &mut [f32] {
@@ -103,6 +107,23 @@ impl Fno {
         out: &mut [f32],
         wss: &mut Vec<Workspace>,
     ) -> Result<()> {
+        self.forward_batch_masked_into(input, shape, patches, None, out, wss)
+    }
+
+    /// [`Fno::forward_batch_into`] for a caller that reads only some outputs: `needed`
+    /// ((B, nz, ny, nx), like the output without its channel axis) marks them. The Fourier
+    /// layers are global within a patch and run whole; the projection MLP, about 30 % of a
+    /// patch's work at the shipped width, runs only at needed points. They get the same
+    /// values as without a mask (the MLP is per point); the others are NaN.
+    pub fn forward_batch_masked_into(
+        &self,
+        input: &[f32],
+        shape: [usize; 3],
+        patches: usize,
+        needed: Option<&[bool]>,
+        out: &mut [f32],
+        wss: &mut Vec<Workspace>,
+    ) -> Result<()> {
         self.check_patch(shape, input.len(), patches)?;
         let n: usize = shape.iter().product();
         let (c_in, c_out) = (self.config.in_channels, self.config.out_channels);
@@ -117,19 +138,37 @@ impl Fno {
                 "size it (B·nz·ny·nx·out_channels)",
             ));
         }
+        if let Some(m) = needed
+            && m.len() != patches * n
+        {
+            return Err(Error::bad_arg(
+                "needed",
+                format!("mask holds {} values, needs {}", m.len(), patches * n),
+                "give one flag per point of every patch (B·nz·ny·nx)",
+            ));
+        }
         let want = GROUP.min(patches);
         if wss.len() < want {
             wss.resize_with(want, Workspace::default);
         }
         self.check_workspace_fits(shape, &wss[..want])?;
-        for (xs, ys) in input
+        for (g0, (xs, ys)) in input
             .chunks(GROUP * n * c_in)
             .zip(out.chunks_mut(GROUP * n * c_out))
+            .enumerate()
         {
             let g = xs.len() / (n * c_in);
             let inputs: Vec<&[f32]> = xs.chunks_exact(n * c_in).collect();
             let mut outputs: Vec<&mut [f32]> = ys.chunks_exact_mut(n * c_out).collect();
-            self.forward_group(&inputs, shape, &mut outputs, &mut wss[..g]);
+            let masks: Option<Vec<&[bool]>> =
+                needed.map(|m| m[g0 * GROUP * n..][..g * n].chunks_exact(n).collect());
+            self.forward_group(
+                &inputs,
+                shape,
+                &mut outputs,
+                &mut wss[..g],
+                masks.as_deref(),
+            );
         }
         Ok(())
     }
@@ -157,7 +196,7 @@ impl Fno {
             ));
         }
         self.check_workspace_fits(shape, std::slice::from_ref(ws))?;
-        self.forward_group(&[input], shape, &mut [out], std::slice::from_mut(ws));
+        self.forward_group(&[input], shape, &mut [out], std::slice::from_mut(ws), None);
         Ok(())
     }
 
@@ -191,6 +230,7 @@ impl Fno {
         shape: [usize; 3],
         outputs: &mut [&mut [f32]],
         wss: &mut [Workspace],
+        needed: Option<&[&[bool]]>,
     ) {
         let plan = self.plan(shape);
         for (input, ws) in inputs.iter().zip(wss.iter_mut()) {
@@ -224,8 +264,8 @@ impl Fno {
                 std::mem::swap(&mut ws.h, &mut ws.h_next);
             }
         }
-        for (out, ws) in outputs.iter_mut().zip(wss.iter_mut()) {
-            self.project(shape, out, ws);
+        for (p, (out, ws)) in outputs.iter_mut().zip(wss.iter_mut()).enumerate() {
+            self.project(shape, out, ws, needed.map(|m| m[p]));
         }
     }
 
@@ -247,16 +287,78 @@ impl Fno {
             });
     }
 
-    /// Projection per x-slice: (slab × W) -> GELU(slab × hidden) -> (slab × out), then back
-    /// to (z, y, x, out) order with bias and de-normalization.
-    fn project(&self, shape: [usize; 3], out: &mut [f32], ws: &mut Workspace) {
+    /// Projection per block of points: (block × W) -> GELU(block × hidden) -> (block × out),
+    /// then back to (z, y, x, out) order with bias and de-normalization. With `needed`
+    /// ((nz, ny, nx)), only those points: their latents are gathered first, the others are NaN.
+    fn project(
+        &self,
+        shape: [usize; 3],
+        out: &mut [f32],
+        ws: &mut Workspace,
+        needed: Option<&[bool]>,
+    ) {
         let [nz, ny, nx] = shape;
         let cfg = &self.config;
+        let (w, c_out) = (cfg.width, cfg.out_channels);
+        let n = nz * ny * nx;
+        if let Some(mask) = needed {
+            ws.points.clear();
+            for x in 0..nx {
+                for z in 0..nz {
+                    for y in 0..ny {
+                        if mask[(z * ny + y) * nx + x] {
+                            ws.points.push(((x * nz + z) * ny + y) as u32);
+                        }
+                    }
+                }
+            }
+            let m = ws.points.len();
+            let h = &ws.h[..n * w];
+            let gathered = sized(&mut ws.gathered, m * w);
+            for (row, &p) in gathered.chunks_exact_mut(w).zip(&ws.points) {
+                row.copy_from_slice(&h[p as usize * w..][..w]);
+            }
+            self.mlp(&ws.gathered[..m * w], sized(&mut ws.proj, m * c_out));
+        } else {
+            self.mlp(&ws.h[..n * w], sized(&mut ws.proj, n * c_out));
+        }
+        let (mean, std) = match &cfg.output_norm {
+            Some(nm) => (nm.mean.clone(), nm.std.clone()),
+            None => (vec![0.0; c_out], vec![1.0; c_out]),
+        };
+        let finish = |p: f32, c: usize| (p + self.proj2_b[c]) * std[c] + mean[c];
+        if needed.is_some() {
+            out.fill(f32::NAN);
+            for (t, &p) in ws.points.iter().enumerate() {
+                let p = p as usize;
+                let (y, z, x) = (p % ny, (p / ny) % nz, p / (ny * nz));
+                let dst = ((z * ny + y) * nx + x) * c_out;
+                for c in 0..c_out {
+                    out[dst + c] = finish(ws.proj[t * c_out + c], c);
+                }
+            }
+            return;
+        }
+        let proj = &ws.proj[..n * c_out];
+        out.par_chunks_mut(ny * nx * c_out)
+            .enumerate()
+            .for_each(|(z, oz)| {
+                for y in 0..ny {
+                    for x in 0..nx {
+                        let src = ((x * nz + z) * ny + y) * c_out;
+                        let dst = (y * nx + x) * c_out;
+                        for c in 0..c_out {
+                            oz[dst + c] = finish(proj[src + c], c);
+                        }
+                    }
+                }
+            });
+    }
+
+    /// The projection MLP W -> hidden (GELU) -> out on rows of latents, without the last bias.
+    fn mlp(&self, h: &[f32], proj: &mut [f32]) {
+        let cfg = &self.config;
         let (w, hid, c_out) = (cfg.width, cfg.projection_hidden, cfg.out_channels);
-        let slab = nz * ny;
-        let n = slab * nx;
-        let h = &ws.h[..n * w];
-        let proj = sized(&mut ws.proj, n * c_out);
         let (p1, p2) = (
             Packed::from_linear(&self.proj1_w, hid, w),
             Packed::from_linear(&self.proj2_w, c_out, hid),
@@ -274,24 +376,6 @@ impl Fno {
                     bias_gelu_rows_simd(hidden, &self.proj1_b, true);
                     small_gemm(rows, hidden, hid, &p2, pc, c_out, false);
                 })
-            });
-        let (mean, std) = match &cfg.output_norm {
-            Some(nm) => (nm.mean.clone(), nm.std.clone()),
-            None => (vec![0.0; c_out], vec![1.0; c_out]),
-        };
-        let proj = &ws.proj[..n * c_out];
-        out.par_chunks_mut(ny * nx * c_out)
-            .enumerate()
-            .for_each(|(z, oz)| {
-                for y in 0..ny {
-                    for x in 0..nx {
-                        let src = ((x * nz + z) * ny + y) * c_out;
-                        let dst = (y * nx + x) * c_out;
-                        for c in 0..c_out {
-                            oz[dst + c] = (proj[src + c] + self.proj2_b[c]) * std[c] + mean[c];
-                        }
-                    }
-                }
             });
     }
 
@@ -685,6 +769,57 @@ mod tests {
         let second = fno.forward_batch(&input[n..], shape, 1).unwrap();
         assert_eq!(&batch[60 * 3..], &second[..]);
         assert!(fno.forward_batch(&input[1..], shape, 2).is_err());
+    }
+
+    /// A masked batch (several groups, so group offsets into the mask matter) gives exactly
+    /// the unmasked values at needed points and NaN at the others.
+    #[test]
+    fn masked_projection_equals_the_full_one_at_needed_points() {
+        let mut cfg = tiny_config(8, Modes { z: 2, y: 2, x: 2 });
+        cfg.projection_hidden = 12;
+        let fno = Fno::random(cfg, 11, SpectralPrecision::F32);
+        let shape = [6, 5, 7];
+        let n = 6 * 5 * 7;
+        let patches = GROUP + 2;
+        let c_in = fno.config.in_channels;
+        let input: Vec<f32> = (0..patches * n * c_in)
+            .map(|i| ((i * 37) % 23) as f32 / 11.0 - 1.0)
+            .collect();
+        let full = fno.forward_batch(&input, shape, patches).unwrap();
+        let needed: Vec<bool> = (0..patches * n).map(|i| (i * 7) % 5 < 2).collect();
+        let mut out = vec![0f32; full.len()];
+        fno.forward_batch_masked_into(
+            &input,
+            shape,
+            patches,
+            Some(&needed),
+            &mut out,
+            &mut Vec::new(),
+        )
+        .unwrap();
+        let c_out = fno.config.out_channels;
+        for (p, &keep) in needed.iter().enumerate() {
+            for c in 0..c_out {
+                let (got, want) = (out[p * c_out + c], full[p * c_out + c]);
+                if keep {
+                    assert_eq!(got.to_bits(), want.to_bits(), "point {p} channel {c}");
+                } else {
+                    assert!(got.is_nan(), "point {p} channel {c}: {got}");
+                }
+            }
+        }
+        let short = &needed[1..];
+        let err = fno
+            .forward_batch_masked_into(
+                &input,
+                shape,
+                patches,
+                Some(short),
+                &mut out,
+                &mut Vec::new(),
+            )
+            .unwrap_err();
+        assert!(err.to_string().contains("mask holds"), "{err}");
     }
 
     #[test]

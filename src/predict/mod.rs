@@ -13,6 +13,7 @@ pub use corridor::Corridor;
 pub use patches::{Axis, Patch, PatchGrid};
 
 use crate::city::City;
+use crate::city::rotate::WindFrame;
 use crate::error::{Error, Result};
 use crate::features::{self, FeatureParams, Needed, Window};
 use crate::fno::{Fno, Workspace};
@@ -31,6 +32,10 @@ pub const DEFAULT_MODEL: &str = "data/models/default";
 const GROUP: usize = crate::fno::GROUP;
 /// Groups per worker thread in one wave (a wave's outputs are held until it is blended).
 const WAVE_GROUPS_PER_THREAD: usize = 8;
+/// Cells kept beyond the dilated corridor in corridor mode. At a general angle the city grid
+/// is resampled bilinearly, which reads reference cells up to √2 cells from a city cell's
+/// centre; two more cells keep every city cell of the dilated corridor on predicted cells.
+const RESAMPLE_MARGIN_CELLS: f64 = 2.0;
 
 /// What to predict.
 #[derive(Debug, Clone)]
@@ -244,6 +249,13 @@ pub fn predict(
     let (wgrid, feat, _) = features::compute_window_needed(&rv.voxels, win, params, Some(&needed))?;
     tm.features = t.elapsed().as_secs_f64();
 
+    // In corridor mode only the cells near the corridor are read: a selected patch's other
+    // cells skip the FNO's projection MLP and stay NaN (docs/predict.md, step 6).
+    let near = match &opts.region {
+        Region::Full => None,
+        Region::Corridor(c) => Some(NearCorridor::new(c, &rv.frame, &full, win, opts)),
+    };
+
     // FNO on the selected patches: groups of GROUP patches run in parallel, one group per
     // worker task (each group shares its spectral-weight reads, and no core waits on another
     // between the stages of a patch); waves of groups bound the memory of their outputs, and
@@ -273,8 +285,10 @@ pub fn predict(
                             }
                         }
                     }
+                    let needed = near.as_ref().map(|m| m.patch_masks(chunk, shape, win));
                     let mut out = vec![0f32; chunk.len() * n_patch * 3];
-                    model.forward_batch_into(input, shape, chunk.len(), &mut out, wss)?;
+                    let (b, needed) = (chunk.len(), needed.as_deref());
+                    model.forward_batch_masked_into(input, shape, b, needed, &mut out, wss)?;
                     Ok(out)
                 },
             )
@@ -342,3 +356,57 @@ pub fn predict(
 }
 
 use blend::Blender;
+
+/// The reference-frame cells a corridor prediction keeps: columns whose cell, dilated by
+/// `dilate_cells` + [`RESAMPLE_MARGIN_CELLS`], meets Q_θ Ω_task(r) (on the feature window), and
+/// layers that meet the flight band dilated by `dilate_cells` (the patch rule, per cell).
+struct NearCorridor {
+    columns: Vec<bool>,
+    layers: Vec<bool>,
+}
+
+impl NearCorridor {
+    fn new(
+        c: &Corridor,
+        frame: &WindFrame,
+        full: &Grid3,
+        win: Window,
+        opts: &Options,
+    ) -> NearCorridor {
+        let poly = c.in_reference(frame);
+        let d = opts.dilate_cells + RESAMPLE_MARGIN_CELLS;
+        let columns = (0..win.ny * win.nx)
+            .map(|n| {
+                let (j, i) = ((win.j0 + n / win.nx) as f64, (win.i0 + n % win.nx) as f64);
+                let x = [i - d, i + 1.0 + d].map(|v| full.origin[0] + v * full.dx);
+                let y = [j - d, j + 1.0 + d].map(|v| full.origin[1] + v * full.dy);
+                corridor::convex_meets_box(&poly, x, y)
+            })
+            .collect();
+        let dz = opts.dilate_cells * full.dz;
+        let layers = (0..full.nz)
+            .map(|k| {
+                let z0 = full.origin[2] + k as f64 * full.dz;
+                z0 + full.dz > c.band[0] - dz && z0 < c.band[1] + dz
+            })
+            .collect();
+        NearCorridor { columns, layers }
+    }
+
+    /// The FNO's `needed` mask of `patches` ((B, nz, ny, nx)).
+    fn patch_masks(&self, patches: &[Patch], shape: [usize; 3], win: Window) -> Vec<bool> {
+        let n: usize = shape.iter().product();
+        let mut m = vec![false; patches.len() * n];
+        for (b, p) in patches.iter().enumerate() {
+            let [k0, j0, i0] = p.origin;
+            for k in (0..shape[0]).filter(|&k| self.layers[k0 + k]) {
+                for j in 0..shape[1] {
+                    let src = (j0 - win.j0 + j) * win.nx + (i0 - win.i0);
+                    let dst = b * n + (k * shape[1] + j) * shape[2];
+                    m[dst..dst + shape[2]].copy_from_slice(&self.columns[src..src + shape[2]]);
+                }
+            }
+        }
+        m
+    }
+}
