@@ -22,6 +22,7 @@ use crate::wind::{U_REF, Wind};
 use rayon::prelude::*;
 use serde::Serialize;
 use std::path::Path;
+use std::sync::Mutex;
 use std::time::Instant;
 
 /// Default model folder, relative to the working directory.
@@ -264,34 +265,44 @@ pub fn predict(
     let n_patch: usize = shape.iter().product();
     let mut blender = Blender::new([full.nz, win.ny, win.nx], [win.j0, win.i0]);
     let wave = GROUP * WAVE_GROUPS_PER_THREAD * rayon::current_num_threads().max(1);
+    let pool: Mutex<Vec<(Vec<f32>, Vec<Workspace>)>> = Mutex::new(Vec::new());
     for patches in selected.chunks(wave) {
         let t = Instant::now();
         let outputs: Vec<Result<Vec<f32>>> = patches
             .par_chunks(GROUP)
-            .map_init(
-                || (Vec::new(), Vec::<Workspace>::new()),
-                |(input, wss), chunk| {
-                    let input: &mut Vec<f32> = input;
-                    input.resize(chunk.len() * n_patch * c_in, 0.0);
-                    for (b, p) in chunk.iter().enumerate() {
-                        let [k0, j0, i0] = p.origin;
-                        let dst = &mut input[b * n_patch * c_in..(b + 1) * n_patch * c_in];
-                        for k in 0..shape[0] {
-                            for j in 0..shape[1] {
-                                let src = wgrid.idx(k0 + k, j0 - win.j0 + j, i0 - win.i0) * c_in;
-                                let d = ((k * shape[1] + j) * shape[2]) * c_in;
-                                dst[d..d + shape[2] * c_in]
-                                    .copy_from_slice(&feat[src..src + shape[2] * c_in]);
-                            }
+            .map(|chunk| {
+                // A worker's scratch outlives its task: rayon may split the wave into a
+                // task per group, and fresh workspaces would be grown (and their pages
+                // faulted in) again for each.
+                let mut slot = pool
+                    .lock()
+                    .map(|mut p| p.pop())
+                    .ok()
+                    .flatten()
+                    .unwrap_or_default();
+                let (input, wss) = (&mut slot.0, &mut slot.1);
+                input.resize(chunk.len() * n_patch * c_in, 0.0);
+                for (b, p) in chunk.iter().enumerate() {
+                    let [k0, j0, i0] = p.origin;
+                    let dst = &mut input[b * n_patch * c_in..(b + 1) * n_patch * c_in];
+                    for k in 0..shape[0] {
+                        for j in 0..shape[1] {
+                            let src = wgrid.idx(k0 + k, j0 - win.j0 + j, i0 - win.i0) * c_in;
+                            let d = ((k * shape[1] + j) * shape[2]) * c_in;
+                            dst[d..d + shape[2] * c_in]
+                                .copy_from_slice(&feat[src..src + shape[2] * c_in]);
                         }
                     }
-                    let needed = near.as_ref().map(|m| m.patch_masks(chunk, shape, win));
-                    let mut out = vec![0f32; chunk.len() * n_patch * 3];
-                    let (b, needed) = (chunk.len(), needed.as_deref());
-                    model.forward_batch_masked_into(input, shape, b, needed, &mut out, wss)?;
-                    Ok(out)
-                },
-            )
+                }
+                let needed = near.as_ref().map(|m| m.patch_masks(chunk, shape, win));
+                let mut out = vec![0f32; chunk.len() * n_patch * 3];
+                let (b, needed) = (chunk.len(), needed.as_deref());
+                let run = model.forward_batch_masked_into(input, shape, b, needed, &mut out, wss);
+                if let Ok(mut p) = pool.lock() {
+                    p.push(slot);
+                }
+                run.map(|_| out)
+            })
             .collect();
         tm.fno += t.elapsed().as_secs_f64();
         let t = Instant::now();
