@@ -567,23 +567,36 @@ fn compute_anchored(
     let mut data = vec![0f32; g.len() * N_CHANNELS];
     let t = Instant::now();
     let assemble_ns = std::sync::atomic::AtomicU64::new(0);
-    data.par_chunks_mut(layer * N_CHANNELS)
-        .enumerate()
-        .for_each_init(
-            || (vec![0f32; layer * LANES], SweepScratch::default()),
-            |(acc, scratch), (k, out)| {
-                let plane = Plane {
-                    solid: &vox.solid[k * layer..(k + 1) * layer],
-                    na: g.nx,
-                    nb: g.ny,
-                    sa: g.dx,
-                    sb: g.dy,
-                    sides: [Side::Stop; 4],
-                    sublines: params.ray_sublines,
-                    anchor,
-                    reach: reach.as_ref(),
-                };
-                fan_into(&plane, &hdirs, &hweights, cap, acc, scratch, &cells);
+    // A layer's horizontal MDDF depends only on its solid pattern, and consecutive layers
+    // often share one (every layer above the tallest roof, and the layers between two roof
+    // heights), so each run of equal layers is swept once and its layers are assembled from
+    // that one result: on sample city A about 30 sweeps instead of 100.
+    let solid_layer = |k: usize| &vox.solid[k * layer..(k + 1) * layer];
+    let mut runs: Vec<(usize, Vec<&mut [f32]>)> = Vec::new();
+    for (k, out) in data.chunks_mut(layer * N_CHANNELS).enumerate() {
+        match runs.last_mut() {
+            Some((k0, outs)) if solid_layer(*k0) == solid_layer(k) => outs.push(out),
+            _ => runs.push((k, vec![out])),
+        }
+    }
+    runs.into_par_iter().for_each_init(
+        || (vec![0f32; layer * LANES], SweepScratch::default()),
+        |(acc, scratch), (k0, outs)| {
+            let plane = Plane {
+                solid: solid_layer(k0),
+                na: g.nx,
+                nb: g.ny,
+                sa: g.dx,
+                sb: g.dy,
+                sides: [Side::Stop; 4],
+                sublines: params.ray_sublines,
+                anchor,
+                reach: reach.as_ref(),
+            };
+            fan_into(&plane, &hdirs, &hweights, cap, acc, scratch, &cells);
+            let acc: &[f32] = acc;
+            outs.into_par_iter().enumerate().for_each(|(dk, out)| {
+                let k = k0 + dk;
                 let ta = Instant::now();
                 let height = ((k as f64 + 0.5) * g.dz / params.height_scale_m) as f32;
                 for &(c0, c1) in &cells {
@@ -607,8 +620,9 @@ fn compute_anchored(
                     ta.elapsed().as_nanos() as u64,
                     std::sync::atomic::Ordering::Relaxed,
                 );
-            },
-        );
+            });
+        },
+    );
     // Assembly runs inside the parallel loop; report its share of the wall time.
     let wall = t.elapsed().as_secs_f64();
     let threads = rayon::current_num_threads().min(g.nz).max(1) as f64;
@@ -758,4 +772,87 @@ fn vertical_mddf(
         },
     );
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Layers that share a solid pattern are swept once: every layer must still carry the
+    /// horizontal MDDF of its own pattern (checked against a sweep of that layer alone), its
+    /// own height, and its own vertical channels. The grid has a run of building layers, two
+    /// runs of free layers separated by an overhang, and a top run.
+    #[test]
+    fn layers_with_equal_patterns_get_their_own_pattern_s_values() {
+        let (nx, ny, nz) = (24, 20, 12);
+        let mut solid = vec![0u8; nx * ny * nz];
+        let mut set = |k: usize, j: usize, i: usize| solid[(k * ny + j) * nx + i] = 1;
+        for k in 0..6 {
+            for j in 4..9 {
+                for i in 3..10 {
+                    set(k, j, i);
+                }
+            }
+        }
+        for k in 0..3 {
+            for j in 12..16 {
+                for i in 14..18 {
+                    set(k, j, i);
+                }
+            }
+        }
+        for k in 8..10 {
+            for j in 2..18 {
+                for i in 11..13 {
+                    set(k, j, i);
+                }
+            }
+        }
+        let grid = Grid3 {
+            nx,
+            ny,
+            nz,
+            dx: 4.0,
+            dy: 4.0,
+            dz: 1.5,
+            origin: [0.0; 3],
+        };
+        let vox = Voxels { grid, solid };
+        let params = FeatureParams::default();
+        let (data, _) = compute(&vox, &params);
+        let layer = nx * ny;
+        let cap = params.distance_cap_m as f32;
+        let dirs = mddf::fan_dirs(params.horizontal_rays);
+        let weights = lane_weights(params.horizontal_rays, params.angular_modes, cap);
+        let cells: Vec<(usize, usize)> = (0..ny).map(|j| (j * nx, (j + 1) * nx)).collect();
+        let mut acc = vec![0f32; layer * LANES];
+        let mut scratch = SweepScratch::default();
+        let mut distinct = std::collections::HashSet::new();
+        for k in 0..nz {
+            let plane = Plane {
+                solid: &vox.solid[k * layer..(k + 1) * layer],
+                na: nx,
+                nb: ny,
+                sa: 4.0,
+                sb: 4.0,
+                sides: [Side::Stop; 4],
+                sublines: params.ray_sublines,
+                anchor: [0.0; 2],
+                reach: None,
+            };
+            fan_into(&plane, &dirs, &weights, cap, &mut acc, &mut scratch, &cells);
+            let height = ((k as f64 + 0.5) * 1.5 / params.height_scale_m) as f32;
+            for cell in 0..layer {
+                let o = &data[(k * layer + cell) * N_CHANNELS..][..N_CHANNELS];
+                assert_eq!(o[2], height, "layer {k}");
+                for c in 0..MDDF_GROUP {
+                    let want = acc[cell * LANES + c];
+                    assert_eq!(o[3 + c].to_bits(), want.to_bits(), "layer {k} cell {cell}");
+                }
+                distinct.insert(o[3].to_bits());
+            }
+        }
+        // The patterns really differ (the test would be empty otherwise).
+        assert!(distinct.len() > 10, "{} distinct values", distinct.len());
+    }
 }
