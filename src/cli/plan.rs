@@ -15,13 +15,14 @@ use crate::error::{Error, Result};
 use crate::grid::Grid3;
 use crate::planner::{self, Candidate, PlannerConfig, Polygon, Trajectory, Workspace};
 use crate::wind::Wind;
-use crate::windfield::{GridScalar, GridWind, Interpolation, WindField, ZeroWind};
+use crate::windfield::{GridScalar, GridWind, Interpolation, WindField, ZeroWind, check_same_grid};
 use clap::Args;
 use serde::{Deserialize, Serialize};
 use serde_json::json;
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
+use std::sync::Arc;
 use std::time::Instant;
 
 #[derive(Args, Debug)]
@@ -189,7 +190,7 @@ struct Setup {
     cfg: PlannerConfig,
     vehicle: Vehicle,
     grid: Grid3,
-    sdf: Option<GridScalar>,
+    sdf: Option<Arc<GridScalar>>,
     wind: Box<dyn WindField>,
     x_range: [f64; 2],
     y_range: [f64; 2],
@@ -200,17 +201,39 @@ struct Setup {
     times: SetupTimes,
 }
 
+/// What the methods of one `plan` run share in this process: the city's grid and SDF (the same
+/// city, cell and planner config for every method) and the predicted field, kept in memory
+/// rather than rebuilt or read back from its file for each method. Worker processes (MUMPS)
+/// build their own from the spec.
+#[derive(Default)]
+struct Shared {
+    geometry: Option<(Grid3, Option<Arc<GridScalar>>, Vec<String>)>,
+    ours: Option<Arc<GridWind>>,
+}
+
 impl Setup {
-    fn prepare(spec: &Spec) -> Result<Setup> {
+    fn prepare(spec: &Spec, shared: &mut Shared) -> Result<Setup> {
         let (cfg, vehicle) =
             planner::mission::settings(spec.config.as_deref(), spec.vehicle.as_deref())?;
         let fp = crate::features::FeatureParams::default();
         let t = Instant::now();
-        let (c, notes) = city::load(&spec.city, spec.cell, fp.dz_m)?;
-        let load_city_s = t.elapsed().as_secs_f64();
-        let t = Instant::now();
-        let (grid, sdf) = planner::mission::geometry(&c, &cfg)?;
-        let geometry_s = t.elapsed().as_secs_f64();
+        let t_geometry;
+        let (grid, sdf, notes) = match &shared.geometry {
+            Some(g) => {
+                t_geometry = Instant::now();
+                g.clone()
+            }
+            None => {
+                let (c, notes) = city::load(&spec.city, spec.cell, fp.dz_m)?;
+                t_geometry = Instant::now();
+                let (grid, sdf) = planner::mission::geometry(&c, &cfg)?;
+                let g = (grid, sdf.map(Arc::new), notes);
+                shared.geometry = Some(g.clone());
+                g
+            }
+        };
+        let load_city_s = t_geometry.duration_since(t).as_secs_f64();
+        let geometry_s = t_geometry.elapsed().as_secs_f64();
         let t = Instant::now();
         let mut notes = notes;
         let mut profile = None;
@@ -222,7 +245,13 @@ impl Setup {
                 Box::new(w)
             }
             PlanningWind::Field(p) => Box::new(load_field(p, &grid, &spec.wind, &mut notes)?),
-            PlanningWind::Ours(Some(p)) => Box::new(load_field(p, &grid, &spec.wind, &mut notes)?),
+            PlanningWind::Ours(Some(p)) => match &shared.ours {
+                Some(f) => {
+                    check_same_grid(f.grid(), &grid, &p.display().to_string())?;
+                    Box::new(f.clone())
+                }
+                None => Box::new(load_field(p, &grid, &spec.wind, &mut notes)?),
+            },
             PlanningWind::Ours(None) => {
                 return Err(Error::Numerical(
                     "internal: the predicted field was not written before planning".into(),
@@ -266,7 +295,7 @@ impl Setup {
         Workspace {
             x_range: self.x_range,
             y_range: self.y_range,
-            sdf: self.sdf.as_ref(),
+            sdf: self.sdf.as_deref(),
             corridor: self.corridor.as_ref(),
         }
     }
@@ -405,7 +434,7 @@ pub fn worker() -> Result<()> {
         .map_err(|e| Error::io(Path::new("<stdin>"), e))?;
     let job: Job = serde_json::from_slice(&text)
         .map_err(|e| Error::Numerical(format!("plan-worker: bad job on stdin: {e}")))?;
-    let setup = Setup::prepare(&job.spec)?;
+    let setup = Setup::prepare(&job.spec, &mut Shared::default())?;
     let reply = Reply {
         candidates: setup.run(&job.spec, &job.indices),
         setup: setup.times,
@@ -485,6 +514,7 @@ pub fn run(a: PlanArgs, threads: Option<usize>) -> Result<()> {
 
     // Predict once here; worker processes (MUMPS) load the file.
     let tmp = TempDir::new()?;
+    let mut shared = Shared::default();
     let mut predict_s = None;
     let predicted = if uses_ours {
         let t = Instant::now();
@@ -514,6 +544,18 @@ pub fn run(a: PlanArgs, threads: Option<usize>) -> Result<()> {
         )?;
         let path = tmp.path().join("ours.npy");
         super::predict::save(&path, &p, &wind, &a.model, &region)?;
+        // The same field the file holds (f32 both ways; NaN outside the prediction read as
+        // 0 m/s, as GridWind::from_npy reads a marked field), for this process's methods.
+        let data = p
+            .data
+            .iter()
+            .map(|&v| if v.is_nan() { 0.0 } else { v })
+            .collect();
+        shared.ours = Some(Arc::new(GridWind::new(
+            p.grid,
+            data,
+            Interpolation::CatmullRom,
+        )?));
         predict_s = Some((t.elapsed().as_secs_f64(), p.timings.clone(), p.patches_run));
         Some(path)
     } else {
@@ -545,7 +587,7 @@ pub fn run(a: PlanArgs, threads: Option<usize>) -> Result<()> {
             ..base.clone()
         };
         let (mut doc, feasible, times, candidates, why) =
-            match execute(&a, &spec, inits, workers, in_process, t_total) {
+            match execute(&a, &spec, inits, workers, in_process, &mut shared, t_total) {
                 Ok(r) => r,
                 Err(e) if a.compare => {
                     rows.push((label, None, e.to_string()));
@@ -720,12 +762,14 @@ fn print_compare(rows: &[(String, Option<serde_json::Value>, String)], cfd: bool
 /// linear solver) or worker processes (MUMPS), the chosen candidate, its --cfd energy. Returns plan.json, whether it is feasible, the times, the candidates, and why it is
 /// not feasible.
 #[allow(clippy::type_complexity)]
+#[allow(clippy::too_many_arguments)]
 fn execute(
     a: &PlanArgs,
     spec: &Spec,
     inits: usize,
     workers: usize,
     in_process: bool,
+    shared: &mut Shared,
     t_total: Instant,
 ) -> Result<(
     serde_json::Value,
@@ -754,7 +798,7 @@ fn execute(
             }
         }
     }
-    let setup = match Setup::prepare(&spec).and_then(|s| {
+    let setup = match Setup::prepare(&spec, shared).and_then(|s| {
         let ws = s.workspace();
         planner::check_endpoint("--start", start, &s.cfg, &ws)?;
         planner::check_endpoint("--goal", goal, &s.cfg, &ws)?;

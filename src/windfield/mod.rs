@@ -40,6 +40,17 @@ pub trait WindField: Send + Sync {
     }
 }
 
+/// A shared field (one gridded field planned under by several methods of one run).
+impl<T: WindField + ?Sized> WindField for std::sync::Arc<T> {
+    fn sample(&self, p: [f64; 3]) -> ([f64; 3], Jacobian) {
+        (**self).sample(p)
+    }
+
+    fn value(&self, p: [f64; 3]) -> [f64; 3] {
+        (**self).value(p)
+    }
+}
+
 /// No wind: the wind-agnostic planning baseline.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct ZeroWind;
