@@ -668,6 +668,14 @@ fn cli_bad_endpoints_are_clear_errors() {
     assert!(e.contains("--inits"), "{e}");
     let e = plan_fails(&city, &["--corridor", "-1"], ok, "1100,600,75");
     assert!(e.contains("--corridor"), "{e}");
+    let e = plan_fails(&city, &["--save-wind", "w.txt"], ok, "1100,600,75");
+    assert!(e.contains("--save-wind") && e.contains(".npy"), "{e}");
+    let args = ["--planning-wind", "agnostic", "--save-wind", "w.npy"];
+    let e = plan_fails(&city, &args, ok, "1100,600,75");
+    assert!(
+        e.contains("--save-wind") && e.contains("nothing is predicted"),
+        "{e}"
+    );
 }
 
 #[test]

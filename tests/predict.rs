@@ -577,6 +577,7 @@ fn plan_uses_the_prediction_and_compares_methods() {
     }
     h.save(&city, serde_json::Map::new()).unwrap();
     let out = dir.path().join("plan.json");
+    let saved = dir.path().join("kept").join("ours_wind.npy");
     let o = Command::new(env!("CARGO_BIN_EXE_geowind"))
         .args(["plan", "--city", city.to_str().unwrap(), "--wind", "4,250"])
         .args([
@@ -594,6 +595,7 @@ fn plan_uses_the_prediction_and_compares_methods() {
             "--out",
             out.to_str().unwrap(),
         ])
+        .args(["--save-wind", saved.to_str().unwrap()])
         .output()
         .unwrap();
     let (stdout, stderr) = (
@@ -601,6 +603,41 @@ fn plan_uses_the_prediction_and_compares_methods() {
         String::from_utf8_lossy(&o.stderr),
     );
     assert!(o.status.success(), "{stderr}");
+    // --save-wind keeps the prediction the plan used: the file `geowind predict` writes for
+    // the same mission, named in the plan of "ours".
+    let alone = dir.path().join("alone.npy");
+    let o2 = Command::new(env!("CARGO_BIN_EXE_geowind"))
+        .args([
+            "predict",
+            "--city",
+            city.to_str().unwrap(),
+            "--wind",
+            "4,250",
+        ])
+        .args([
+            "--start",
+            "20,120,60",
+            "--goal",
+            "260,120,60",
+            "--model",
+            MODEL,
+        ])
+        .args(["--out", alone.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(
+        o2.status.success(),
+        "{}",
+        String::from_utf8_lossy(&o2.stderr)
+    );
+    assert_eq!(
+        std::fs::read(&saved).unwrap(),
+        std::fs::read(&alone).unwrap()
+    );
+    let ours: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("plan.ours.json")).unwrap())
+            .unwrap();
+    assert_eq!(ours["planning_wind"]["file"], saved.to_str().unwrap());
     for m in ["ours", "profile", "agnostic"] {
         assert!(stdout.contains(m), "{stdout}");
         let p = dir.path().join(format!("plan.{m}.json"));

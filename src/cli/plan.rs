@@ -108,6 +108,10 @@ pub struct PlanArgs {
     /// Also draw the plan's top view (`geowind render top`, docs/render.md) to this PNG.
     #[arg(long, value_name = "out.png")]
     pub png: Option<PathBuf>,
+    /// Keep the predicted wind ("ours") in this .npy with its sidecar, as `geowind predict
+    /// --out` writes it (otherwise it lives in a temporary folder removed at the end).
+    #[arg(long, value_name = "wind.npy")]
+    pub save_wind: Option<PathBuf>,
 }
 
 /// The wind the planner optimizes against: the neural operator's prediction (the default),
@@ -452,13 +456,35 @@ pub fn run(a: PlanArgs, threads: Option<usize>) -> Result<()> {
     let goal = parse_point("--goal", &a.goal)?;
     let planning = PlanningWind::parse(&a.planning_wind)?;
     // Output folders are made as needed (the README's quick start writes into out/).
-    for p in [a.out.as_ref(), a.png.as_ref()].into_iter().flatten() {
+    for p in [a.out.as_ref(), a.png.as_ref(), a.save_wind.as_ref()]
+        .into_iter()
+        .flatten()
+    {
         if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
         }
     }
     if let Some(png) = &a.png {
         crate::render::check_png_out("--png", png)?;
+    }
+    if let Some(w) = &a.save_wind {
+        if w.extension().and_then(|e| e.to_str()) != Some("npy") {
+            return Err(Error::bad_arg(
+                "--save-wind",
+                format!("{} does not end in .npy", w.display()),
+                "give a .npy path, e.g. --save-wind out/A_wind.npy (its sidecar .json goes beside it)",
+            ));
+        }
+        if !(a.compare || planning == PlanningWind::Ours(None)) {
+            return Err(Error::bad_arg(
+                "--save-wind",
+                format!(
+                    "the plan uses --planning-wind {}, so nothing is predicted",
+                    a.planning_wind
+                ),
+                "plan with the predicted wind (the default) or --compare, or leave --save-wind out",
+            ));
+        }
     }
     if let Some(r) = a.corridor
         && !(r.is_finite() && r > 0.0)
@@ -542,8 +568,14 @@ pub fn run(a: PlanArgs, threads: Option<usize>) -> Result<()> {
             &fp,
             &crate::predict::Options::new(region.clone()),
         )?;
-        let path = tmp.path().join("ours.npy");
+        let path = match &a.save_wind {
+            Some(w) => w.clone(),
+            None => tmp.path().join("ours.npy"),
+        };
         super::predict::save(&path, &p, &wind, &a.model, &region)?;
+        if a.save_wind.is_some() {
+            eprintln!("plan: predicted wind → {}", path.display());
+        }
         // The same field the file holds (f32 both ways; NaN outside the prediction read as
         // 0 m/s, as GridWind::from_npy reads a marked field), for this process's methods.
         let data = p
