@@ -48,9 +48,20 @@ fn model() -> Fno {
 }
 
 fn run(h: &HeightMap, wind: Wind, region: Region, taper: Taper) -> Prediction {
+    run_phased(h, wind, region, taper, None)
+}
+
+fn run_phased(
+    h: &HeightMap,
+    wind: Wind,
+    region: Region,
+    taper: Taper,
+    phase: Option<[usize; 3]>,
+) -> Prediction {
     let mut o = Options::new(region);
     o.taper = taper;
     o.keep_reference = true;
+    o.phase = phase;
     predict::predict(&City::Heights(h.clone()), &wind, &model(), &params(), &o).unwrap()
 }
 
@@ -341,11 +352,13 @@ fn prediction_is_linear_in_speed() {
 #[test]
 fn corridor_and_full_agree_inside_the_corridor() {
     let h = random_city(8, 90, 80);
+    let mut phases = Vec::new();
     for dir in [270.0, 250.0, 135.0] {
         let w = wind(4.0, dir);
         let c = Corridor::new([30.0, 40.0, 20.0], [330.0, 120.0, 30.0], 0.2, BAND).unwrap();
-        let full = run(&h, w, Region::Full, Taper::RaisedCosine);
         let cor = run(&h, w, Region::Corridor(c.clone()), Taper::RaisedCosine);
+        // The corridor picks its lattice phase; the full field on that lattice must agree.
+        let full = run_phased(&h, w, Region::Full, Taper::RaisedCosine, Some(cor.phase));
         assert!(
             cor.patches_run < full.patches_run,
             "DIR {dir}: the corridor selects fewer patches"
@@ -381,7 +394,10 @@ fn corridor_and_full_agree_inside_the_corridor() {
         );
         // Outside the predicted patches the corridor field is NaN in air, 0 in buildings.
         assert!(cor.predicted_cells() < full.predicted_cells());
+        phases.push(cor.phase);
     }
+    // The shifted lattices are exercised, not only the standard one.
+    assert!(phases.iter().any(|p| *p != [0; 3]), "{phases:?}");
 }
 
 #[test]

@@ -231,6 +231,7 @@ pub fn save(out: &Path, p: &Prediction, wind: &Wind, model: &Path, region: &Regi
     extra.insert("patches".into(), p.patches_run.into());
     extra.insert("patches_total".into(), p.patches_total.into());
     extra.insert("patch_shape".into(), serde_json::json!(p.patch_shape));
+    extra.insert("patch_phase".into(), serde_json::json!(p.phase));
     extra.insert("outside_prediction".into(), "nan".into());
     crate::io::sidecar::Sidecar {
         dx: Some(g.dx),

@@ -58,6 +58,10 @@ pub struct Options {
     pub dilate_cells: f64,
     /// Keep the blended reference-frame field in [`Prediction::reference`] (tests).
     pub keep_reference: bool,
+    /// Phase of the patch lattice ((z, y, x) cells, [`PatchGrid::with_phase`]); None: the
+    /// standard lattice for the full domain, and for a corridor the horizontal phase that
+    /// needs the fewest patches.
+    pub phase: Option<[usize; 3]>,
 }
 
 impl Options {
@@ -67,6 +71,7 @@ impl Options {
             taper: Taper::RaisedCosine,
             dilate_cells: 2.0,
             keep_reference: false,
+            phase: None,
         }
     }
 }
@@ -110,6 +115,8 @@ pub struct Prediction {
     pub patches_run: usize,
     pub patches_total: usize,
     pub patch_shape: [usize; 3],
+    /// Phase of the patch lattice used ((z, y, x) cells).
+    pub phase: [usize; 3],
     /// Cells of the feature window (nx, ny) and its share of the reference grid.
     pub window: [usize; 2],
     pub timings: Timings,
@@ -156,39 +163,30 @@ pub fn predict(
     let city_vox = crate::city::to_voxels(city, params.dz_m, params.top_m)?;
     tm.rotate = t.elapsed().as_secs_f64();
     let full = rv.voxels.grid;
-    let pg = PatchGrid::new([full.nz, full.ny, full.nx], model.config.patch);
-    let shape = pg.shape();
-    let all = pg.all();
-    let patches_total = all.len();
-    let selected: Vec<Patch> = match &opts.region {
-        Region::Full => all,
+    let dims = [full.nz, full.ny, full.nx];
+    let patch = model.config.patch;
+    let (phase, selected, pg) = match &opts.region {
+        Region::Full => {
+            let phase = opts.phase.unwrap_or([0; 3]);
+            let pg = PatchGrid::with_phase(dims, patch, phase);
+            (phase, pg.all(), pg)
+        }
         Region::Corridor(c) => {
-            let poly = c.in_reference(&rv.frame);
-            let dx = opts.dilate_cells * full.dx;
-            let dy = opts.dilate_cells * full.dy;
-            all.into_iter()
-                .filter(|p| {
-                    let [k0, j0, i0] = p.origin;
-                    let z = [
-                        full.origin[2] + k0 as f64 * full.dz,
-                        full.origin[2] + (k0 + shape[0]) as f64 * full.dz,
-                    ];
-                    let x = [
-                        full.origin[0] + i0 as f64 * full.dx - dx,
-                        full.origin[0] + (i0 + shape[2]) as f64 * full.dx + dx,
-                    ];
-                    let y = [
-                        full.origin[1] + j0 as f64 * full.dy - dy,
-                        full.origin[1] + (j0 + shape[1]) as f64 * full.dy + dy,
-                    ];
-                    let dz = opts.dilate_cells * full.dz;
-                    z[1] > c.band[0] - dz
-                        && z[0] < c.band[1] + dz
-                        && corridor::convex_meets_box(&poly, x, y)
-                })
-                .collect()
+            let near = CorridorBox::new(c, &rv.frame, &full, opts);
+            let phase = opts
+                .phase
+                .unwrap_or_else(|| near.fewest_patches_phase(dims, patch));
+            let pg = PatchGrid::with_phase(dims, patch, phase);
+            let selected = pg
+                .all()
+                .into_iter()
+                .filter(|p| near.meets(p, pg.shape()))
+                .collect();
+            (phase, selected, pg)
         }
     };
+    let shape = pg.shape();
+    let patches_total = PatchGrid::new(dims, patch).all().len();
     if selected.is_empty() {
         return Err(Error::bad_arg(
             "--start",
@@ -353,6 +351,7 @@ pub fn predict(
         patches_run: selected.len(),
         patches_total,
         patch_shape: shape,
+        phase,
         window: [win.nx, win.ny],
         timings: tm,
         reference: opts.keep_reference.then(|| Reference {
@@ -367,6 +366,77 @@ pub fn predict(
 }
 
 use blend::Blender;
+
+/// The patch-selection test of a corridor: a patch runs when its layers meet the flight band
+/// and its horizontal rectangle meets Q_θ Ω_task(r), both dilated by `dilate_cells`.
+struct CorridorBox {
+    poly: Vec<[f64; 2]>,
+    band: [f64; 2],
+    full: Grid3,
+    dilate: [f64; 3],
+}
+
+impl CorridorBox {
+    fn new(c: &Corridor, frame: &WindFrame, full: &Grid3, opts: &Options) -> CorridorBox {
+        let d = opts.dilate_cells;
+        CorridorBox {
+            poly: c.in_reference(frame),
+            band: c.band,
+            full: *full,
+            dilate: [d * full.dx, d * full.dy, d * full.dz],
+        }
+    }
+
+    fn meets_columns(&self, j0: usize, i0: usize, shape: [usize; 3]) -> bool {
+        let (f, [dx, dy, _]) = (&self.full, self.dilate);
+        let x = [
+            f.origin[0] + i0 as f64 * f.dx - dx,
+            f.origin[0] + (i0 + shape[2]) as f64 * f.dx + dx,
+        ];
+        let y = [
+            f.origin[1] + j0 as f64 * f.dy - dy,
+            f.origin[1] + (j0 + shape[1]) as f64 * f.dy + dy,
+        ];
+        corridor::convex_meets_box(&self.poly, x, y)
+    }
+
+    fn meets(&self, p: &Patch, shape: [usize; 3]) -> bool {
+        let [k0, j0, i0] = p.origin;
+        let (f, dz) = (&self.full, self.dilate[2]);
+        let z = [
+            f.origin[2] + k0 as f64 * f.dz,
+            f.origin[2] + (k0 + shape[0]) as f64 * f.dz,
+        ];
+        z[1] > self.band[0] - dz && z[0] < self.band[1] + dz && self.meets_columns(j0, i0, shape)
+    }
+
+    /// The horizontal lattice phase (y, x) with the fewest patch columns meeting the
+    /// corridor; ties go to the smallest phase, so the choice is deterministic. A corridor
+    /// crossing the lattice at an unlucky offset can need a whole extra row of patches (the
+    /// west–east quick-start mission: 4 rows at phase 0, 2 at the best one).
+    fn fewest_patches_phase(&self, dims: [usize; 3], patch: [usize; 3]) -> [usize; 3] {
+        let axis = |a: usize, ph: usize| Axis::with_phase(dims[a], patch[a], ph);
+        let (sy, sx) = (axis(1, 0).stride(), axis(2, 0).stride());
+        let shape = [patch[0].min(dims[0]), axis(1, 0).len, axis(2, 0).len];
+        let mut best = (usize::MAX, [0; 3]);
+        for py in 0..sy {
+            let ay = axis(1, py);
+            for px in 0..sx {
+                let ax = axis(2, px);
+                let n = ay
+                    .starts
+                    .iter()
+                    .flat_map(|&j| ax.starts.iter().map(move |&i| (j, i)))
+                    .filter(|&(j, i)| self.meets_columns(j, i, shape))
+                    .count();
+                if n < best.0 {
+                    best = (n, [0, py, px]);
+                }
+            }
+        }
+        best.1
+    }
+}
 
 /// The reference-frame cells a corridor prediction keeps: columns whose cell, dilated by
 /// `dilate_cells` + [`RESAMPLE_MARGIN_CELLS`], meets Q_θ Ω_task(r) (on the feature window), and

@@ -22,13 +22,25 @@ pub struct Axis {
 
 impl Axis {
     pub fn new(n: usize, patch: usize) -> Axis {
+        Axis::with_phase(n, patch, 0)
+    }
+
+    /// The lattice shifted by `phase` cells (taken modulo the stride): patches start at 0 and
+    /// then at phase, phase + s, phase + 2s, …, the last shifted inward to end at the domain
+    /// edge. Phase 0 is the standard lattice. A corridor prediction picks the phase that
+    /// needs the fewest patches for its corridor (docs/predict.md, step 3).
+    pub fn with_phase(n: usize, patch: usize, phase: usize) -> Axis {
         let len = patch.min(n).max(1);
         let overlap = len / 4;
         let stride = len - overlap;
+        let mut next = match phase % stride {
+            0 => stride,
+            p => p,
+        };
         let mut starts = vec![0];
         while starts[starts.len() - 1] + len < n {
-            let next = starts[starts.len() - 1] + stride;
             starts.push(next.min(n - len));
+            next += stride;
         }
         Axis {
             n,
@@ -36,6 +48,11 @@ impl Axis {
             overlap,
             starts,
         }
+    }
+
+    /// Distance between the starts of neighbouring patches (before the last shift).
+    pub fn stride(&self) -> usize {
+        self.len - self.overlap
     }
 
     /// Ramp lengths (cells) of the patch starting at `start` on its low and high sides: its
@@ -133,12 +150,13 @@ pub struct PatchGrid {
 
 impl PatchGrid {
     pub fn new(grid: [usize; 3], patch: [usize; 3]) -> PatchGrid {
+        PatchGrid::with_phase(grid, patch, [0; 3])
+    }
+
+    /// The lattice with each axis shifted by `phase` ((z, y, x), see [`Axis::with_phase`]).
+    pub fn with_phase(grid: [usize; 3], patch: [usize; 3], phase: [usize; 3]) -> PatchGrid {
         PatchGrid {
-            axes: [
-                Axis::new(grid[0], patch[0]),
-                Axis::new(grid[1], patch[1]),
-                Axis::new(grid[2], patch[2]),
-            ],
+            axes: [0, 1, 2].map(|a| Axis::with_phase(grid[a], patch[a], phase[a])),
         }
     }
 
@@ -164,6 +182,31 @@ impl PatchGrid {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Every phase gives a lattice that starts at 0, increases strictly, ends at the edge and
+    /// leaves no gap; phase 0 (and a whole stride) is the standard lattice.
+    #[test]
+    fn phased_lattices_cover_the_axis() {
+        for n in [5, 31, 32, 33, 100, 300] {
+            for p in [8, 16, 32] {
+                let base = Axis::new(n, p);
+                assert_eq!(Axis::with_phase(n, p, base.stride()), base);
+                for phase in 0..base.stride() {
+                    let a = Axis::with_phase(n, p, phase);
+                    assert_eq!(a.starts[0], 0);
+                    assert!(
+                        a.starts
+                            .windows(2)
+                            .all(|w| w[0] < w[1] && w[1] <= w[0] + a.len)
+                    );
+                    assert_eq!(a.starts.last().unwrap() + a.len, n.max(a.len));
+                    if phase > 0 && a.starts.len() > 1 {
+                        assert_eq!(a.starts[1], phase.min(n - a.len), "n {n} p {p}");
+                    }
+                }
+            }
+        }
+    }
 
     #[test]
     fn lattice_covers_and_ends_at_the_edge() {
