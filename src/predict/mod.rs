@@ -165,14 +165,17 @@ pub fn predict(
     let full = rv.voxels.grid;
     let dims = [full.nz, full.ny, full.nx];
     let patch = model.config.patch;
-    let (phase, selected, pg) = match &opts.region {
-        Region::Full => {
+    let corridor_box = match &opts.region {
+        Region::Full => None,
+        Region::Corridor(c) => Some(CorridorBox::new(c, &rv.frame, &full, opts)),
+    };
+    let (phase, selected, pg) = match &corridor_box {
+        None => {
             let phase = opts.phase.unwrap_or([0; 3]);
             let pg = PatchGrid::with_phase(dims, patch, phase);
             (phase, pg.all(), pg)
         }
-        Region::Corridor(c) => {
-            let near = CorridorBox::new(c, &rv.frame, &full, opts);
+        Some(near) => {
             let phase = opts
                 .phase
                 .unwrap_or_else(|| near.fewest_patches_phase(dims, patch));
@@ -250,10 +253,7 @@ pub fn predict(
 
     // In corridor mode only the cells near the corridor are read: a selected patch's other
     // cells skip the FNO's projection MLP and stay NaN (docs/predict.md, step 6).
-    let near = match &opts.region {
-        Region::Full => None,
-        Region::Corridor(c) => Some(NearCorridor::new(c, &rv.frame, &full, win, opts)),
-    };
+    let near = corridor_box.as_ref().map(|b| NearCorridor::new(b, win));
 
     // FNO on the selected patches: groups of GROUP patches run in parallel, one group per
     // worker task (each group shares its spectral-weight reads, and no core waits on another
@@ -373,6 +373,7 @@ struct CorridorBox {
     poly: Vec<[f64; 2]>,
     band: [f64; 2],
     full: Grid3,
+    dilate_cells: f64,
     dilate: [f64; 3],
 }
 
@@ -383,8 +384,15 @@ impl CorridorBox {
             poly: c.in_reference(frame),
             band: c.band,
             full: *full,
+            dilate_cells: d,
             dilate: [d * full.dx, d * full.dy, d * full.dz],
         }
+    }
+
+    /// Whether heights z0..z0 + h meet the dilated flight band.
+    fn meets_band(&self, z0: f64, h: f64) -> bool {
+        let dz = self.dilate[2];
+        z0 + h > self.band[0] - dz && z0 < self.band[1] + dz
     }
 
     fn meets_columns(&self, j0: usize, i0: usize, shape: [usize; 3]) -> bool {
@@ -402,12 +410,9 @@ impl CorridorBox {
 
     fn meets(&self, p: &Patch, shape: [usize; 3]) -> bool {
         let [k0, j0, i0] = p.origin;
-        let (f, dz) = (&self.full, self.dilate[2]);
-        let z = [
-            f.origin[2] + k0 as f64 * f.dz,
-            f.origin[2] + (k0 + shape[0]) as f64 * f.dz,
-        ];
-        z[1] > self.band[0] - dz && z[0] < self.band[1] + dz && self.meets_columns(j0, i0, shape)
+        let f = &self.full;
+        let z0 = f.origin[2] + k0 as f64 * f.dz;
+        self.meets_band(z0, shape[0] as f64 * f.dz) && self.meets_columns(j0, i0, shape)
     }
 
     /// The horizontal lattice phase (y, x) with the fewest patch columns meeting the
@@ -447,29 +452,19 @@ struct NearCorridor {
 }
 
 impl NearCorridor {
-    fn new(
-        c: &Corridor,
-        frame: &WindFrame,
-        full: &Grid3,
-        win: Window,
-        opts: &Options,
-    ) -> NearCorridor {
-        let poly = c.in_reference(frame);
-        let d = opts.dilate_cells + RESAMPLE_MARGIN_CELLS;
+    fn new(b: &CorridorBox, win: Window) -> NearCorridor {
+        let full = &b.full;
+        let d = b.dilate_cells + RESAMPLE_MARGIN_CELLS;
         let columns = (0..win.ny * win.nx)
             .map(|n| {
                 let (j, i) = ((win.j0 + n / win.nx) as f64, (win.i0 + n % win.nx) as f64);
                 let x = [i - d, i + 1.0 + d].map(|v| full.origin[0] + v * full.dx);
                 let y = [j - d, j + 1.0 + d].map(|v| full.origin[1] + v * full.dy);
-                corridor::convex_meets_box(&poly, x, y)
+                corridor::convex_meets_box(&b.poly, x, y)
             })
             .collect();
-        let dz = opts.dilate_cells * full.dz;
         let layers = (0..full.nz)
-            .map(|k| {
-                let z0 = full.origin[2] + k as f64 * full.dz;
-                z0 + full.dz > c.band[0] - dz && z0 < c.band[1] + dz
-            })
+            .map(|k| b.meets_band(full.origin[2] + k as f64 * full.dz, full.dz))
             .collect();
         NearCorridor { columns, layers }
     }
