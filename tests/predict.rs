@@ -48,20 +48,20 @@ fn model() -> Fno {
 }
 
 fn run(h: &HeightMap, wind: Wind, region: Region, taper: Taper) -> Prediction {
-    run_phased(h, wind, region, taper, None)
+    run_on(h, wind, region, taper, None)
 }
 
-fn run_phased(
+fn run_on(
     h: &HeightMap,
     wind: Wind,
     region: Region,
     taper: Taper,
-    phase: Option<[usize; 3]>,
+    lattice: Option<predict::PatchGrid>,
 ) -> Prediction {
     let mut o = Options::new(region);
     o.taper = taper;
     o.keep_reference = true;
-    o.phase = phase;
+    o.lattice = lattice;
     predict::predict(&City::Heights(h.clone()), &wind, &model(), &params(), &o).unwrap()
 }
 
@@ -357,8 +357,10 @@ fn corridor_and_full_agree_inside_the_corridor() {
         let w = wind(4.0, dir);
         let c = Corridor::new([30.0, 40.0, 20.0], [330.0, 120.0, 30.0], 0.2, BAND).unwrap();
         let cor = run(&h, w, Region::Corridor(c.clone()), Taper::RaisedCosine);
-        // The corridor picks its lattice phase; the full field on that lattice must agree.
-        let full = run_phased(&h, w, Region::Full, Taper::RaisedCosine, Some(cor.phase));
+        // The corridor picks its lattice (horizontal phase, band levels); the full field on
+        // that lattice must agree.
+        let lattice = Some(cor.lattice.clone());
+        let full = run_on(&h, w, Region::Full, Taper::RaisedCosine, lattice);
         assert!(
             cor.patches_run < full.patches_run,
             "DIR {dir}: the corridor selects fewer patches"
@@ -394,10 +396,16 @@ fn corridor_and_full_agree_inside_the_corridor() {
         );
         // Outside the predicted patches the corridor field is NaN in air, 0 in buildings.
         assert!(cor.predicted_cells() < full.predicted_cells());
-        phases.push(cor.phase);
+        phases.push(cor.lattice.clone());
     }
-    // The shifted lattices are exercised, not only the standard one.
-    assert!(phases.iter().any(|p| *p != [0; 3]), "{phases:?}");
+    // Shifted lattices are exercised, not only the standard one.
+    let standard = |l: &predict::PatchGrid| {
+        let dims = [l.axes[0].n, l.axes[1].n, l.axes[2].n];
+        predict::PatchGrid::new(dims, l.shape())
+    };
+    assert!(phases.iter().any(|l| l.axes[1..] != standard(l).axes[1..]));
+    // Vertically only the levels that cover the dilated band run.
+    assert!(phases.iter().all(|l| l.axes[0].starts[0] > 0));
 }
 
 #[test]

@@ -231,7 +231,11 @@ pub fn save(out: &Path, p: &Prediction, wind: &Wind, model: &Path, region: &Regi
     extra.insert("patches".into(), p.patches_run.into());
     extra.insert("patches_total".into(), p.patches_total.into());
     extra.insert("patch_shape".into(), serde_json::json!(p.patch_shape));
-    extra.insert("patch_phase".into(), serde_json::json!(p.phase));
+    let starts = |a: usize| serde_json::json!(p.lattice.axes[a].starts);
+    extra.insert(
+        "patch_starts".into(),
+        serde_json::json!({"z": starts(0), "y": starts(1), "x": starts(2)}),
+    );
     extra.insert("outside_prediction".into(), "nan".into());
     crate::io::sidecar::Sidecar {
         dx: Some(g.dx),

@@ -58,10 +58,9 @@ pub struct Options {
     pub dilate_cells: f64,
     /// Keep the blended reference-frame field in [`Prediction::reference`] (tests).
     pub keep_reference: bool,
-    /// Phase of the patch lattice ((z, y, x) cells, [`PatchGrid::with_phase`]); None: the
-    /// standard lattice for the full domain, and for a corridor the horizontal phase that
-    /// needs the fewest patches.
-    pub phase: Option<[usize; 3]>,
+    /// The patch lattice to use. None: the standard lattice for the full domain; for a
+    /// corridor, the one with the fewest patches ([`CorridorBox::fewest_patches_lattice`]).
+    pub lattice: Option<PatchGrid>,
 }
 
 impl Options {
@@ -71,7 +70,7 @@ impl Options {
             taper: Taper::RaisedCosine,
             dilate_cells: 2.0,
             keep_reference: false,
-            phase: None,
+            lattice: None,
         }
     }
 }
@@ -115,8 +114,8 @@ pub struct Prediction {
     pub patches_run: usize,
     pub patches_total: usize,
     pub patch_shape: [usize; 3],
-    /// Phase of the patch lattice used ((z, y, x) cells).
-    pub phase: [usize; 3],
+    /// The patch lattice the prediction ran on.
+    pub lattice: PatchGrid,
     /// Cells of the feature window (nx, ny) and its share of the reference grid.
     pub window: [usize; 2],
     pub timings: Timings,
@@ -169,23 +168,26 @@ pub fn predict(
         Region::Full => None,
         Region::Corridor(c) => Some(CorridorBox::new(c, &rv.frame, &full, opts)),
     };
-    let (phase, selected, pg) = match &corridor_box {
+    let (pg, selected) = match &corridor_box {
         None => {
-            let phase = opts.phase.unwrap_or([0; 3]);
-            let pg = PatchGrid::with_phase(dims, patch, phase);
-            (phase, pg.all(), pg)
+            let pg = opts
+                .lattice
+                .clone()
+                .unwrap_or_else(|| PatchGrid::new(dims, patch));
+            let all = pg.all();
+            (pg, all)
         }
         Some(near) => {
-            let phase = opts
-                .phase
-                .unwrap_or_else(|| near.fewest_patches_phase(dims, patch));
-            let pg = PatchGrid::with_phase(dims, patch, phase);
+            let pg = opts
+                .lattice
+                .clone()
+                .unwrap_or_else(|| near.fewest_patches_lattice(dims, patch));
             let selected = pg
                 .all()
                 .into_iter()
                 .filter(|p| near.meets(p, pg.shape()))
                 .collect();
-            (phase, selected, pg)
+            (pg, selected)
         }
     };
     let shape = pg.shape();
@@ -351,7 +353,7 @@ pub fn predict(
         patches_run: selected.len(),
         patches_total,
         patch_shape: shape,
-        phase,
+        lattice: pg.clone(),
         window: [win.nx, win.ny],
         timings: tm,
         reference: opts.keep_reference.then(|| Reference {
@@ -389,6 +391,15 @@ impl CorridorBox {
         }
     }
 
+    /// The layers lo..hi that meet the dilated flight band.
+    fn band_layers(&self) -> (usize, usize) {
+        let f = &self.full;
+        let meets = |k: usize| self.meets_band(f.origin[2] + k as f64 * f.dz, f.dz);
+        let lo = (0..f.nz).find(|&k| meets(k)).unwrap_or(0);
+        let hi = (lo..f.nz).rev().find(|&k| meets(k)).map_or(lo, |k| k + 1);
+        (lo, hi)
+    }
+
     /// Whether heights z0..z0 + h meet the dilated flight band.
     fn meets_band(&self, z0: f64, h: f64) -> bool {
         let dz = self.dilate[2];
@@ -415,10 +426,20 @@ impl CorridorBox {
         self.meets_band(z0, shape[0] as f64 * f.dz) && self.meets_columns(j0, i0, shape)
     }
 
+    /// The corridor's lattice: vertically the fewest levels that cover the dilated band
+    /// ([`Axis::covering`]; the layers below and above are not predicted), horizontally the
+    /// phase with the fewest patch columns meeting the corridor (docs/predict.md, step 4).
+    fn fewest_patches_lattice(&self, dims: [usize; 3], patch: [usize; 3]) -> PatchGrid {
+        let mut pg = PatchGrid::with_phase(dims, patch, self.fewest_patches_phase(dims, patch));
+        let (lo, hi) = self.band_layers();
+        pg.axes[0] = Axis::covering(dims[0], patch[0], lo, hi);
+        pg
+    }
+
     /// The horizontal lattice phase (y, x) with the fewest patch columns meeting the
     /// corridor; ties go to the smallest phase, so the choice is deterministic. A corridor
     /// crossing the lattice at an unlucky offset can need a whole extra row of patches (the
-    /// west–east quick-start mission: 4 rows at phase 0, 2 at the best one).
+    /// west–east quick-start mission: 4 rows at phase 0, 3 at the best one).
     fn fewest_patches_phase(&self, dims: [usize; 3], patch: [usize; 3]) -> [usize; 3] {
         let axis = |a: usize, ph: usize| Axis::with_phase(dims[a], patch[a], ph);
         let (sy, sx) = (axis(1, 0).stride(), axis(2, 0).stride());

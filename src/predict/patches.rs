@@ -50,6 +50,27 @@ impl Axis {
         }
     }
 
+    /// The fewest patches at the nominal stride that cover cells lo..hi (clipped to the
+    /// axis): the first starts at lo (or earlier if the axis ends first), the last is shifted
+    /// to end at hi. Cells outside lo..hi may be left uncovered.
+    pub fn covering(n: usize, patch: usize, lo: usize, hi: usize) -> Axis {
+        let len = patch.min(n).max(1);
+        let overlap = len / 4;
+        let stride = len - overlap;
+        let end = hi.min(n).max(lo.min(n - len) + len);
+        let mut starts = vec![lo.min(n - len)];
+        while starts[starts.len() - 1] + len < end {
+            let next = starts[starts.len() - 1] + stride;
+            starts.push(next.min(end - len));
+        }
+        Axis {
+            n,
+            len,
+            overlap,
+            starts,
+        }
+    }
+
     /// Distance between the starts of neighbouring patches (before the last shift).
     pub fn stride(&self) -> usize {
         self.len - self.overlap
@@ -206,6 +227,36 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// `covering` spans exactly lo..hi (or one patch where that is shorter), with the fewest
+    /// patches at the nominal stride: the band 18..83 of 100 layers takes 3 patches of 32.
+    #[test]
+    fn covering_lattice_spans_the_range_with_the_fewest_patches() {
+        let a = Axis::covering(100, 32, 18, 83);
+        assert_eq!(a.starts, vec![18, 42, 51]);
+        for (n, p, lo, hi) in [
+            (100, 32, 0, 100),
+            (100, 32, 90, 95),
+            (60, 16, 5, 59),
+            (20, 32, 3, 9),
+        ] {
+            let a = Axis::covering(n, p, lo, hi);
+            let first = a.starts[0];
+            let last = a.starts.last().unwrap() + a.len;
+            assert!(
+                first <= lo && last >= hi.min(n) && last <= n,
+                "{n} {p} {lo} {hi}: {a:?}"
+            );
+            assert!(
+                a.starts
+                    .windows(2)
+                    .all(|w| w[0] < w[1] && w[1] <= w[0] + a.stride())
+            );
+            let want = (hi.min(n).max(first + a.len) - first - a.len).div_ceil(a.stride()) + 1;
+            assert_eq!(a.starts.len(), want, "{n} {p} {lo} {hi}");
+        }
+        assert_eq!(Axis::covering(100, 32, 0, 100), Axis::new(100, 32));
     }
 
     #[test]
