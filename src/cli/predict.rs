@@ -191,6 +191,13 @@ pub fn run(a: PredictArgs) -> Result<()> {
             ("total", tm.total()),
         ] {
             eprintln!("  {name:<10} {s:>8.3} s");
+            if name == "features" {
+                let f = &tm.feature_stages;
+                eprintln!(
+                    "    (SDF {:.3} s, horizontal MDDF {:.3} s, vertical MDDF {:.3} s, assemble {:.3} s)",
+                    f.sdf, f.mddf_horizontal, f.mddf_vertical, f.assemble
+                );
+            }
         }
         eprintln!(
             "  patches    {} of {} (feature window {} × {} columns)",

@@ -80,6 +80,8 @@ impl Options {
 pub struct Timings {
     pub rotate: f64,
     pub features: f64,
+    /// The feature stages inside `features` (SDF, the two MDDF sweeps, assembly).
+    pub feature_stages: features::Timings,
     pub fno: f64,
     pub blend: f64,
     pub resample: f64,
@@ -250,8 +252,10 @@ pub fn predict(
             })
             .collect(),
     };
-    let (wgrid, feat, _) = features::compute_window_needed(&rv.voxels, win, params, Some(&needed))?;
+    let (wgrid, feat, ftm) =
+        features::compute_window_needed(&rv.voxels, win, params, Some(&needed))?;
     tm.features = t.elapsed().as_secs_f64();
+    tm.feature_stages = ftm;
 
     // In corridor mode only the cells near the corridor are read: a selected patch's other
     // cells skip the FNO's projection MLP and stay NaN (docs/predict.md, step 6).
