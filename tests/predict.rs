@@ -160,9 +160,10 @@ fn windowed_features_equal_full_features() {
     }
 }
 
-/// Features of only some columns of a window (a diagonal band and scattered short runs, as a
-/// corridor's patches make) equal the whole-domain features there bit for bit, and are 0 in
-/// the other columns; rays are walked only within the cap of the needed columns.
+/// Features of only some cells of a window (a diagonal band and scattered short runs of
+/// columns, in a range of layers, as a corridor's patches make) equal the whole-domain features
+/// there bit for bit, and are 0 in the other cells; rays are walked only within the cap of the
+/// needed columns.
 #[test]
 fn needed_column_features_equal_full_features() {
     let p = params();
@@ -191,8 +192,11 @@ fn needed_column_features_equal_full_features() {
                 "window {w:?} too small to test"
             );
             let span = ihi - ilo;
+            // Layers 2..nz−3 only: the planes below and above must come out 0.
+            let layers = (2, g.nz - 3);
             let mut needed = Needed {
                 rows: vec![Vec::new(); w.ny],
+                layers: Some(layers),
             };
             for j in jlo..jhi {
                 let t = j - jlo;
@@ -212,7 +216,8 @@ fn needed_column_features_equal_full_features() {
                 for j in 0..w.ny {
                     for i in 0..w.nx {
                         let a = &data[wg.idx(k, j, i) * N_CHANNELS..][..N_CHANNELS];
-                        let is_needed = needed.rows[j].iter().any(|&(s, e)| i >= s && i < e);
+                        let is_needed = needed.rows[j].iter().any(|&(s, e)| i >= s && i < e)
+                            && (layers.0..layers.1).contains(&k);
                         if !is_needed {
                             assert!(a.iter().all(|&v| v == 0.0), "cell ({k}, {j}, {i}) not 0");
                             continue;

@@ -395,19 +395,32 @@ pub fn compute_window(
     compute_window_needed(vox, w, params, None)
 }
 
-/// The columns of a window whose features a caller needs: per window row j, sorted disjoint
-/// column ranges `[i0, i1)` (all layers of those columns).
+/// The cells of a window whose features a caller needs: per window row j, sorted disjoint
+/// column ranges `[i0, i1)`, in the layers `layers` (k0..k1; all layers when None).
 #[derive(Debug, Clone, Default)]
 pub struct Needed {
     pub rows: Vec<Vec<(usize, usize)>>,
+    pub layers: Option<(usize, usize)>,
 }
 
-/// [`compute_window`] for the `needed` columns only (all of them with `None`): at those
-/// columns the result is the same numbers, bit for bit; every other column is 0. The MDDF
-/// lines are walked only where rays from needed cells can reach before the distance cap
-/// (the needed cells dilated by the cap plus two cells along each axis, [`mddf::Reach`]),
-/// the angular sums are formed and the channels assembled only at needed cells, and vertical
-/// planes without a needed cell are skipped. The SDF is still computed on the whole window.
+impl Needed {
+    /// The needed layers k0..k1 of a grid of `nz` layers.
+    fn layer_range(needed: Option<&Needed>, nz: usize) -> (usize, usize) {
+        match needed.and_then(|n| n.layers) {
+            Some((k0, k1)) => (k0.min(nz), k1.min(nz)),
+            None => (0, nz),
+        }
+    }
+}
+
+/// [`compute_window`] for the `needed` cells only (all of them with `None`): at those cells
+/// the result is the same numbers, bit for bit; every other cell is 0. The MDDF lines are
+/// walked only where rays from needed cells can reach before the distance cap (the needed
+/// cells dilated by the cap plus two cells along each axis, [`mddf::Reach`]), the angular
+/// sums are formed and the channels assembled only at needed cells, vertical planes without a
+/// needed cell are skipped, and horizontal planes outside the needed layers are not swept.
+/// The SDF's first two passes still cover the whole window; its vertical pass only the
+/// needed columns.
 pub fn compute_window_needed(
     vox: &Voxels,
     w: Window,
@@ -541,10 +554,11 @@ fn compute_anchored(
     let mut tm = Timings::default();
     let g = vox.grid;
     let t = Instant::now();
-    let sdf = sdf::signed_distance(vox);
+    let (k_lo, k_hi) = Needed::layer_range(needed, g.nz);
+    let sdf = sdf::signed_distance_at(vox, needed.map(|n| &n.rows[..]));
     tm.sdf = t.elapsed().as_secs_f64();
     let t = Instant::now();
-    let ver = vertical_mddf(vox, params, anchor[0], needed);
+    let ver = vertical_mddf(vox, params, anchor[0], needed, (k_lo, k_hi));
     let reach = needed.map(|n| horizontal_reach(&g, n, params));
     // Needed cells of one layer as ranges of the plane index j·nx + i, none across rows.
     let cells: Vec<(usize, usize)> = match needed {
@@ -573,7 +587,12 @@ fn compute_anchored(
     // that one result: on sample city A about 30 sweeps instead of 100.
     let solid_layer = |k: usize| &vox.solid[k * layer..(k + 1) * layer];
     let mut runs: Vec<(usize, Vec<&mut [f32]>)> = Vec::new();
-    for (k, out) in data.chunks_mut(layer * N_CHANNELS).enumerate() {
+    let needed_layers = data
+        .chunks_mut(layer * N_CHANNELS)
+        .enumerate()
+        .take(k_hi)
+        .skip(k_lo);
+    for (k, out) in needed_layers {
         match runs.last_mut() {
             Some((k0, outs)) if solid_layer(*k0) == solid_layer(k) => outs.push(out),
             _ => runs.push((k, vec![out])),
@@ -709,12 +728,13 @@ fn fan_into(
 /// Vertical MDDF in the x–z plane of the wind, `[ny][nz][nx][LANES]`: the ground and the
 /// lateral edges stop rays, the sky above the top does not. With `needed`, row j's plane is
 /// walked only within the cap plus two cells of its needed columns, summed only at them, and
-/// skipped (all 0) when it has none.
+/// skipped (all 0) when it has none; the sums are formed only in the layers k0..k1 of `layers`.
 fn vertical_mddf(
     vox: &Voxels,
     params: &FeatureParams,
     anchor_x: f64,
     needed: Option<&Needed>,
+    layers: (usize, usize),
 ) -> Vec<f32> {
     let g = vox.grid;
     let layer = g.nx * g.ny;
@@ -734,7 +754,7 @@ fn vertical_mddf(
                         return;
                     };
                     let (xa, xb) = (first.0 as i64 - mx, last.1 as i64 + mx);
-                    let cells: Vec<(usize, usize)> = (0..g.nz)
+                    let cells: Vec<(usize, usize)> = (layers.0..layers.1)
                         .flat_map(|k| r.iter().map(move |&(a, b)| (k * g.nx + a, k * g.nx + b)))
                         .collect();
                     let reach = Reach {

@@ -98,6 +98,17 @@ impl Scratch {
 /// Squared distance (m²) from every cell to the nearest cell where `source` is true, using
 /// the box-gap metric above (0 on sources, +∞ where there is no source at all).
 pub fn squared_box_distance(vox: &Voxels, source_is_solid: bool) -> Vec<f32> {
+    squared_box_distance_at(vox, source_is_solid, None)
+}
+
+/// [`squared_box_distance`], exact at the columns `columns` (per row j, sorted column ranges
+/// [i0, i1); all columns when None). The last (vertical) pass runs only there: elsewhere the
+/// values are those of the horizontal passes alone, an upper bound.
+fn squared_box_distance_at(
+    vox: &Voxels,
+    source_is_solid: bool,
+    columns: Option<&[Vec<(usize, usize)>]>,
+) -> Vec<f32> {
     let g = vox.grid;
     let (nx, ny, nz) = (g.nx, g.ny, g.nz);
     let layer = nx * ny;
@@ -143,9 +154,10 @@ pub fn squared_box_distance(vox: &Voxels, source_is_solid: bool) -> Vec<f32> {
         },
     );
     // z pass: gather one (k, i) slab per row j so the column reads stay in cache.
-    let mut out = vec![0f32; d.len()];
+    let all = [(0, nx)];
     let slabs: Vec<(usize, Vec<f32>)> = (0..ny)
         .into_par_iter()
+        .filter(|&j| columns.is_none_or(|c| !c[j].is_empty()))
         .map_init(
             || Scratch::new(nz),
             |s, j| {
@@ -154,7 +166,8 @@ pub fn squared_box_distance(vox: &Voxels, source_is_solid: bool) -> Vec<f32> {
                     slab[k * nx..(k + 1) * nx]
                         .copy_from_slice(&d[k * layer + j * nx..k * layer + (j + 1) * nx]);
                 }
-                for i in 0..nx {
+                let ranges = columns.map_or(&all[..], |c| &c[j][..]);
+                for i in ranges.iter().flat_map(|&(a, b)| a..b) {
                     for k in 0..nz {
                         s.line[k] = slab[k * nx + i] as f64;
                     }
@@ -169,19 +182,25 @@ pub fn squared_box_distance(vox: &Voxels, source_is_solid: bool) -> Vec<f32> {
         .collect();
     for (j, slab) in slabs {
         for k in 0..nz {
-            out[k * layer + j * nx..k * layer + (j + 1) * nx]
+            d[k * layer + j * nx..k * layer + (j + 1) * nx]
                 .copy_from_slice(&slab[k * nx..(k + 1) * nx]);
         }
     }
-    out
+    d
 }
 
 /// Signed distance to building surfaces, metres: positive in air, negative inside buildings,
 /// +∞ in a city without buildings (and −∞ in a grid without air).
 pub fn signed_distance(vox: &Voxels) -> Vec<f32> {
+    signed_distance_at(vox, None)
+}
+
+/// [`signed_distance`], exact at the columns `columns` (per row j, sorted column ranges
+/// [i0, i1); all when None) and only there.
+pub fn signed_distance_at(vox: &Voxels, columns: Option<&[Vec<(usize, usize)>]>) -> Vec<f32> {
     let (outside, inside) = rayon::join(
-        || squared_box_distance(vox, true),
-        || squared_box_distance(vox, false),
+        || squared_box_distance_at(vox, true, columns),
+        || squared_box_distance_at(vox, false, columns),
     );
     vox.solid
         .par_iter()
@@ -270,6 +289,33 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// Restricted to some columns, the transform is the same numbers there (bit for bit).
+    #[test]
+    fn restricted_columns_equal_the_whole_transform_there() {
+        let v = random_city(11, 17, 13, 10, 0.3);
+        let full = signed_distance(&v);
+        let g = v.grid;
+        let columns: Vec<Vec<(usize, usize)>> = (0..g.ny)
+            .map(|j| match j % 3 {
+                0 => vec![],
+                1 => vec![(j % 5, j % 5 + 4)],
+                _ => vec![(0, 2), (9, g.nx)],
+            })
+            .collect();
+        let part = signed_distance_at(&v, Some(&columns));
+        let mut compared = 0;
+        for (j, ranges) in columns.iter().enumerate() {
+            for i in ranges.iter().flat_map(|&(a, b)| a..b) {
+                for k in 0..g.nz {
+                    let n = g.idx(k, j, i);
+                    assert_eq!(part[n].to_bits(), full[n].to_bits(), "({k}, {j}, {i})");
+                    compared += 1;
+                }
+            }
+        }
+        assert!(compared > 300);
     }
 
     #[test]

@@ -223,7 +223,7 @@ pub fn predict(
         nx: (ihi + mx).min(full.nx) - ilo.saturating_sub(mx),
         ny: (jhi + my).min(full.ny) - jlo.saturating_sub(my),
     };
-    // Only the columns under a selected patch need features (docs/predict.md, step 5).
+    // Only the cells of a selected patch need features (docs/predict.md, step 5).
     let mut mask = vec![false; win.nx * win.ny];
     for p in &selected {
         let (j0, i0) = (p.origin[1] - win.j0, p.origin[2] - win.i0);
@@ -251,6 +251,14 @@ pub fn predict(
                 ranges
             })
             .collect(),
+        layers: Some((
+            selected.iter().map(|p| p.origin[0]).min().unwrap_or(0),
+            selected
+                .iter()
+                .map(|p| p.origin[0] + shape[0])
+                .max()
+                .unwrap_or(0),
+        )),
     };
     let (wgrid, feat, ftm) =
         features::compute_window_needed(&rv.voxels, win, params, Some(&needed))?;
