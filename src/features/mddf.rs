@@ -56,9 +56,9 @@ pub struct Reach {
 /// Scratch reused across directions of one plane, so sweeps do not allocate.
 #[derive(Default)]
 pub struct SweepScratch {
-    offsets: Vec<i64>,
-    family: Vec<u8>,
+    lines: LineScratch,
     line: Vec<(u32, bool)>,
+    line_lanes: Vec<(u32, LaneMask)>,
     /// Distance planes for callers that accumulate over many directions.
     pub dist: Vec<f32>,
     pub dist_back: Vec<f32>,
@@ -90,12 +90,124 @@ pub fn sweep_pair(
     bwd: &mut [f32],
     scratch: &mut SweepScratch,
 ) {
-    let (na, nb) = (plane.na, plane.nb);
-    let dummy = na * nb;
+    let n = plane.na * plane.nb;
     assert!(
-        fwd.len() == dummy + 1 && bwd.len() == dummy + 1,
+        fwd.len() == n + 1 && bwd.len() == n + 1,
         "sweep buffers hold na·nb + 1"
     );
+    let (solid, mut line) = (plane.solid, std::mem::take(&mut scratch.line));
+    for_each_line(plane, dir, &mut scratch.lines, |l| {
+        // Gather the line once: the cell each position writes to (the scratch slot unless
+        // this family owns the column) and whether it is solid.
+        line.clear();
+        line.extend(
+            l.cells()
+                .map(|(idx, target)| (target as u32, solid[idx] != 0)),
+        );
+        if l.dir_up {
+            walk_up(&line, l.exit_up, l.half, l.step, fwd);
+            walk_down(&line, l.exit_down, l.half, l.step, bwd);
+        } else {
+            walk_down(&line, l.exit_down, l.half, l.step, fwd);
+            walk_up(&line, l.exit_up, l.half, l.step, bwd);
+        }
+    });
+    scratch.line = line;
+}
+
+/// [`sweep_pair`] for [`RAY_LANES`] planes of the shape of `plane` at once: `mask[cell]` holds
+/// one bit per plane (bit l: solid in plane l; `plane.solid` is not read), and `fwd[cell][l]`, `bwd[cell][l]` receive plane
+/// l's distances, the same numbers as a sweep of that plane alone. The planes share every line,
+/// so the line geometry and the gather are paid once for all of them and the walk runs in
+/// vector lanes (the vertical planes of neighbouring rows, `features::vertical_mddf`).
+pub fn sweep_pair_lanes(
+    plane: &Plane,
+    mask: &[LaneMask],
+    dir: [f64; 2],
+    fwd: &mut [[f32; RAY_LANES]],
+    bwd: &mut [[f32; RAY_LANES]],
+    scratch: &mut SweepScratch,
+) {
+    let n = plane.na * plane.nb;
+    assert!(
+        fwd.len() == n + 1 && bwd.len() == n + 1,
+        "sweep buffers hold na·nb + 1"
+    );
+    assert_eq!(mask.len(), n, "one lane mask per cell");
+    let mut line = std::mem::take(&mut scratch.line_lanes);
+    for_each_line(plane, dir, &mut scratch.lines, |l| {
+        line.clear();
+        line.extend(l.cells().map(|(idx, target)| (target as u32, mask[idx])));
+        if l.dir_up {
+            walk_up_lanes(&line, l.exit_up, l.half, l.step, fwd);
+            walk_down_lanes(&line, l.exit_down, l.half, l.step, bwd);
+        } else {
+            walk_down_lanes(&line, l.exit_down, l.half, l.step, fwd);
+            walk_up_lanes(&line, l.exit_up, l.half, l.step, bwd);
+        }
+    });
+    scratch.line_lanes = line;
+}
+
+/// Planes swept together by [`sweep_pair_lanes`] (8 f32 lanes, an AVX register; 16 measured
+/// no faster on the vertical MDDF of city A).
+pub const RAY_LANES: usize = 8;
+
+/// One bit per plane of a lane sweep.
+pub type LaneMask = u8;
+
+/// Scratch of the line geometry, reused across directions.
+#[derive(Default)]
+pub struct LineScratch {
+    offsets: Vec<i64>,
+    family: Vec<u8>,
+}
+
+/// One digital line of a sweep, clipped to the reach region, with what its walks need.
+pub struct Line<'a> {
+    m: std::ops::Range<usize>,
+    c: i64,
+    q: u8,
+    offs: &'a [i64],
+    best: &'a [u8],
+    stride_m: usize,
+    stride_n: usize,
+    dummy: usize,
+    /// Distance added at the line's +m end (to the boundary, or +∞), and at its −m end.
+    pub exit_up: f32,
+    pub exit_down: f32,
+    /// Whether `dir` travels toward +m (then `fwd` is the walk toward +m).
+    pub dir_up: bool,
+    /// Half a step and a step along the line, metres.
+    pub half: f32,
+    pub step: f32,
+}
+
+impl Line<'_> {
+    /// (cell, target) of every position toward +m: the cell's index, and where the walk
+    /// writes its value (the cell, or the scratch slot if another family owns the column).
+    pub fn cells(&self) -> impl Iterator<Item = (usize, usize)> + '_ {
+        self.m.clone().map(move |m| {
+            let idx = m * self.stride_m + (self.c + self.offs[m]) as usize * self.stride_n;
+            let target = if self.best[m] == self.q {
+                idx
+            } else {
+                self.dummy
+            };
+            (idx, target)
+        })
+    }
+}
+
+/// Every line of the sweep along ±`dir`, in a fixed order (families, then lines).
+fn for_each_line(
+    plane: &Plane,
+    dir: [f64; 2],
+    scratch: &mut LineScratch,
+    mut visit: impl FnMut(&Line),
+) {
+    let (na, nb) = (plane.na, plane.nb);
+    let dummy = na * nb;
     // Direction in cell units per metre.
     let ua = dir[0] / plane.sa;
     let ub = dir[1] / plane.sb;
@@ -141,7 +253,6 @@ pub fn sweep_pair(
             plane.anchor[1]
         };
     let q_count = plane.sublines.max(1);
-    let solid = plane.solid;
     let best = &mut scratch.family;
     best.clear();
     best.extend((0..nm).map(|m| {
@@ -171,7 +282,6 @@ pub fn sweep_pair(
         offs.extend((0..nm).map(|m| (tm * (m as f64 - m_centre) + shift).round() as i64));
         let offs = &scratch.offsets;
         let best = &scratch.family;
-        let line = &mut scratch.line;
         let (omin, omax) = if increasing {
             (offs[0], offs[nm - 1])
         } else {
@@ -243,28 +353,21 @@ pub fn sweep_pair(
                 let (st, sd) = if to_m.0 <= to_n.0 { to_m } else { to_n };
                 side_dist(st, sd)
             };
-            // Gather the line once: the cell each position writes to (the scratch slot unless
-            // family q owns the column) and whether it is solid.
-            let (lo, hi) = (clo, chi);
-            let len = hi - lo;
-            line.resize(len, (0, false));
-            for ((slot, m), (&o, &bq)) in line
-                .iter_mut()
-                .zip(lo..hi)
-                .zip(offs[lo..hi].iter().zip(&best[lo..hi]))
-            {
-                let idx = m * stride_m + (c + o) as usize * stride_n;
-                let target = if bq as usize == q { idx } else { dummy };
-                *slot = (target as u32, solid[idx] != 0);
-            }
-            let (half, step) = (half, step32);
-            if dir_up {
-                walk_up(line, exit_up, half, step, fwd);
-                walk_down(line, exit_down, half, step, bwd);
-            } else {
-                walk_down(line, exit_down, half, step, fwd);
-                walk_up(line, exit_up, half, step, bwd);
-            }
+            visit(&Line {
+                m: clo..chi,
+                c,
+                q: q as u8,
+                offs,
+                best,
+                stride_m,
+                stride_n,
+                dummy,
+                exit_up,
+                exit_down,
+                dir_up,
+                half,
+                step: step32,
+            });
         }
     }
 }
@@ -308,6 +411,62 @@ fn walk_down(line: &[(u32, bool)], exit: f32, half: f32, step: f32, out: &mut [f
             (rf - m_ref) * step + off
         };
     }
+}
+
+/// [`walk_up`] in [`RAY_LANES`] planes at once: bit l of a position's mask says whether it is
+/// solid in plane l; each lane does the scalar walk's operations in the same order.
+#[inline(always)]
+fn walk_up_lanes(
+    line: &[(u32, LaneMask)],
+    exit: f32,
+    half: f32,
+    step: f32,
+    out: &mut [[f32; RAY_LANES]],
+) {
+    let mut m_ref = [(line.len() - 1) as f32; RAY_LANES];
+    let mut off = [exit; RAY_LANES];
+    for (r, &(target, mask)) in line.iter().enumerate().rev() {
+        out[target as usize] = lanes_step::<true>(r as f32, mask, half, step, &mut m_ref, &mut off);
+    }
+}
+
+/// [`walk_down`] in [`RAY_LANES`] planes at once (see [`walk_up_lanes`]).
+#[inline(always)]
+fn walk_down_lanes(
+    line: &[(u32, LaneMask)],
+    exit: f32,
+    half: f32,
+    step: f32,
+    out: &mut [[f32; RAY_LANES]],
+) {
+    let mut m_ref = [0f32; RAY_LANES];
+    let mut off = [exit; RAY_LANES];
+    for (r, &(target, mask)) in line.iter().enumerate() {
+        out[target as usize] =
+            lanes_step::<false>(r as f32, mask, half, step, &mut m_ref, &mut off);
+    }
+}
+
+/// One position of a lane walk: solid lanes become the reference and give 0, the others
+/// (m_ref − r) steps + off walking toward +m (`UP`), (r − m_ref) steps + off toward −m.
+#[inline(always)]
+fn lanes_step<const UP: bool>(
+    rf: f32,
+    mask: LaneMask,
+    half: f32,
+    step: f32,
+    m_ref: &mut [f32; RAY_LANES],
+    off: &mut [f32; RAY_LANES],
+) -> [f32; RAY_LANES] {
+    let mut value = [0f32; RAY_LANES];
+    for l in 0..RAY_LANES {
+        let solid = mask & (1 << l) != 0;
+        m_ref[l] = if solid { rf } else { m_ref[l] };
+        off[l] = if solid { -half } else { off[l] };
+        let d = (if UP { m_ref[l] - rf } else { rf - m_ref[l] }) * step + off[l];
+        value[l] = if solid { 0.0 } else { d };
+    }
+    value
 }
 
 /// Angles (radians) of `count` rays spaced uniformly around the circle, starting at 0.
@@ -607,6 +766,58 @@ mod tests {
                         x == y || (x - y).abs() <= 1e-4 * y.abs(),
                         "backward {dir:?}: {x} vs {y}"
                     );
+                }
+            }
+        }
+    }
+
+    /// Planes swept in lanes give each plane's own sweep, bit for bit (sub-lines, open
+    /// and stopping sides, a reach region, all directions of a fan).
+    #[test]
+    fn lane_sweep_equals_one_sweep_per_plane() {
+        let (na, nb) = (41, 23);
+        let planes: Vec<Vec<u8>> = (0..RAY_LANES as u64)
+            .map(|l| random_plane(100 + l, na, nb, 0.25))
+            .collect();
+        let mask: Vec<LaneMask> = (0..na * nb)
+            .map(|c| (0..RAY_LANES).fold(0, |m, l| m | (LaneMask::from(planes[l][c]) << l)))
+            .collect();
+        let reach = Reach {
+            a_cols: (0..na as i64).map(|a| (a % 5, nb as i64 - a % 3)).collect(),
+            b_rows: (0..nb as i64).map(|b| (b % 4, na as i64 - 2)).collect(),
+        };
+        for with_reach in [false, true] {
+            let plane = |solid| Plane {
+                solid,
+                na,
+                nb,
+                sa: 4.0,
+                sb: 1.5,
+                sides: [Side::Stop, Side::Stop, Side::Stop, Side::Open],
+                sublines: 3,
+                anchor: [1.5, 0.0],
+                reach: with_reach.then_some(&reach),
+            };
+            let n = na * nb;
+            let mut sc = SweepScratch::default();
+            let (mut f8, mut b8) = (
+                vec![[0f32; RAY_LANES]; n + 1],
+                vec![[0f32; RAY_LANES]; n + 1],
+            );
+            let (mut f1, mut b1) = (vec![0f32; n + 1], vec![0f32; n + 1]);
+            for dir in fan_dirs(20) {
+                // Cells outside the reach stay unwritten in both (-1 here).
+                f8.fill([-1.0; RAY_LANES]);
+                b8.fill([-1.0; RAY_LANES]);
+                sweep_pair_lanes(&plane(&planes[0]), &mask, dir, &mut f8, &mut b8, &mut sc);
+                for (l, solid) in planes.iter().enumerate() {
+                    f1.fill(-1.0);
+                    b1.fill(-1.0);
+                    sweep_pair(&plane(solid), dir, &mut f1, &mut b1, &mut sc);
+                    for c in 0..n {
+                        assert_eq!(f8[c][l].to_bits(), f1[c].to_bits(), "fwd {dir:?} {l} {c}");
+                        assert_eq!(b8[c][l].to_bits(), b1[c].to_bits(), "bwd {dir:?} {l} {c}");
+                    }
                 }
             }
         }

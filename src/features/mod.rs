@@ -10,7 +10,7 @@ use crate::city::{City, HeightMap, Voxels, voxel};
 use crate::error::{Error, Result};
 use crate::grid::Grid3;
 use crate::wind::Wind;
-use mddf::{Plane, Reach, Side, SweepScratch};
+use mddf::{LaneMask, Plane, RAY_LANES, Reach, Side, SweepScratch};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -726,9 +726,12 @@ fn fan_into(
 }
 
 /// Vertical MDDF in the x–z plane of the wind, `[ny][nz][nx][LANES]`: the ground and the
-/// lateral edges stop rays, the sky above the top does not. With `needed`, row j's plane is
-/// walked only within the cap plus two cells of its needed columns, summed only at them, and
-/// skipped (all 0) when it has none; the sums are formed only in the layers k0..k1 of `layers`.
+/// lateral edges stop rays, the sky above the top does not. The planes of [`RAY_LANES`]
+/// neighbouring rows share their geometry and are swept together in vector lanes
+/// ([`mddf::sweep_pair_lanes`]), the same numbers as one sweep per row. With `needed`, a group
+/// of rows is walked only within the cap plus two cells of its rows' needed columns, summed
+/// only at each row's needed cells in the layers k0..k1 of `layers`, and skipped (all 0) when
+/// none of its rows needs a cell.
 fn vertical_mddf(
     vox: &Voxels,
     params: &FeatureParams,
@@ -743,54 +746,121 @@ fn vertical_mddf(
     let weights = lane_weights(params.vertical_rays, params.angular_modes, cap);
     let slice = g.nz * g.nx;
     let (mx, _) = reach_margins(&g, params);
+    let k = dirs.len();
+    let paired =
+        k.is_multiple_of(2) && (0..k / 2).all(|r| dirs[r + k / 2] == [-dirs[r][0], -dirs[r][1]]);
     let mut out = vec![0f32; g.ny * slice * LANES];
-    out.par_chunks_mut(slice * LANES).enumerate().for_each_init(
-        || (vec![0u8; slice], SweepScratch::default()),
-        |(solid, scratch), (j, acc)| {
-            let (cells, reach) = match needed {
-                Some(n) => {
-                    let r = &n.rows[j];
-                    let (Some(first), Some(last)) = (r.first(), r.last()) else {
-                        return;
-                    };
-                    let (xa, xb) = (first.0 as i64 - mx, last.1 as i64 + mx);
-                    let cells: Vec<(usize, usize)> = (layers.0..layers.1)
-                        .flat_map(|k| r.iter().map(move |&(a, b)| (k * g.nx + a, k * g.nx + b)))
-                        .collect();
-                    let reach = Reach {
-                        a_cols: (0..g.nx as i64)
-                            .map(|x| {
-                                if x >= xa && x < xb {
-                                    (0, g.nz as i64)
-                                } else {
-                                    (0, 0)
-                                }
-                            })
-                            .collect(),
-                        b_rows: vec![(xa, xb); g.nz],
-                    };
-                    (cells, Some(reach))
+    out.par_chunks_mut(RAY_LANES * slice * LANES)
+        .enumerate()
+        .for_each_init(
+            || {
+                (
+                    vec![0 as LaneMask; slice],
+                    vec![[0f32; RAY_LANES]; slice + 1],
+                    vec![[0f32; RAY_LANES]; slice + 1],
+                    SweepScratch::default(),
+                )
+            },
+            |(mask, fwd, bwd, scratch), (group, acc)| {
+                let j0 = group * RAY_LANES;
+                let rows = acc.len() / (slice * LANES);
+                // Each row's needed cells of the plane (k·nx + i ranges) and the group's reach.
+                let mut cells: Vec<Vec<(usize, usize)>> = vec![Vec::new(); rows];
+                let (mut xa, mut xb) = (i64::MAX, i64::MIN);
+                for (l, cl) in cells.iter_mut().enumerate() {
+                    match needed {
+                        Some(n) => {
+                            let r = &n.rows[j0 + l];
+                            let (Some(first), Some(last)) = (r.first(), r.last()) else {
+                                continue;
+                            };
+                            xa = xa.min(first.0 as i64 - mx);
+                            xb = xb.max(last.1 as i64 + mx);
+                            *cl = (layers.0..layers.1)
+                                .flat_map(|k| {
+                                    r.iter().map(move |&(a, b)| (k * g.nx + a, k * g.nx + b))
+                                })
+                                .collect();
+                        }
+                        None => *cl = vec![(0, slice)],
+                    }
                 }
-                None => (vec![(0, slice)], None),
-            };
-            for k in 0..g.nz {
-                solid[k * g.nx..(k + 1) * g.nx]
-                    .copy_from_slice(&vox.solid[k * layer + j * g.nx..k * layer + (j + 1) * g.nx]);
-            }
-            let plane = Plane {
-                solid,
-                na: g.nx,
-                nb: g.nz,
-                sa: g.dx,
-                sb: g.dz,
-                sides: [Side::Stop, Side::Stop, Side::Stop, Side::Open],
-                sublines: params.ray_sublines,
-                anchor: [anchor_x, 0.0],
-                reach: reach.as_ref(),
-            };
-            fan_into(&plane, &dirs, &weights, cap, acc, scratch, &cells);
-        },
-    );
+                if cells.iter().all(|c| c.is_empty()) {
+                    return;
+                }
+                let reach = needed.map(|_| Reach {
+                    a_cols: (0..g.nx as i64)
+                        .map(|x| {
+                            if x >= xa && x < xb {
+                                (0, g.nz as i64)
+                            } else {
+                                (0, 0)
+                            }
+                        })
+                        .collect(),
+                    b_rows: vec![(xa, xb); g.nz],
+                });
+                // Bit l of a cell: solid in row j0 + l (rows past the grid's end stay free).
+                for k in 0..g.nz {
+                    for (i, m) in mask[k * g.nx..(k + 1) * g.nx].iter_mut().enumerate() {
+                        *m = (0..rows).fold(0, |m, l| {
+                            m | (LaneMask::from(vox.solid[k * layer + (j0 + l) * g.nx + i]) << l)
+                        });
+                    }
+                }
+                let plane = Plane {
+                    solid: &[], // the lane sweep reads `mask`
+                    na: g.nx,
+                    nb: g.nz,
+                    sa: g.dx,
+                    sb: g.dz,
+                    sides: [Side::Stop, Side::Stop, Side::Stop, Side::Open],
+                    sublines: params.ray_sublines,
+                    anchor: [anchor_x, 0.0],
+                    reach: reach.as_ref(),
+                };
+                // The sums of `fan_into`, lane by lane, in the same order.
+                let mut add = |fwd: &[[f32; RAY_LANES]],
+                               bwd: Option<&[[f32; RAY_LANES]]>,
+                               wf: &[f32; LANES],
+                               wb: &[f32; LANES]| {
+                    for (l, cl) in cells.iter().enumerate() {
+                        let acc = &mut acc[l * slice * LANES..(l + 1) * slice * LANES];
+                        for &(c0, c1) in cl {
+                            for (c, a) in
+                                (c0..c1).zip(acc[c0 * LANES..c1 * LANES].chunks_exact_mut(LANES))
+                            {
+                                let df = fwd[c][l].min(cap);
+                                match bwd {
+                                    Some(bwd) => {
+                                        let db = bwd[c][l].min(cap);
+                                        for q in 0..LANES {
+                                            a[q] += wf[q] * df + wb[q] * db;
+                                        }
+                                    }
+                                    None => {
+                                        for q in 0..LANES {
+                                            a[q] += wf[q] * df;
+                                        }
+                                    }
+                                }
+                            }
+                        }
+                    }
+                };
+                if paired {
+                    for r in 0..k / 2 {
+                        mddf::sweep_pair_lanes(&plane, mask, dirs[r], fwd, bwd, scratch);
+                        add(fwd, Some(bwd), &weights[r], &weights[r + k / 2]);
+                    }
+                } else {
+                    for (dir, w) in dirs.iter().zip(&weights) {
+                        mddf::sweep_pair_lanes(&plane, mask, *dir, fwd, bwd, scratch);
+                        add(fwd, None, w, w);
+                    }
+                }
+            },
+        );
     out
 }
 
