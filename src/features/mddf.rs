@@ -62,6 +62,9 @@ pub struct SweepScratch {
     /// Distance planes for callers that accumulate over many directions.
     pub dist: Vec<f32>,
     pub dist_back: Vec<f32>,
+    /// The same for lane sweeps ([`sweep_pair_lanes`]).
+    pub dist_lanes: Vec<[f32; RAY_LANES]>,
+    pub dist_back_lanes: Vec<[f32; RAY_LANES]>,
 }
 
 /// Write into `out[b * na + a]` the free distance (metres, +∞ if the ray never stops) along

@@ -533,6 +533,9 @@ fn check_memory(nx: usize, ny: usize, nz: usize) -> Result<()> {
     )
 }
 
+/// A run of consecutive layers with one solid pattern: its first layer and the output of each.
+type LayerRun<'a> = (usize, Vec<&'a mut [f32]>);
+
 /// Accumulator lanes per cell: the 7 compressed MDDF channels padded to 8, so each ray's
 /// contribution to a cell is one 8-wide multiply-add.
 const LANES: usize = 8;
@@ -598,11 +601,24 @@ fn compute_anchored(
             _ => runs.push((k, vec![out])),
         }
     }
-    runs.into_par_iter().for_each_init(
-        || (vec![0f32; layer * LANES], SweepScratch::default()),
-        |(acc, scratch), (k0, outs)| {
+    // Runs are swept RAY_LANES at a time: their planes share every line (docs/features.md).
+    let mut groups: Vec<Vec<LayerRun>> = Vec::new();
+    for run in runs {
+        match groups.last_mut() {
+            Some(group) if group.len() < RAY_LANES => group.push(run),
+            _ => groups.push(vec![run]),
+        }
+    }
+    groups.into_par_iter().for_each_init(
+        || (vec![0 as LaneMask; layer], SweepScratch::default()),
+        |(mask, scratch), group| {
+            for (c, m) in mask.iter_mut().enumerate() {
+                *m = group.iter().enumerate().fold(0, |m, (l, (k0, _))| {
+                    m | (LaneMask::from(vox.solid[k0 * layer + c]) << l)
+                });
+            }
             let plane = Plane {
-                solid: solid_layer(k0),
+                solid: &[], // the lane sweep reads `mask`
                 na: g.nx,
                 nb: g.ny,
                 sa: g.dx,
@@ -612,34 +628,50 @@ fn compute_anchored(
                 anchor,
                 reach: reach.as_ref(),
             };
-            fan_into(&plane, &hdirs, &hweights, cap, acc, scratch, &cells);
-            let acc: &[f32] = acc;
-            outs.into_par_iter().enumerate().for_each(|(dk, out)| {
-                let k = k0 + dk;
-                let ta = Instant::now();
-                let height = ((k as f64 + 0.5) * g.dz / params.height_scale_m) as f32;
-                for &(c0, c1) in &cells {
-                    let j = c0 / g.nx;
-                    let vrow =
-                        &ver[((j * g.nz + k) * g.nx) * LANES..((j * g.nz + k + 1) * g.nx) * LANES];
-                    for cell in c0..c1 {
-                        let i = cell - j * g.nx;
-                        let n = k * layer + cell;
-                        let o = &mut out[cell * N_CHANNELS..(cell + 1) * N_CHANNELS];
-                        o[0] = f32::from(vox.solid[n]);
-                        o[1] = sdf[n].clamp(-cap, cap) / sdf_scale;
-                        o[2] = height;
-                        o[3..3 + MDDF_GROUP]
-                            .copy_from_slice(&acc[cell * LANES..cell * LANES + MDDF_GROUP]);
-                        o[3 + MDDF_GROUP..]
-                            .copy_from_slice(&vrow[i * LANES..i * LANES + MDDF_GROUP]);
-                    }
-                }
-                assemble_ns.fetch_add(
-                    ta.elapsed().as_nanos() as u64,
-                    std::sync::atomic::Ordering::Relaxed,
-                );
-            });
+            let mut accs: Vec<Vec<f32>> = group.iter().map(|_| vec![0f32; layer * LANES]).collect();
+            let mut acc_refs: Vec<&mut [f32]> = accs.iter_mut().map(|a| &mut a[..]).collect();
+            let lane_cells = vec![&cells[..]; group.len()];
+            fan_into_lanes(
+                &plane,
+                mask,
+                &hdirs,
+                &hweights,
+                cap,
+                &mut acc_refs,
+                &lane_cells,
+                scratch,
+            );
+            group
+                .into_par_iter()
+                .zip(accs)
+                .for_each(|((k0, outs), acc)| {
+                    outs.into_par_iter().enumerate().for_each(|(dk, out)| {
+                        let k = k0 + dk;
+                        let ta = Instant::now();
+                        let height = ((k as f64 + 0.5) * g.dz / params.height_scale_m) as f32;
+                        for &(c0, c1) in &cells {
+                            let j = c0 / g.nx;
+                            let vrow = &ver[((j * g.nz + k) * g.nx) * LANES
+                                ..((j * g.nz + k + 1) * g.nx) * LANES];
+                            for cell in c0..c1 {
+                                let i = cell - j * g.nx;
+                                let n = k * layer + cell;
+                                let o = &mut out[cell * N_CHANNELS..(cell + 1) * N_CHANNELS];
+                                o[0] = f32::from(vox.solid[n]);
+                                o[1] = sdf[n].clamp(-cap, cap) / sdf_scale;
+                                o[2] = height;
+                                o[3..3 + MDDF_GROUP]
+                                    .copy_from_slice(&acc[cell * LANES..cell * LANES + MDDF_GROUP]);
+                                o[3 + MDDF_GROUP..]
+                                    .copy_from_slice(&vrow[i * LANES..i * LANES + MDDF_GROUP]);
+                            }
+                        }
+                        assemble_ns.fetch_add(
+                            ta.elapsed().as_nanos() as u64,
+                            std::sync::atomic::Ordering::Relaxed,
+                        );
+                    });
+                });
         },
     );
     // Assembly runs inside the parallel loop; report its share of the wall time.
@@ -665,64 +697,69 @@ fn lane_weights(count: usize, modes: usize, cap: f32) -> Vec<[f32; LANES]> {
         .collect()
 }
 
-/// Sweep every direction of a fan over one plane, accumulating the compressed channels into
-/// `acc` (`[cell][LANES]`) at the cells of the ranges `cells` (0 elsewhere).
-fn fan_into(
+/// Sweep every direction of a fan over [`RAY_LANES`] planes of one shape at once (`mask`: bit
+/// l = solid in plane l, [`mddf::sweep_pair_lanes`]), accumulating plane l's compressed
+/// channels into `accs[l]` (`[cell][LANES]`) at the cells of the ranges `cells[l]`. Each sum
+/// is formed in ray order, as a sweep of each plane alone would.
+#[allow(clippy::too_many_arguments)]
+fn fan_into_lanes(
     plane: &Plane,
+    mask: &[LaneMask],
     dirs: &[[f64; 2]],
     weights: &[[f32; LANES]],
     cap: f32,
-    acc: &mut [f32],
+    accs: &mut [&mut [f32]],
+    cells: &[&[(usize, usize)]],
     scratch: &mut SweepScratch,
-    cells: &[(usize, usize)],
 ) {
-    acc.fill(0.0);
     let n = plane.na * plane.nb;
-    // The sweeps scatter into small distance planes (cache-resident); the accumulation then
-    // streams through the lanes in order, which vectorizes. Opposite rays share their lines,
-    // so fans of even size are swept in pairs (r, r + K/2).
-    let mut fwd = std::mem::take(&mut scratch.dist);
-    let mut bwd = std::mem::take(&mut scratch.dist_back);
-    fwd.resize(n + 1, 0.0);
-    bwd.resize(n + 1, 0.0);
+    let mut fwd = std::mem::take(&mut scratch.dist_lanes);
+    let mut bwd = std::mem::take(&mut scratch.dist_back_lanes);
+    fwd.resize(n + 1, [0.0; RAY_LANES]);
+    bwd.resize(n + 1, [0.0; RAY_LANES]);
+    // Opposite rays share their lines, so fans of even size are swept in pairs (r, r + K/2).
     let k = dirs.len();
     let paired =
         k.is_multiple_of(2) && (0..k / 2).all(|r| dirs[r + k / 2] == [-dirs[r][0], -dirs[r][1]]);
-    if paired {
-        for r in 0..k / 2 {
-            mddf::sweep_pair(plane, dirs[r], &mut fwd, &mut bwd, scratch);
-            let (wf, wb) = (&weights[r], &weights[r + k / 2]);
-            for &(c0, c1) in cells {
-                for ((a, &df), &db) in acc[c0 * LANES..c1 * LANES]
-                    .chunks_exact_mut(LANES)
-                    .zip(&fwd[c0..c1])
-                    .zip(&bwd[c0..c1])
-                {
-                    let (df, db) = (df.min(cap), db.min(cap));
-                    for l in 0..LANES {
-                        a[l] += wf[l] * df + wb[l] * db;
+    let mut add = |fwd: &[[f32; RAY_LANES]],
+                   bwd: Option<&[[f32; RAY_LANES]]>,
+                   wf: &[f32; LANES],
+                   wb: &[f32; LANES]| {
+        for (l, (acc, cl)) in accs.iter_mut().zip(cells).enumerate() {
+            for &(c0, c1) in cl.iter() {
+                let lanes = acc[c0 * LANES..c1 * LANES].chunks_exact_mut(LANES);
+                for (c, a) in (c0..c1).zip(lanes) {
+                    let df = fwd[c][l].min(cap);
+                    match bwd {
+                        Some(bwd) => {
+                            let db = bwd[c][l].min(cap);
+                            for q in 0..LANES {
+                                a[q] += wf[q] * df + wb[q] * db;
+                            }
+                        }
+                        None => {
+                            for q in 0..LANES {
+                                a[q] += wf[q] * df;
+                            }
+                        }
                     }
                 }
             }
+        }
+    };
+    if paired {
+        for r in 0..k / 2 {
+            mddf::sweep_pair_lanes(plane, mask, dirs[r], &mut fwd, &mut bwd, scratch);
+            add(&fwd, Some(&bwd), &weights[r], &weights[r + k / 2]);
         }
     } else {
         for (dir, w) in dirs.iter().zip(weights) {
-            mddf::sweep_pair(plane, *dir, &mut fwd, &mut bwd, scratch);
-            for &(c0, c1) in cells {
-                for (a, &d) in acc[c0 * LANES..c1 * LANES]
-                    .chunks_exact_mut(LANES)
-                    .zip(&fwd[c0..c1])
-                {
-                    let d = d.min(cap);
-                    for l in 0..LANES {
-                        a[l] += w[l] * d;
-                    }
-                }
-            }
+            mddf::sweep_pair_lanes(plane, mask, *dir, &mut fwd, &mut bwd, scratch);
+            add(&fwd, None, w, w);
         }
     }
-    scratch.dist = fwd;
-    scratch.dist_back = bwd;
+    scratch.dist_lanes = fwd;
+    scratch.dist_back_lanes = bwd;
 }
 
 /// Vertical MDDF in the x–z plane of the wind, `[ny][nz][nx][LANES]`: the ground and the
@@ -746,22 +783,12 @@ fn vertical_mddf(
     let weights = lane_weights(params.vertical_rays, params.angular_modes, cap);
     let slice = g.nz * g.nx;
     let (mx, _) = reach_margins(&g, params);
-    let k = dirs.len();
-    let paired =
-        k.is_multiple_of(2) && (0..k / 2).all(|r| dirs[r + k / 2] == [-dirs[r][0], -dirs[r][1]]);
     let mut out = vec![0f32; g.ny * slice * LANES];
     out.par_chunks_mut(RAY_LANES * slice * LANES)
         .enumerate()
         .for_each_init(
-            || {
-                (
-                    vec![0 as LaneMask; slice],
-                    vec![[0f32; RAY_LANES]; slice + 1],
-                    vec![[0f32; RAY_LANES]; slice + 1],
-                    SweepScratch::default(),
-                )
-            },
-            |(mask, fwd, bwd, scratch), (group, acc)| {
+            || (vec![0 as LaneMask; slice], SweepScratch::default()),
+            |(mask, scratch), (group, acc)| {
                 let j0 = group * RAY_LANES;
                 let rows = acc.len() / (slice * LANES);
                 // Each row's needed cells of the plane (k·nx + i ranges) and the group's reach.
@@ -819,46 +846,11 @@ fn vertical_mddf(
                     anchor: [anchor_x, 0.0],
                     reach: reach.as_ref(),
                 };
-                // The sums of `fan_into`, lane by lane, in the same order.
-                let mut add = |fwd: &[[f32; RAY_LANES]],
-                               bwd: Option<&[[f32; RAY_LANES]]>,
-                               wf: &[f32; LANES],
-                               wb: &[f32; LANES]| {
-                    for (l, cl) in cells.iter().enumerate() {
-                        let acc = &mut acc[l * slice * LANES..(l + 1) * slice * LANES];
-                        for &(c0, c1) in cl {
-                            for (c, a) in
-                                (c0..c1).zip(acc[c0 * LANES..c1 * LANES].chunks_exact_mut(LANES))
-                            {
-                                let df = fwd[c][l].min(cap);
-                                match bwd {
-                                    Some(bwd) => {
-                                        let db = bwd[c][l].min(cap);
-                                        for q in 0..LANES {
-                                            a[q] += wf[q] * df + wb[q] * db;
-                                        }
-                                    }
-                                    None => {
-                                        for q in 0..LANES {
-                                            a[q] += wf[q] * df;
-                                        }
-                                    }
-                                }
-                            }
-                        }
-                    }
-                };
-                if paired {
-                    for r in 0..k / 2 {
-                        mddf::sweep_pair_lanes(&plane, mask, dirs[r], fwd, bwd, scratch);
-                        add(fwd, Some(bwd), &weights[r], &weights[r + k / 2]);
-                    }
-                } else {
-                    for (dir, w) in dirs.iter().zip(&weights) {
-                        mddf::sweep_pair_lanes(&plane, mask, *dir, fwd, bwd, scratch);
-                        add(fwd, None, w, w);
-                    }
-                }
+                let cells: Vec<&[(usize, usize)]> = cells.iter().map(|c| &c[..]).collect();
+                let mut accs: Vec<&mut [f32]> = acc.chunks_mut(slice * LANES).collect();
+                fan_into_lanes(
+                    &plane, mask, &dirs, &weights, cap, &mut accs, &cells, scratch,
+                );
             },
         );
     out
@@ -867,6 +859,66 @@ fn vertical_mddf(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The scalar reference of [`fan_into_lanes`]: sweep every direction of a fan over one plane, accumulating the compressed channels into
+    /// `acc` (`[cell][LANES]`) at the cells of the ranges `cells` (0 elsewhere).
+    fn fan_into(
+        plane: &Plane,
+        dirs: &[[f64; 2]],
+        weights: &[[f32; LANES]],
+        cap: f32,
+        acc: &mut [f32],
+        scratch: &mut SweepScratch,
+        cells: &[(usize, usize)],
+    ) {
+        acc.fill(0.0);
+        let n = plane.na * plane.nb;
+        // The sweeps scatter into small distance planes (cache-resident); the accumulation then
+        // streams through the lanes in order, which vectorizes. Opposite rays share their lines,
+        // so fans of even size are swept in pairs (r, r + K/2).
+        let mut fwd = std::mem::take(&mut scratch.dist);
+        let mut bwd = std::mem::take(&mut scratch.dist_back);
+        fwd.resize(n + 1, 0.0);
+        bwd.resize(n + 1, 0.0);
+        let k = dirs.len();
+        let paired = k.is_multiple_of(2)
+            && (0..k / 2).all(|r| dirs[r + k / 2] == [-dirs[r][0], -dirs[r][1]]);
+        if paired {
+            for r in 0..k / 2 {
+                mddf::sweep_pair(plane, dirs[r], &mut fwd, &mut bwd, scratch);
+                let (wf, wb) = (&weights[r], &weights[r + k / 2]);
+                for &(c0, c1) in cells {
+                    for ((a, &df), &db) in acc[c0 * LANES..c1 * LANES]
+                        .chunks_exact_mut(LANES)
+                        .zip(&fwd[c0..c1])
+                        .zip(&bwd[c0..c1])
+                    {
+                        let (df, db) = (df.min(cap), db.min(cap));
+                        for l in 0..LANES {
+                            a[l] += wf[l] * df + wb[l] * db;
+                        }
+                    }
+                }
+            }
+        } else {
+            for (dir, w) in dirs.iter().zip(weights) {
+                mddf::sweep_pair(plane, *dir, &mut fwd, &mut bwd, scratch);
+                for &(c0, c1) in cells {
+                    for (a, &d) in acc[c0 * LANES..c1 * LANES]
+                        .chunks_exact_mut(LANES)
+                        .zip(&fwd[c0..c1])
+                    {
+                        let d = d.min(cap);
+                        for l in 0..LANES {
+                            a[l] += w[l] * d;
+                        }
+                    }
+                }
+            }
+        }
+        scratch.dist = fwd;
+        scratch.dist_back = bwd;
+    }
 
     /// Layers that share a solid pattern are swept once: every layer must still carry the
     /// horizontal MDDF of its own pattern (checked against a sweep of that layer alone), its
