@@ -119,10 +119,12 @@ pub fn sweep_pair(
 }
 
 /// [`sweep_pair`] for [`RAY_LANES`] planes of the shape of `plane` at once: `mask[cell]` holds
-/// one bit per plane (bit l: solid in plane l; `plane.solid` is not read), and `fwd[cell][l]`, `bwd[cell][l]` receive plane
-/// l's distances, the same numbers as a sweep of that plane alone. The planes share every line,
-/// so the line geometry and the gather are paid once for all of them and the walk runs in
-/// vector lanes (the vertical planes of neighbouring rows, `features::vertical_mddf`).
+/// one bit per plane (bit l: solid in plane l; `plane.solid` is not read), and `fwd[cell][l]`,
+/// `bwd[cell][l]` receive plane l's distances, the same numbers as a sweep of that plane alone
+/// (the scalar [`sweep_pair`] is the reference the tests hold it to). The planes share every
+/// line, so the line geometry and the gather are paid once for all of them and the walk runs
+/// in vector lanes (the vertical planes of neighbouring rows and the distinct layers of a grid,
+/// `features::fan_into_lanes`).
 pub fn sweep_pair_lanes(
     plane: &Plane,
     mask: &[LaneMask],
