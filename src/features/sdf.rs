@@ -125,10 +125,14 @@ fn squared_box_distance_at(
         .collect();
     let (wx, wy, wz) = (g.dx * g.dx, g.dy * g.dy, g.dz * g.dz);
 
-    // x pass: rows are contiguous.
+    // x pass: rows are contiguous. A line of sources only (all 0) stays as it is: above the
+    // tallest roof every cell is a source of the inside transform.
     d.par_chunks_mut(nx).for_each_init(
         || Scratch::new(nx),
         |s, row| {
+            if row.iter().all(|&v| v == 0.0) {
+                return;
+            }
             for (a, &b) in s.line.iter_mut().zip(row.iter()) {
                 *a = b as f64;
             }
@@ -142,6 +146,9 @@ fn squared_box_distance_at(
     d.par_chunks_mut(layer).for_each_init(
         || Scratch::new(ny),
         |s, lay| {
+            if lay.iter().all(|&v| v == 0.0) {
+                return;
+            }
             for i in 0..nx {
                 for j in 0..ny {
                     s.line[j] = lay[j * nx + i] as f64;
