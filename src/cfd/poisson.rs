@@ -300,12 +300,8 @@ impl<T: Real> Level<T> {
                     let (b, diag) = (&this.b, &this.diag);
                     let out = &mut sums[..count];
                     masked_updates(x, m, b, diag, row0 + first, count, nx, nx * ny, out);
-                    for (t, &v) in out.iter().enumerate() {
-                        let c = row0 + first + 2 * t;
-                        if diag[c] > T::ZERO {
-                            unsafe { shared.write(c, v) };
-                        }
-                    }
+                    // SAFETY: as above; the row's cells of this colour are in bounds.
+                    unsafe { shared.write_where_active(out, diag, row0 + first) };
                     for i in [0, nx - 1] {
                         let c = row0 + i;
                         if i % 2 == start && this.diag[c] > T::ZERO {
@@ -697,6 +693,32 @@ impl<T: Copy> SharedSlice<T> {
     /// No concurrent write may touch an element the caller reads.
     unsafe fn as_slice(&self) -> &[T] {
         unsafe { std::slice::from_raw_parts(self.ptr, self.len) }
+    }
+
+    /// x[first + 2t] = values[t] where diag[first + 2t] > 0, for every t: the write-back of
+    /// one colour's updates on a row. Branch-free (a cell with diag = 0 keeps its value, which
+    /// is rewritten unchanged), with one bounds check per row instead of one per cell.
+    ///
+    /// # Safety
+    /// The elements written must not be read or written concurrently.
+    unsafe fn write_where_active(&self, values: &[T], diag: &[T], first: usize)
+    where
+        T: Real,
+    {
+        if values.is_empty() {
+            return;
+        }
+        let last = first + 2 * (values.len() - 1);
+        assert!(last < self.len && last < diag.len());
+        for (t, &v) in values.iter().enumerate() {
+            let c = first + 2 * t;
+            // SAFETY: c ≤ last, in bounds of both (asserted).
+            unsafe {
+                let old = *self.ptr.add(c);
+                let active = *diag.get_unchecked(c) > T::ZERO;
+                *self.ptr.add(c) = if active { v } else { old };
+            }
+        }
     }
 
     /// # Safety
