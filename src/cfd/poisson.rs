@@ -824,10 +824,22 @@ fn prolong_add<T: Real>(coarse: &Level<T>, f: &mut Level<T>) {
     for_planes(&mut f.x, fnx * fny, par, |k, plane| {
         let kc = k >> sh[2];
         for j in 0..fny {
-            let crow = &coarse.x[(kc * cny + (j >> sh[1])) * cnx..];
-            for i in 0..fnx {
-                if diag[(k * fny + j) * fnx + i] > T::ZERO {
-                    plane[j * fnx + i] += crow[i >> sh[0]];
+            let crow = &coarse.x[(kc * cny + (j >> sh[1])) * cnx..][..cnx];
+            let drow = &diag[(k * fny + j) * fnx..][..fnx];
+            let xrow = &mut plane[j * fnx..][..fnx];
+            // Branch-free, so it vectorizes: an inactive cell adds +0 to its x, which is +0
+            // (nothing writes an inactive cell, and it starts at +0), so +0 + +0 keeps every
+            // bit as skipping it did.
+            let add = |x: &mut T, d: T, c: T| *x = *x + if d > T::ZERO { c } else { T::ZERO };
+            if sh[0] == 1 {
+                for ((x, d), c) in xrow.chunks_mut(2).zip(drow.chunks(2)).zip(crow) {
+                    for (x, &d) in x.iter_mut().zip(d) {
+                        add(x, d, *c);
+                    }
+                }
+            } else {
+                for ((x, &d), &c) in xrow.iter_mut().zip(drow).zip(crow) {
+                    add(x, d, c);
                 }
             }
         }
