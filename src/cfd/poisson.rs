@@ -805,9 +805,20 @@ fn restrict<T: Real>(f: &Level<T>, coarse: &mut Level<T>) {
         plane.iter_mut().for_each(|v| *v = T::ZERO);
         for k in kc * fac[2]..((kc + 1) * fac[2]).min(fnz) {
             for j in 0..fny {
-                let jc = j >> sh[1];
-                for i in 0..fnx {
-                    plane[jc * cnx + (i >> sh[0])] += f.r[(k * fny + j) * fnx + i];
+                let crow = &mut plane[(j >> sh[1]) * cnx..][..cnx];
+                let rrow = &f.r[(k * fny + j) * fnx..][..fnx];
+                // The same additions in the same order (children along x one after the other),
+                // written per pair so they vectorize.
+                if sh[0] == 1 {
+                    for (c, r) in crow.iter_mut().zip(rrow.chunks(2)) {
+                        for &r in r {
+                            *c += r;
+                        }
+                    }
+                } else {
+                    for (c, &r) in crow.iter_mut().zip(rrow) {
+                        *c += r;
+                    }
                 }
             }
         }
