@@ -1214,6 +1214,46 @@ mod tests {
         assert_eq!(p.levels[0].factor, [1, 1, 2]);
     }
 
+    #[test]
+    fn write_back_writes_exactly_the_active_cells_of_one_colour() {
+        // Rows of every length up to 40 cells of the colour, starting at both parities,
+        // with inactive cells (diag 0 and −1) and a NaN diag.
+        let mut state = 7u64;
+        let mut next = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((state >> 33) as f32) / (1u64 << 31) as f32 - 0.5
+        };
+        for count in 0..=40usize {
+            for first in [1usize, 2] {
+                let len = first + 2 * count + 3;
+                let diag: Vec<f32> = (0..len)
+                    .map(|c| match c % 7 {
+                        0 => 0.0,
+                        3 => -1.0,
+                        5 if c % 3 == 0 => f32::NAN,
+                        _ => 1.0 + next().abs(),
+                    })
+                    .collect();
+                let x0: Vec<f32> = (0..len).map(|_| next()).collect();
+                let values: Vec<f32> = (0..count).map(|_| next()).collect();
+                let mut expect = x0.clone();
+                for (t, &v) in values.iter().enumerate() {
+                    if diag[first + 2 * t] > 0.0 {
+                        expect[first + 2 * t] = v;
+                    }
+                }
+                let mut got = x0.clone();
+                let shared = SharedSlice::new(&mut got);
+                // SAFETY: single-threaded; bounds asserted inside.
+                unsafe { shared.write_where_active(&values, &diag, first) };
+                let bits = |v: &[f32]| v.iter().map(|a| a.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&got), bits(&expect), "count {count}, first {first}");
+            }
+        }
+    }
+
     /// The row kernels (branch-free neighbour sums on interior rows) against the plain
     /// formulation: A x, the residual and red–black sweeps on random x, including signed
     /// zeros, must give the same bits as the per-cell code with its skipped closed faces.
