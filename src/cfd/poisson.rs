@@ -841,7 +841,7 @@ fn prolong_add<T: Real>(coarse: &Level<T>, f: &mut Level<T>) {
             // Branch-free, so it vectorizes: an inactive cell adds +0 to its x, which is +0
             // (nothing writes an inactive cell, and it starts at +0), so +0 + +0 keeps every
             // bit as skipping it did.
-            let add = |x: &mut T, d: T, c: T| *x = *x + if d > T::ZERO { c } else { T::ZERO };
+            let add = |x: &mut T, d: T, c: T| *x += if d > T::ZERO { c } else { T::ZERO };
             if sh[0] == 1 {
                 for ((x, d), c) in xrow.chunks_mut(2).zip(drow.chunks(2)).zip(crow) {
                     for (x, &d) in x.iter_mut().zip(d) {
