@@ -696,7 +696,7 @@ impl<T: Copy> SharedSlice<T> {
     }
 
     /// x[first + 2t] = values[t] where diag[first + 2t] > 0, for every t: the write-back of
-    /// one colour's updates on a row. Branch-free (a cell with diag = 0 keeps its value, which
+    /// one colour's updates on a row. Branch-free (a cell with diag ≤ 0 keeps its value, which
     /// is rewritten unchanged), with one bounds check per row instead of one per cell.
     ///
     /// # Safety
@@ -839,8 +839,8 @@ fn prolong_add<T: Real>(coarse: &Level<T>, f: &mut Level<T>) {
             let drow = &diag[(k * fny + j) * fnx..][..fnx];
             let xrow = &mut plane[j * fnx..][..fnx];
             // Branch-free, so it vectorizes: an inactive cell adds +0 to its x, which is +0
-            // (nothing writes an inactive cell, and it starts at +0), so +0 + +0 keeps every
-            // bit as skipping it did.
+            // (it starts at +0 and the sweeps never change it), so +0 + +0 keeps every bit
+            // as skipping it did.
             let add = |x: &mut T, d: T, c: T| *x += if d > T::ZERO { c } else { T::ZERO };
             if sh[0] == 1 {
                 for ((x, d), c) in xrow.chunks_mut(2).zip(drow.chunks(2)).zip(crow) {
