@@ -699,8 +699,9 @@ fn lane_weights(count: usize, modes: usize, cap: f32) -> Vec<[f32; LANES]> {
 
 /// Sweep every direction of a fan over [`RAY_LANES`] planes of one shape at once (`mask`: bit
 /// l = solid in plane l, [`mddf::sweep_pair_lanes`]), accumulating plane l's compressed
-/// channels into `accs[l]` (`[cell][LANES]`) at the cells of the ranges `cells[l]`. Each sum
-/// is formed in ray order, as a sweep of each plane alone would.
+/// channels into `accs[l]` (`[cell][LANES]`) at the cells of the ranges `cells[l]`. It adds to
+/// what `accs` holds, so callers pass zeroed buffers. Each sum is formed in ray order, as a
+/// sweep of each plane alone would.
 #[allow(clippy::too_many_arguments)]
 fn fan_into_lanes(
     plane: &Plane,
@@ -860,8 +861,9 @@ fn vertical_mddf(
 mod tests {
     use super::*;
 
-    /// The scalar reference of [`fan_into_lanes`]: sweep every direction of a fan over one plane, accumulating the compressed channels into
-    /// `acc` (`[cell][LANES]`) at the cells of the ranges `cells` (0 elsewhere).
+    /// The scalar reference of [`fan_into_lanes`]: sweep every direction of a fan over one
+    /// plane, accumulating the compressed channels into `acc` (`[cell][LANES]`) at the cells of
+    /// the ranges `cells` (0 elsewhere).
     fn fan_into(
         plane: &Plane,
         dirs: &[[f64; 2]],
