@@ -76,12 +76,15 @@ fn tiny_run_writes_field_sidecar_and_log() {
             .unwrap()
             >= 0.0
     );
-    assert!(
-        sc["cfd"]["convergence"]["max_div_dx_over_U_final"]
-            .as_f64()
-            .unwrap()
-            < 1e-5
-    );
+    // The default pressure tolerance, and the last projection met it.
+    let tol = sc["cfd"]["pressure"]["tolerance_max_div_dx_over_U"]
+        .as_f64()
+        .unwrap();
+    assert_eq!(tol, geowind::cfd::solver::DEFAULT_DIVERGENCE_TOL);
+    let final_div = sc["cfd"]["convergence"]["max_div_dx_over_U_final"]
+        .as_f64()
+        .unwrap();
+    assert!(final_div <= tol, "{final_div} > {tol}");
     assert!(dir.path().join("f.log.csv").exists());
     assert!(
         !dir.path().join("f.ckpt").exists(),

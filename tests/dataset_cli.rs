@@ -12,7 +12,7 @@ fn config(dir: &Path, spinup: f64) -> std::path::PathBuf {
     std::fs::write(
         &p,
         format!(
-            "[dataset]\ncell_m = 4.0\ncfd_seed = 0\ncfl = 1.5\nmargin_m = 8.0\nspinup_flow_throughs = {spinup}\n\
+            "[dataset]\ncell_m = 4.0\ncfd_seed = 0\ncfl = 1.5\ndivergence_tol = 1e-4\nmargin_m = 8.0\nspinup_flow_throughs = {spinup}\n\
              average_flow_throughs = 0.5\nmax_average_flow_throughs = 0.5\nmean_tol = 1.0\n\
              interior_edge_fraction = 0.2\ncities = [\n\
              {{ split = \"train\", style = \"midrise-grid\", size_m = [96], seed = 7 }},\n\

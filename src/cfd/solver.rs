@@ -14,6 +14,12 @@ use crate::wind::Wind;
 use rand::{Rng, SeedableRng};
 use std::time::Instant;
 
+/// Default pressure-solve tolerance, max |∇·u|·Δx/U over fluid cells after each projection.
+/// 10⁻⁴ moves the converged mean field of the CI city by ε_vec = 0.001 against 10⁻⁶ (same
+/// seed), a thirtieth of the seed-to-seed difference (0.032), and needs about half the CG
+/// iterations (docs/cfd.md, "Stopping rule").
+pub const DEFAULT_DIVERGENCE_TOL: f64 = 1e-4;
+
 /// Numerical settings of the solver (CLI defaults in `cli::cfd`).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SolverSettings {

@@ -76,7 +76,7 @@ pub struct CfdArgs {
     #[arg(
         long,
         value_name = "TOL",
-        default_value_t = 1e-6,
+        default_value_t = crate::cfd::solver::DEFAULT_DIVERGENCE_TOL,
         allow_hyphen_values = true
     )]
     pub div_tol: f64,
@@ -135,7 +135,7 @@ pub fn run(a: CfdArgs) -> Result<()> {
     )?;
     positive("--cfl", a.cfl, "give a CFL number such as 1.5")?;
     positive("--mean-tol", a.mean_tol, "give a fraction such as 0.01")?;
-    positive("--div-tol", a.div_tol, "give a tolerance such as 1e-6")?;
+    positive("--div-tol", a.div_tol, "give a tolerance such as 1e-4")?;
     for (flag, v) in [
         ("--spinup", a.spinup),
         ("--average", a.average),

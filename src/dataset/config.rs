@@ -45,6 +45,8 @@ pub struct DatasetConfig {
     pub cfd_seed: u64,
     /// CFL number of the CFD time step.
     pub cfl: f64,
+    /// Pressure-solve tolerance of the CFD, max |∇·u|·Δx/U (docs/cfd.md, "Stopping rule").
+    pub divergence_tol: f64,
     /// Building-free fetch the CFD adds around every city, m (docs/cfd.md).
     pub margin_m: f64,
     /// Spin-up, minimum and maximum averaging, in flow-through times (docs/cfd.md).
@@ -90,6 +92,7 @@ impl DatasetConfig {
         let positive = [
             ("cell_m", self.cell_m),
             ("cfl", self.cfl),
+            ("divergence_tol", self.divergence_tol),
             ("spinup_flow_throughs", self.spinup_flow_throughs),
             ("average_flow_throughs", self.average_flow_throughs),
             ("max_average_flow_throughs", self.max_average_flow_throughs),
@@ -183,7 +186,7 @@ mod tests {
 
     fn cfg(cities: &str) -> String {
         format!(
-            "[dataset]\ncell_m = 4.0\ncfd_seed = 0\ncfl = 1.5\nmargin_m = 40.0\nspinup_flow_throughs = 1.0\n\
+            "[dataset]\ncell_m = 4.0\ncfd_seed = 0\ncfl = 1.5\ndivergence_tol = 1e-4\nmargin_m = 40.0\nspinup_flow_throughs = 1.0\n\
              average_flow_throughs = 1.0\nmax_average_flow_throughs = 5.0\nmean_tol = 0.01\n\
              interior_edge_fraction = 0.2\ncities = [{cities}]\n[trainer]\nlr = 0.01\n"
         )

@@ -55,6 +55,7 @@ fn settings(cfg: &DatasetConfig, params: &FeatureParams) -> Value {
         "cell_m": cfg.cell_m,
         "cfd_seed": cfg.cfd_seed,
         "cfl": cfg.cfl,
+        "divergence_tol": cfg.divergence_tol,
         "margin_m": cfg.margin_m,
         "spinup_flow_throughs": cfg.spinup_flow_throughs,
         "average_flow_throughs": cfg.average_flow_throughs,
@@ -151,7 +152,7 @@ fn cfd_setup(
         smagorinsky: 0.1,
         z0: cfd_run::Z0_M,
         perturbation: 0.05,
-        divergence_tol: 1e-6,
+        divergence_tol: cfg.divergence_tol,
         seed: cfg.cfd_seed,
         interpolant: Default::default(),
     };
@@ -526,5 +527,23 @@ mod tests {
         assert_ne!(label_settings(&older), want);
         // New records carry the label version already.
         assert_eq!(label_settings(&want), want);
+    }
+
+    #[test]
+    fn a_record_of_another_pressure_tolerance_does_not_match() {
+        let text = std::fs::read_to_string(
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/train.toml"),
+        )
+        .unwrap();
+        let mut cfg = DatasetConfig::from_toml_str(&text, Path::new("train.toml")).unwrap();
+        let params = FeatureParams::default();
+        let want = settings(&cfg, &params);
+        assert_eq!(want["divergence_tol"], json!(cfg.divergence_tol));
+        // A record written before the tolerance was a setting lacks the key (it ran at 1e-6).
+        let mut before = want.clone();
+        before.as_object_mut().unwrap().remove("divergence_tol");
+        assert_ne!(label_settings(&before), want);
+        cfg.divergence_tol = 1e-6;
+        assert_ne!(label_settings(&settings(&cfg, &params)), want);
     }
 }
