@@ -102,12 +102,18 @@ def main(argv=None) -> int:
         d = json.loads(p.read_text())
         m = {e["method"]: e["error"] for e in d["methods"]}
         o, pr, z = m["ours"], m["profile"], m["zero"]
-        L.append(f"| {Path(d['city']).parent.name or d['city']} | {o['cells']} | "
+        city = Path(d["city"])
+        # A dataset city is cities/NAME/city.npy; a sample city is data/cities/C.npy.
+        name = city.parent.name if city.stem == "city" else city.stem
+        L.append(f"| {name or d['city']} | {o['cells']} | "
                  f"{o['rel_l2_velocity']:.4f} | {o['rel_l2_speed']:.4f} | "
                  f"{pr['rel_l2_velocity']:.4f} | {pr['rel_l2_speed']:.4f} | "
                  f"{z['rel_l2_velocity']:.1f} | {o['rel_l2_velocity'] / pr['rel_l2_velocity']:.2f} |")
     L += ["", "Goal (issue 6): ours at most half the profile baseline's error (ratio ≤ 0.5).", "",
-          "## Reproduce", "", "```",
+          "## Reproduce", "",
+          "One resumable command does all of it (`scripts/rebuild_model.sh`, with `HELDOUT` the "
+          "sample cities scored):", "", "```", "bash scripts/rebuild_model.sh", "```", "",
+          "or step by step:", "", "```",
           "cargo run --release -- dataset build --config configs/train.toml --out out/dataset \\",
           "    --profile-out data/models/default/profile.json",
           f"python3 train/train.py --data out/dataset --out {a.run} --threads 2",
