@@ -91,26 +91,27 @@ for c in json.load(open(sys.argv[1]))["cities"]:
         print(c["name"])
 PY
 )
+# score NAME CITY_NPY CFD_NPY: the whole-field accuracy of the model against that CFD, into
+# ACC_DIR/NAME.json unless that is newer than both the weights and the CFD field.
+accs=()
+score() {
+  local out="$ACC_DIR/$1.json"
+  accs+=("$out")
+  [ "$out" -nt "$MODEL/weights.safetensors" ] && [ "$out" -nt "$3" ] && return 0
+  say "accuracy: $1"
+  "$G" "${T[@]}" accuracy --city "$2" --cfd "$3" --wind 4,270 --model "$MODEL" --json "$out" \
+    > /dev/null
+}
 for name in "${vals[@]}"; do
-  d="$DATASET/cities/$name"
-  [ "$ACC_DIR/$name.json" -nt "$MODEL/weights.safetensors" ] && continue
-  say "accuracy: $name"
-  "$G" "${T[@]}" accuracy --city "$d/city.npy" --cfd "$d/cfd.npy" --wind 4,270 --model "$MODEL" \
-    --json "$ACC_DIR/$name.json" > /dev/null
+  score "$name" "$DATASET/cities/$name/city.npy" "$DATASET/cities/$name/cfd.npy"
 done
 for city in $HELDOUT; do
   f="$CFD_DIR/${city}_4_270.npy"
   cached_cfd "$f" "$city" 4 270 "$LOG" --quiet
-  [ "$ACC_DIR/$city.json" -nt "$MODEL/weights.safetensors" ] && [ "$ACC_DIR/$city.json" -nt "$f" ] && continue
-  say "accuracy: sample city $city"
-  "$G" "${T[@]}" accuracy --city "data/cities/$city.npy" --cfd "$f" --wind 4,270 --model "$MODEL" \
-    --json "$ACC_DIR/$city.json" > /dev/null
+  score "$city" "data/cities/$city.npy" "$f"
 done
 stop_after accuracy
 
 # 5. The model card from the run, the folder and the accuracy files.
-accs=()
-for name in "${vals[@]}"; do accs+=("$ACC_DIR/$name.json"); done
-for city in $HELDOUT; do accs+=("$ACC_DIR/$city.json"); done
 python3 train/model_card.py --run "$RUN" --model "$MODEL" --accuracy "${accs[@]}" --threads "$THREADS"
 say "done: $MODEL/MODEL_CARD.md"
