@@ -237,7 +237,7 @@ pub fn cubic_3d(data: &[f64], dims: [usize; 3], f: [f64; 3]) -> f64 {
 
 /// [`cubic_3d`]; with `WIDE` the interior block is evaluated with AVX2 intrinsics
 /// ([`interior_avx2`]). `WIDE` may only be set in code compiled with AVX2 enabled, on a CPU
-/// that has it (the advection's `advect_plane_wide`).
+/// that has it (the advection's `advect_plane_avx2` and `advect_plane_avx512`).
 #[inline(always)]
 #[allow(clippy::needless_range_loop)] // transposes index two arrays by the same counters
 pub fn cubic_3d_in<const WIDE: bool>(data: &[f64], dims: [usize; 3], f: [f64; 3]) -> f64 {
@@ -474,7 +474,7 @@ mod tests {
         }
     }
 
-    /// The kernel as compiled inside the AVX-512 advection loop (`advect_plane_wide`), with
+    /// The kernel as compiled inside the AVX-512 advection loop (`advect_plane_avx512`), with
     /// the AVX2 interior block, gives the same bits as the reference too.
     #[cfg(target_arch = "x86_64")]
     #[test]

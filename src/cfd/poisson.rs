@@ -27,6 +27,7 @@
 //! Dot products are summed in fixed chunks in a fixed order, so results do not depend on the
 //! number of threads.
 
+use super::advection::Kernel;
 use super::mac::{Comp, MacGrid, Role};
 use crate::error::{Error, Result};
 use rayon::prelude::*;
@@ -445,18 +446,26 @@ fn masked_sums<T: Real>(
     out: &mut [T],
 ) {
     #[cfg(target_arch = "x86_64")]
-    if wide() {
-        // SAFETY: `wide` is true only where the CPU has the features (`simd_available`).
-        unsafe { masked_sums_wide(x, op, first, count, step, nx, layer, out) };
-        return;
+    match kernel() {
+        // SAFETY: `kernel` names only a build whose features the CPU has.
+        Kernel::Avx512 => {
+            unsafe { masked_sums_wide(x, op, first, count, step, nx, layer, out) };
+            return;
+        }
+        Kernel::Avx2 => {
+            unsafe { masked_sums_avx2(x, op, first, count, step, nx, layer, out) };
+            return;
+        }
+        Kernel::Scalar => {}
     }
     row_sums_body(x, op, first, count, step, nx, layer, out);
 }
 
-/// Whether the row kernels run their AVX-512 build.
+/// Which build the row kernels run: AVX-512, AVX2 or plain (same operations per lane, no FMA,
+/// so the same bits).
 #[inline(always)]
-fn wide() -> bool {
-    super::advection::simd_available()
+fn kernel() -> Kernel {
+    Kernel::best()
 }
 
 /// The operator a row kernel applies: the fine level's face mask or a coarse level's
@@ -537,10 +546,17 @@ fn masked_updates<T: Real>(
     out: &mut [T],
 ) {
     #[cfg(target_arch = "x86_64")]
-    if wide() {
+    match kernel() {
         // SAFETY: as in `masked_sums`.
-        unsafe { masked_updates_wide(x, op, b, diag, first, count, nx, layer, out) };
-        return;
+        Kernel::Avx512 => {
+            unsafe { masked_updates_wide(x, op, b, diag, first, count, nx, layer, out) };
+            return;
+        }
+        Kernel::Avx2 => {
+            unsafe { masked_updates_avx2(x, op, b, diag, first, count, nx, layer, out) };
+            return;
+        }
+        Kernel::Scalar => {}
     }
     masked_updates_body(x, op, b, diag, first, count, nx, layer, out);
 }
@@ -549,6 +565,27 @@ fn masked_updates<T: Real>(
 #[target_feature(enable = "avx2,avx512f,avx512dq,avx512vl")]
 #[allow(clippy::too_many_arguments)]
 unsafe fn masked_updates_wide<T: Real>(
+    x: &[T],
+    op: RowOp<T>,
+    b: &[T],
+    diag: &[T],
+    first: usize,
+    count: usize,
+    nx: usize,
+    layer: usize,
+    out: &mut [T],
+) {
+    masked_updates_body(x, op, b, diag, first, count, nx, layer, out)
+}
+
+/// [`masked_updates_body`] compiled with AVX2.
+///
+/// # Safety
+/// The CPU must have avx2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn masked_updates_avx2<T: Real>(
     x: &[T],
     op: RowOp<T>,
     b: &[T],
@@ -597,6 +634,30 @@ fn masked_updates_body<T: Real>(
 #[target_feature(enable = "avx2,avx512f,avx512dq,avx512vl")]
 #[allow(clippy::too_many_arguments)]
 unsafe fn masked_sums_wide<T: Real>(
+    x: &[T],
+    op: RowOp<T>,
+    first: usize,
+    count: usize,
+    step: usize,
+    nx: usize,
+    layer: usize,
+    out: &mut [T],
+) {
+    if step == 2 {
+        row_sums_body(x, op, first, count, 2, nx, layer, out)
+    } else {
+        row_sums_body(x, op, first, count, 1, nx, layer, out)
+    }
+}
+
+/// [`masked_sums_body`] compiled with AVX2 (same operations per lane, no FMA).
+///
+/// # Safety
+/// The CPU must have avx2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn masked_sums_avx2<T: Real>(
     x: &[T],
     op: RowOp<T>,
     first: usize,

@@ -354,11 +354,15 @@ fn kernel_timing() {
 /// code where the back-trace leaves the domain), roughened with noise and exact ±0.
 #[test]
 fn lane_advection_is_bit_identical_to_the_scalar_passes() {
-    use super::advection::{Sampler, advect, advect_plane, simd_available};
+    use super::advection::{Kernel, Sampler, advect_plane, advect_with};
     use super::mac::Comp;
     use rand::{Rng, SeedableRng};
-    if !simd_available() {
-        eprintln!("no AVX-512 on this CPU: the lane kernel is not used, nothing to compare");
+    let kernels: Vec<Kernel> = [Kernel::Avx2, Kernel::Avx512]
+        .into_iter()
+        .filter(|k| k.available())
+        .collect();
+    if kernels.is_empty() {
+        eprintln!("no AVX2 on this CPU: the lane kernels are not used, nothing to compare");
         return;
     }
     let (dims, spacing, solid) = small_city();
@@ -381,15 +385,6 @@ fn lane_advection_is_bit_identical_to_the_scalar_passes() {
             }
         }
     }
-    let mut wide = sim.vel.clone();
-    advect(
-        &sim.grid,
-        &sim.vel,
-        &sim.inflow,
-        sim.dt,
-        Default::default(),
-        &mut wide,
-    );
     let s = Sampler {
         grid: &sim.grid,
         vel: &sim.vel,
@@ -397,16 +392,34 @@ fn lane_advection_is_bit_identical_to_the_scalar_passes() {
         interpolant: Default::default(),
     };
     let mut scalar = sim.vel.clone();
-    let mut compared = 0;
     for c in Comp::ALL {
         let [ni, nj, _] = sim.grid.dims(c);
         for (k, plane) in scalar.comp_mut(c).chunks_mut(ni * nj).enumerate() {
             advect_plane(&s, c, k, sim.dt, plane);
         }
-        for (a, b) in wide.comp(c).iter().zip(scalar.comp(c)) {
-            assert_eq!(a.to_bits(), b.to_bits(), "component {c:?}: {a} against {b}");
-            compared += 1;
-        }
     }
-    assert!(compared > 40_000);
+    for kernel in kernels {
+        let mut wide = sim.vel.clone();
+        advect_with(
+            kernel,
+            &sim.grid,
+            &sim.vel,
+            &sim.inflow,
+            sim.dt,
+            Default::default(),
+            &mut wide,
+        );
+        let mut compared = 0;
+        for c in Comp::ALL {
+            for (a, b) in wide.comp(c).iter().zip(scalar.comp(c)) {
+                assert_eq!(
+                    a.to_bits(),
+                    b.to_bits(),
+                    "{kernel:?}, component {c:?}: {a} against {b}"
+                );
+                compared += 1;
+            }
+        }
+        assert!(compared > 40_000);
+    }
 }

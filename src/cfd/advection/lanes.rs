@@ -1,41 +1,104 @@
-//! The per-face work of the advection (back-trace, clamped cubic read) for eight faces of a
-//! row at once, in the lanes of AVX-512 registers.
+//! The per-face work of the advection (back-trace, clamped cubic read) for several faces of a
+//! row at once, in the lanes of SIMD registers: eight with AVX-512 ([`Avx512`]), four with
+//! AVX2 ([`Avx2`]).
 //!
 //! Scalar, one face is a long chain of dependent loads and arithmetic: ~110 reads (two
-//! trilinear velocities of three components, then a 4 × 4 × 4 cubic) and ~400 flops, about
-//! 130 ns. Here every lane does exactly the scalar operations in the same order (IEEE add,
-//! sub, mul, div, no fused multiply–add; the same clamp, truncation and tie rules; see each
-//! helper), with the reads as gathers, so the result is bit-identical to
-//! [`super::advect_plane`]. Lanes whose midpoint or departure point lies beyond an inflow side
-//! (the air carries the inflow profile in) are redone by the scalar code.
+//! trilinear velocities of three components, then a 4 × 4 × 4 cubic) and ~400 flops. Here
+//! every lane does exactly the scalar operations in the same order (IEEE add, sub, mul, div,
+//! no fused multiply–add; the same clamp, truncation and tie rules; see each helper), with the
+//! reads as gathers, so the result is bit-identical to [`super::advect_plane`] whichever
+//! backend runs. Lanes whose midpoint or departure point lies beyond an inflow side (the air
+//! carries the inflow profile in) are redone by the scalar code.
+//!
+//! The kernel is written once, generic over [`Lanes`]; every function here is
+//! `#[inline(always)]`, so it is compiled with the target features of the backend's entry
+//! point in `super` (`advect_plane_avx512`, `advect_plane_avx2`).
 
 // Every function here is an intrinsics kernel whose body is all unsafe calls; the safety
 // contract is the enclosing function's (the CPU features and in-bounds indices).
 #![allow(unsafe_op_in_unsafe_fn)]
 
+mod avx2;
+mod avx512;
+
+pub use avx2::Avx2;
+pub use avx512::Avx512;
+
 use super::Sampler;
 use crate::cfd::mac::Comp;
-use std::arch::x86_64::*;
 
-/// Lanes per register (f64 in AVX-512).
-const LANES: usize = 8;
+/// The vector operations the kernel needs, on `N` f64 lanes (`F`), `N` integer lanes (`I`)
+/// and comparison results (`M`).
+///
+/// # Safety
+/// Every method may only run on a CPU with the backend's features, inlined into a function
+/// compiled with them.
+pub trait Lanes {
+    const N: usize;
+    type F: Copy;
+    type I: Copy;
+    type M: Copy;
+    unsafe fn splat(x: f64) -> Self::F;
+    /// The first `N` values of `a`.
+    unsafe fn load(a: &[f64; 8]) -> Self::F;
+    /// Into the first `N` values of `a`.
+    unsafe fn store(v: Self::F, a: &mut [f64; 8]);
+    unsafe fn add(a: Self::F, b: Self::F) -> Self::F;
+    unsafe fn sub(a: Self::F, b: Self::F) -> Self::F;
+    unsafe fn mul(a: Self::F, b: Self::F) -> Self::F;
+    unsafe fn div(a: Self::F, b: Self::F) -> Self::F;
+    /// MINPD(a, b): a where a < b, else b (so a tie or a NaN gives b).
+    unsafe fn min(a: Self::F, b: Self::F) -> Self::F;
+    /// MAXPD(a, b): a where a > b, else b.
+    unsafe fn max(a: Self::F, b: Self::F) -> Self::F;
+    /// a < b, ordered (false for NaN).
+    unsafe fn lt(a: Self::F, b: Self::F) -> Self::M;
+    /// a > b, ordered.
+    unsafe fn gt(a: Self::F, b: Self::F) -> Self::M;
+    /// b where `m`, else a.
+    unsafe fn select(m: Self::M, a: Self::F, b: Self::F) -> Self::F;
+    /// Bit l set where lane l of `m` is set.
+    unsafe fn bits(m: Self::M) -> u32;
+    unsafe fn isplat(x: usize) -> Self::I;
+    unsafe fn iadd(a: Self::I, b: Self::I) -> Self::I;
+    unsafe fn isub(a: Self::I, b: Self::I) -> Self::I;
+    unsafe fn imul(a: Self::I, b: Self::I) -> Self::I;
+    unsafe fn imin(a: Self::I, b: Self::I) -> Self::I;
+    unsafe fn imax(a: Self::I, b: Self::I) -> Self::I;
+    /// Truncation toward zero (the value of a NaN or out-of-range lane is the backend's
+    /// "integer indefinite", negative on both backends).
+    unsafe fn trunc(f: Self::F) -> Self::I;
+    unsafe fn to_float(i: Self::I) -> Self::F;
+    /// data[idx] per lane.
+    ///
+    /// # Safety
+    /// Every lane of `idx` must be < data.len().
+    unsafe fn gather(data: &[f64], idx: Self::I) -> Self::F;
+}
 
 /// Whether the lane kernel handles this grid: every axis of every component has at least 2
 /// samples, so a bracket always has a next sample (the scalar `bracket`'s n = 1 case and
-/// `linear_3d`'s clamped neighbour never arise).
+/// `linear_3d`'s clamped neighbour never arise), and every flat index fits the 32-bit lanes
+/// of the AVX2 backend.
 pub fn supports(s: &Sampler) -> bool {
     let g = s.grid;
-    g.nx >= 2 && g.ny >= 2 && g.nz >= 2
+    g.nx >= 2
+        && g.ny >= 2
+        && g.nz >= 2
+        && Comp::ALL.into_iter().all(|c| {
+            let [ni, nj, nk] = g.dims(c);
+            ni * nj * nk < i32::MAX as usize
+        })
 }
 
 /// Advect the faces `faces` (indices along row `j` of plane `k` of component `c`) into `row`.
 ///
 /// # Safety
-/// The CPU must have avx2, avx512f, avx512dq and avx512vl (`super::simd_available`), the
-/// sampler must use the clamped cubic and [`supports`] it, and every face index must be < the
-/// row length.
-#[target_feature(enable = "avx2,avx512f,avx512dq,avx512vl")]
-pub unsafe fn advect_faces(
+/// The CPU must have `V`'s features and this function must be inlined into one compiled with
+/// them; the sampler must use the clamped cubic and [`supports`] it; every face index must be
+/// < the row length.
+#[inline(always)]
+pub unsafe fn advect_faces<V: Lanes>(
     s: &Sampler,
     c: Comp,
     j: usize,
@@ -49,47 +112,41 @@ pub unsafe fn advect_faces(
     let o = c.offset();
     let data = s.vel.comp(c);
     let dims = g.dims(c);
-    for chunk in faces.chunks(LANES) {
+    for chunk in faces.chunks(V::N) {
         let n = chunk.len();
         // Lanes past the end repeat the chunk's last face; their results are dropped.
-        let mut fi = [0.0f64; LANES];
-        for (l, v) in fi.iter_mut().enumerate() {
+        let mut fi = [0.0f64; 8];
+        for (l, v) in fi.iter_mut().take(V::N).enumerate() {
             *v = chunk[l.min(n - 1)] as f64;
         }
         let p = [
-            _mm512_mul_pd(
-                _mm512_add_pd(_mm512_loadu_pd(fi.as_ptr()), _mm512_set1_pd(o[0])),
-                _mm512_set1_pd(h[0]),
-            ),
-            _mm512_set1_pd((j as f64 + o[1]) * h[1]),
-            _mm512_set1_pd((k as f64 + o[2]) * h[2]),
+            V::mul(V::add(V::load(&fi), V::splat(o[0])), V::splat(h[0])),
+            V::splat((j as f64 + o[1]) * h[1]),
+            V::splat((k as f64 + o[2]) * h[2]),
         ];
-        let mut redo = beyond_inflow(s, &p);
-        let v1 = velocity(s, &p);
-        let half_dt = _mm512_set1_pd(0.5 * dt);
+        let mut redo = beyond_inflow::<V>(s, &p);
+        let v1 = velocity::<V>(s, &p);
+        let half_dt = V::splat(0.5 * dt);
         let mut mid = p;
         for a in 0..3 {
-            mid[a] = _mm512_sub_pd(p[a], _mm512_mul_pd(half_dt, v1[a]));
+            mid[a] = V::sub(p[a], V::mul(half_dt, v1[a]));
         }
-        redo |= beyond_inflow(s, &mid);
-        let v2 = velocity(s, &mid);
-        let dtv = _mm512_set1_pd(dt);
+        redo |= beyond_inflow::<V>(s, &mid);
+        let v2 = velocity::<V>(s, &mid);
+        let dtv = V::splat(dt);
         let mut back = p;
         for a in 0..3 {
-            back[a] = _mm512_sub_pd(p[a], _mm512_mul_pd(dtv, v2[a]));
+            back[a] = V::sub(p[a], V::mul(dtv, v2[a]));
         }
-        redo |= beyond_inflow(s, &back);
+        redo |= beyond_inflow::<V>(s, &back);
         // `Sampler::index_of`: p / h − offset.
         let mut f = back;
         for a in 0..3 {
-            f[a] = _mm512_sub_pd(
-                _mm512_div_pd(back[a], _mm512_set1_pd(h[a])),
-                _mm512_set1_pd(o[a]),
-            );
+            f[a] = V::sub(V::div(back[a], V::splat(h[a])), V::splat(o[a]));
         }
-        let value = clamped_cubic(data, dims, &f);
-        let mut out = [0.0f64; LANES];
-        _mm512_storeu_pd(out.as_mut_ptr(), value);
+        let value = clamped_cubic::<V>(data, dims, &f);
+        let mut out = [0.0f64; 8];
+        V::store(value, &mut out);
         for (l, &i) in chunk.iter().enumerate() {
             row[i] = if redo & (1 << l) != 0 {
                 super::advect_face(s, c, [i, j, k], dt)
@@ -102,26 +159,26 @@ pub unsafe fn advect_faces(
 
 /// Mask of the lanes whose point lies beyond an inflow side (`Sampler::is_beyond_inflow`).
 #[inline(always)]
-unsafe fn beyond_inflow(s: &Sampler, p: &[__m512d; 3]) -> u8 {
+unsafe fn beyond_inflow<V: Lanes>(s: &Sampler, p: &[V::F; 3]) -> u32 {
     use crate::cfd::boundary::SideKind;
     use crate::cfd::mac::{EAST, NORTH, SOUTH, WEST};
     let g = s.grid;
-    let lx = _mm512_set1_pd(g.nx as f64 * g.dx);
-    let ly = _mm512_set1_pd(g.ny as f64 * g.dy);
-    let zero = _mm512_setzero_pd();
+    let lx = V::splat(g.nx as f64 * g.dx);
+    let ly = V::splat(g.ny as f64 * g.dy);
+    let zero = V::splat(0.0);
     let enters = |side: usize| g.sides[side] == SideKind::Inflow;
-    let mut m = 0u8;
+    let mut m = 0u32;
     if enters(WEST) {
-        m |= _mm512_cmp_pd_mask::<_CMP_LT_OQ>(p[0], zero);
+        m |= V::bits(V::lt(p[0], zero));
     }
     if enters(EAST) {
-        m |= _mm512_cmp_pd_mask::<_CMP_GT_OQ>(p[0], lx);
+        m |= V::bits(V::gt(p[0], lx));
     }
     if enters(SOUTH) {
-        m |= _mm512_cmp_pd_mask::<_CMP_LT_OQ>(p[1], zero);
+        m |= V::bits(V::lt(p[1], zero));
     }
     if enters(NORTH) {
-        m |= _mm512_cmp_pd_mask::<_CMP_GT_OQ>(p[1], ly);
+        m |= V::bits(V::gt(p[1], ly));
     }
     m
 }
@@ -129,12 +186,12 @@ unsafe fn beyond_inflow(s: &Sampler, p: &[__m512d; 3]) -> u8 {
 /// Trilinear velocity at `p` (`Sampler::velocity` without its inflow branch: lanes beyond an
 /// inflow side are redone by the caller).
 #[inline(always)]
-unsafe fn velocity(s: &Sampler, p: &[__m512d; 3]) -> [__m512d; 3] {
+unsafe fn velocity<V: Lanes>(s: &Sampler, p: &[V::F; 3]) -> [V::F; 3] {
     let g = s.grid;
     let h = g.spacing();
     let mut q = *p;
     for a in 0..3 {
-        q[a] = _mm512_div_pd(p[a], _mm512_set1_pd(h[a]));
+        q[a] = V::div(p[a], V::splat(h[a]));
     }
     // Closures and `map` would be compiled without the caller's target features (and the
     // intrinsics then called out of line), hence the plain loops throughout this module.
@@ -143,167 +200,149 @@ unsafe fn velocity(s: &Sampler, p: &[__m512d; 3]) -> [__m512d; 3] {
         let o = c.offset();
         let mut f = q;
         for a in 0..3 {
-            f[a] = _mm512_sub_pd(q[a], _mm512_set1_pd(o[a]));
+            f[a] = V::sub(q[a], V::splat(o[a]));
         }
-        v[n] = linear(s.vel.comp(c), g.dims(c), &f);
+        v[n] = linear::<V>(s.vel.comp(c), g.dims(c), &f);
     }
     v
 }
 
 /// `interp::bracket` for n ≥ 2 on every lane: the clamp (`f64::clamp`: below the lower bound
-/// take it, then above the upper bound take it), the truncation and the cap at n − 2.
+/// take it, then above the upper bound take it), the truncation and the cap at n − 2. A NaN
+/// lane (never met in a finite flow) gets base 0 like the scalar `as usize`, so no index can
+/// leave the data.
 #[inline(always)]
-unsafe fn bracket(f: __m512d, n: usize) -> (__m512i, __m512d) {
-    let zero = _mm512_setzero_pd();
-    let top = _mm512_set1_pd((n - 1) as f64);
-    let f = _mm512_mask_blend_pd(_mm512_cmp_pd_mask::<_CMP_LT_OQ>(f, zero), f, zero);
-    let f = _mm512_mask_blend_pd(_mm512_cmp_pd_mask::<_CMP_GT_OQ>(f, top), f, top);
-    let base = _mm512_min_epu64(_mm512_cvttpd_epu64(f), _mm512_set1_epi64((n - 2) as i64));
-    (base, _mm512_sub_pd(f, _mm512_cvtepu64_pd(base)))
+unsafe fn bracket<V: Lanes>(f: V::F, n: usize) -> (V::I, V::F) {
+    let zero = V::splat(0.0);
+    let top = V::splat((n - 1) as f64);
+    let f = V::select(V::lt(f, zero), f, zero);
+    let f = V::select(V::gt(f, top), f, top);
+    let base = V::imax(V::imin(V::trunc(f), V::isplat(n - 2)), V::isplat(0));
+    (base, V::sub(f, V::to_float(base)))
 }
 
 /// Flat index (k·nj + j)·ni + i.
 #[inline(always)]
-unsafe fn flat(dims: [usize; 3], i: __m512i, j: __m512i, k: __m512i) -> __m512i {
-    let ni = _mm512_set1_epi64(dims[0] as i64);
-    let nj = _mm512_set1_epi64(dims[1] as i64);
-    _mm512_add_epi64(
-        _mm512_mullo_epi64(_mm512_add_epi64(_mm512_mullo_epi64(k, nj), j), ni),
-        i,
-    )
-}
-
-#[inline(always)]
-unsafe fn gather(data: &[f64], idx: __m512i) -> __m512d {
-    _mm512_i64gather_pd::<8>(idx, data.as_ptr())
+unsafe fn flat<V: Lanes>(dims: [usize; 3], i: V::I, j: V::I, k: V::I) -> V::I {
+    let ni = V::isplat(dims[0]);
+    let nj = V::isplat(dims[1]);
+    V::iadd(V::imul(V::iadd(V::imul(k, nj), j), ni), i)
 }
 
 /// a + (b − a)·t, as `linear_3d`'s lerp.
 #[inline(always)]
-unsafe fn lerp(a: __m512d, b: __m512d, t: __m512d) -> __m512d {
-    _mm512_add_pd(a, _mm512_mul_pd(_mm512_sub_pd(b, a), t))
+unsafe fn lerp<V: Lanes>(a: V::F, b: V::F, t: V::F) -> V::F {
+    V::add(a, V::mul(V::sub(b, a), t))
 }
 
 /// `interp::linear_3d` on every lane (dims ≥ 2 on every axis, so the neighbour offsets are
 /// 1, ni and ni·nj).
 #[inline(always)]
-unsafe fn linear(data: &[f64], dims: [usize; 3], f: &[__m512d; 3]) -> __m512d {
+unsafe fn linear<V: Lanes>(data: &[f64], dims: [usize; 3], f: &[V::F; 3]) -> V::F {
     assert_eq!(data.len(), dims[0] * dims[1] * dims[2]);
-    let (bi, ti) = bracket(f[0], dims[0]);
-    let (bj, tj) = bracket(f[1], dims[1]);
-    let (bk, tk) = bracket(f[2], dims[2]);
-    // Every index below is ≤ the last sample: each base is ≤ n − 2 on its axis.
-    let base = flat(dims, bi, bj, bk);
-    let one = _mm512_set1_epi64(1);
-    let dj = _mm512_set1_epi64(dims[0] as i64);
-    let dk = _mm512_set1_epi64((dims[0] * dims[1]) as i64);
+    let (bi, ti) = bracket::<V>(f[0], dims[0]);
+    let (bj, tj) = bracket::<V>(f[1], dims[1]);
+    let (bk, tk) = bracket::<V>(f[2], dims[2]);
+    // Every index below is ≤ the last sample: each base is in 0..=n − 2 on its axis.
+    let base = flat::<V>(dims, bi, bj, bk);
+    let one = V::isplat(1);
+    let dj = V::isplat(dims[0]);
+    let dk = V::isplat(dims[0] * dims[1]);
     let mut planes = [ti; 2];
-    for (n, o) in [base, _mm512_add_epi64(base, dk)].into_iter().enumerate() {
-        let oj = _mm512_add_epi64(o, dj);
-        planes[n] = lerp(
-            lerp(gather(data, o), gather(data, _mm512_add_epi64(o, one)), ti),
-            lerp(
-                gather(data, oj),
-                gather(data, _mm512_add_epi64(oj, one)),
-                ti,
-            ),
+    for (n, o) in [base, V::iadd(base, dk)].into_iter().enumerate() {
+        let oj = V::iadd(o, dj);
+        planes[n] = lerp::<V>(
+            lerp::<V>(V::gather(data, o), V::gather(data, V::iadd(o, one)), ti),
+            lerp::<V>(V::gather(data, oj), V::gather(data, V::iadd(oj, one)), ti),
             tj,
         );
     }
-    lerp(planes[0], planes[1], tk)
+    lerp::<V>(planes[0], planes[1], tk)
 }
 
 /// `interp::hermite` on every lane.
 #[inline(always)]
-unsafe fn hermite(t: __m512d) -> [__m512d; 4] {
-    let (two, three) = (_mm512_set1_pd(2.0), _mm512_set1_pd(3.0));
-    let t2 = _mm512_mul_pd(t, t);
-    let t3 = _mm512_mul_pd(t2, t);
+unsafe fn hermite<V: Lanes>(t: V::F) -> [V::F; 4] {
+    let (two, three) = (V::splat(2.0), V::splat(3.0));
+    let t2 = V::mul(t, t);
+    let t3 = V::mul(t2, t);
     [
-        _mm512_add_pd(
-            _mm512_sub_pd(_mm512_mul_pd(two, t3), _mm512_mul_pd(three, t2)),
-            _mm512_set1_pd(1.0),
-        ),
-        _mm512_add_pd(_mm512_sub_pd(t3, _mm512_mul_pd(two, t2)), t),
-        _mm512_add_pd(
-            _mm512_mul_pd(_mm512_set1_pd(-2.0), t3),
-            _mm512_mul_pd(three, t2),
-        ),
-        _mm512_sub_pd(t3, t2),
+        V::add(V::sub(V::mul(two, t3), V::mul(three, t2)), V::splat(1.0)),
+        V::add(V::sub(t3, V::mul(two, t2)), t),
+        V::add(V::mul(V::splat(-2.0), t3), V::mul(three, t2)),
+        V::sub(t3, t2),
     ]
 }
 
 /// The Catmull–Rom cubic of `clamped_cubic_3d`:
 /// h₀v₁ + (h₁·0.5)(v₂ − v₀) + h₂v₂ + (h₃·0.5)(v₃ − v₁), summed left to right.
 #[inline(always)]
-unsafe fn catmull_rom(v: &[__m512d; 4], h: &[__m512d; 4]) -> __m512d {
-    let half = _mm512_set1_pd(0.5);
-    let a = _mm512_mul_pd(h[0], v[1]);
-    let b = _mm512_mul_pd(_mm512_mul_pd(h[1], half), _mm512_sub_pd(v[2], v[0]));
-    let c = _mm512_mul_pd(h[2], v[2]);
-    let d = _mm512_mul_pd(_mm512_mul_pd(h[3], half), _mm512_sub_pd(v[3], v[1]));
-    _mm512_add_pd(_mm512_add_pd(_mm512_add_pd(a, b), c), d)
+unsafe fn catmull_rom<V: Lanes>(v: &[V::F; 4], h: &[V::F; 4]) -> V::F {
+    let half = V::splat(0.5);
+    let a = V::mul(h[0], v[1]);
+    let b = V::mul(V::mul(h[1], half), V::sub(v[2], v[0]));
+    let c = V::mul(h[2], v[2]);
+    let d = V::mul(V::mul(h[3], half), V::sub(v[3], v[1]));
+    V::add(V::add(V::add(a, b), c), d)
 }
 
 /// `interp::stencil` on every lane: base − 1 (not below 0), base, base + 1 and base + 2 (not
 /// above n − 1).
 #[inline(always)]
-unsafe fn stencil(base: __m512i, n: usize) -> [__m512i; 4] {
-    let last = _mm512_set1_epi64((n - 1) as i64);
+unsafe fn stencil<V: Lanes>(base: V::I, n: usize) -> [V::I; 4] {
+    let last = V::isplat(n - 1);
+    let one = V::isplat(1);
     [
-        _mm512_max_epi64(
-            _mm512_sub_epi64(base, _mm512_set1_epi64(1)),
-            _mm512_setzero_si512(),
-        ),
+        V::imax(V::isub(base, one), V::isplat(0)),
         base,
-        _mm512_min_epi64(_mm512_add_epi64(base, _mm512_set1_epi64(1)), last),
-        _mm512_min_epi64(_mm512_add_epi64(base, _mm512_set1_epi64(2)), last),
+        V::imin(V::iadd(base, one), last),
+        V::imin(V::iadd(base, V::isplat(2)), last),
     ]
 }
 
 /// `interp::clamped_cubic_3d` on every lane. The cell range uses `f64::min`/`f64::max` as
 /// compiled for x86 (`lo.min(v)` is MINPD(v, lo): v if v < lo, else lo, so ties keep lo).
 #[inline(always)]
-unsafe fn clamped_cubic(data: &[f64], dims: [usize; 3], f: &[__m512d; 3]) -> __m512d {
+unsafe fn clamped_cubic<V: Lanes>(data: &[f64], dims: [usize; 3], f: &[V::F; 3]) -> V::F {
     let [ni, nj, nk] = dims;
     assert_eq!(data.len(), ni * nj * nk);
-    let (bi, ti) = bracket(f[0], ni);
-    let (bj, tj) = bracket(f[1], nj);
-    let (bk, tk) = bracket(f[2], nk);
-    let (hi, hj, hk) = (hermite(ti), hermite(tj), hermite(tk));
-    let si = stencil(bi, ni);
-    let row = _mm512_set1_epi64(ni as i64);
-    let plane = _mm512_set1_epi64((ni * nj) as i64);
-    let mut sj = stencil(bj, nj);
-    let mut sk = stencil(bk, nk);
+    let (bi, ti) = bracket::<V>(f[0], ni);
+    let (bj, tj) = bracket::<V>(f[1], nj);
+    let (bk, tk) = bracket::<V>(f[2], nk);
+    let (hi, hj, hk) = (hermite::<V>(ti), hermite::<V>(tj), hermite::<V>(tk));
+    let si = stencil::<V>(bi, ni);
+    let row = V::isplat(ni);
+    let plane = V::isplat(ni * nj);
+    let mut sj = stencil::<V>(bj, nj);
+    let mut sk = stencil::<V>(bk, nk);
     for a in 0..4 {
-        sj[a] = _mm512_mullo_epi64(sj[a], row);
-        sk[a] = _mm512_mullo_epi64(sk[a], plane);
+        sj[a] = V::imul(sj[a], row);
+        sk[a] = V::imul(sk[a], plane);
     }
     // Every stencil index is within its axis, so every gathered index is < data.len().
-    let mut lo = _mm512_set1_pd(f64::INFINITY);
-    let mut hi_v = _mm512_set1_pd(f64::NEG_INFINITY);
-    let mut planes = [_mm512_setzero_pd(); 4];
+    let mut lo = V::splat(f64::INFINITY);
+    let mut hi_v = V::splat(f64::NEG_INFINITY);
+    let mut planes = [lo; 4];
     for (a, &k) in sk.iter().enumerate() {
-        let mut rows = [_mm512_setzero_pd(); 4];
+        let mut rows = [lo; 4];
         for (b, &j) in sj.iter().enumerate() {
-            let r = _mm512_add_epi64(k, j);
+            let r = V::iadd(k, j);
             let mut v = [lo; 4];
             for c in 0..4 {
-                v[c] = gather(data, _mm512_add_epi64(r, si[c]));
+                v[c] = V::gather(data, V::iadd(r, si[c]));
             }
             if (1..=2).contains(&a) && (1..=2).contains(&b) {
                 for &c in &v[1..=2] {
-                    lo = _mm512_min_pd(c, lo);
-                    hi_v = _mm512_max_pd(c, hi_v);
+                    lo = V::min(c, lo);
+                    hi_v = V::max(c, hi_v);
                 }
             }
-            rows[b] = catmull_rom(&v, &hi);
+            rows[b] = catmull_rom::<V>(&v, &hi);
         }
-        planes[a] = catmull_rom(&rows, &hj);
+        planes[a] = catmull_rom::<V>(&rows, &hj);
     }
-    let r = catmull_rom(&planes, &hk);
+    let r = catmull_rom::<V>(&planes, &hk);
     // f64::clamp: below lo take lo, then above hi take hi.
-    let r = _mm512_mask_blend_pd(_mm512_cmp_pd_mask::<_CMP_LT_OQ>(r, lo), r, lo);
-    _mm512_mask_blend_pd(_mm512_cmp_pd_mask::<_CMP_GT_OQ>(r, hi_v), r, hi_v)
+    let r = V::select(V::lt(r, lo), r, lo);
+    V::select(V::gt(r, hi_v), r, hi_v)
 }

@@ -129,8 +129,58 @@ impl Sampler<'_> {
 }
 
 /// Advect `old` by itself over `dt` into `out` (same shapes). Faces that are not open or
-/// outflow keep their boundary value.
+/// outflow keep their boundary value. Runs the fastest [`Kernel`] this CPU has; all give
+/// bit-identical results.
 pub fn advect(
+    g: &MacGrid,
+    old: &Velocity,
+    inflow: &Inflow,
+    dt: f64,
+    interpolant: Interpolant,
+    out: &mut Velocity,
+) {
+    advect_with(Kernel::best(), g, old, inflow, dt, interpolant, out)
+}
+
+/// The machine code the advection runs: the same floating-point operations in the same order
+/// on every kernel (wider registers only hold more independent faces; no fused multiply–add
+/// is enabled), so the result does not depend on the choice.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Kernel {
+    /// Baseline x86-64 / any architecture: one face after the other.
+    Scalar,
+    /// Four faces at once in AVX2 registers (`lanes::Avx2`), and the AVX2 interior block of
+    /// the monotone cubic.
+    Avx2,
+    /// Eight faces at once in AVX-512 registers (`lanes::Avx512`).
+    Avx512,
+}
+
+impl Kernel {
+    /// The widest kernel this CPU runs.
+    pub fn best() -> Kernel {
+        if simd_available() {
+            Kernel::Avx512
+        } else if avx2_available() {
+            Kernel::Avx2
+        } else {
+            Kernel::Scalar
+        }
+    }
+
+    /// Whether this CPU has the features of the kernel.
+    pub fn available(self) -> bool {
+        match self {
+            Kernel::Scalar => true,
+            Kernel::Avx2 => avx2_available(),
+            Kernel::Avx512 => simd_available(),
+        }
+    }
+}
+
+/// [`advect`] on a chosen kernel (a kernel the CPU lacks falls back to [`Kernel::Scalar`]).
+pub fn advect_with(
+    kernel: Kernel,
     g: &MacGrid,
     old: &Velocity,
     inflow: &Inflow,
@@ -144,29 +194,28 @@ pub fn advect(
         inflow,
         interpolant,
     };
-    let wide = simd_available();
+    let kernel = if kernel.available() {
+        kernel
+    } else {
+        Kernel::Scalar
+    };
     for c in Comp::ALL {
         let [ni, nj, _] = g.dims(c);
         out.comp_mut(c)
             .par_chunks_mut(ni * nj)
             .enumerate()
-            .for_each(|(k, plane)| {
-                if wide {
-                    // SAFETY: the CPU supports the features `advect_plane_wide` enables.
-                    #[cfg(target_arch = "x86_64")]
-                    unsafe {
-                        advect_plane_wide(&s, c, k, dt, plane)
-                    };
-                } else {
-                    advect_plane(&s, c, k, dt, plane);
-                }
+            .for_each(|(k, plane)| match kernel {
+                // SAFETY: `kernel.available()`: the CPU has the features these enable.
+                #[cfg(target_arch = "x86_64")]
+                Kernel::Avx512 => unsafe { advect_plane_avx512(&s, c, k, dt, plane) },
+                #[cfg(target_arch = "x86_64")]
+                Kernel::Avx2 => unsafe { advect_plane_avx2(&s, c, k, dt, plane) },
+                _ => advect_plane(&s, c, k, dt, plane),
             });
     }
 }
 
-/// Whether this CPU runs the AVX-512 build of the advection kernel. Same floating-point
-/// operations in the same order either way (wider registers only hold more independent
-/// lanes; no fused multiply–add is enabled), so the result does not depend on it.
+/// Whether this CPU runs the AVX-512 kernels (advection lanes, multigrid rows).
 pub fn simd_available() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
@@ -181,15 +230,43 @@ pub fn simd_available() -> bool {
     }
 }
 
-/// [`advect_plane`] compiled with AVX-512, with the AVX2 interior block of the cubic read
-/// (`interp::cubic_3d_in::<true>`).
+/// Whether this CPU runs the AVX2 advection kernel.
+pub fn avx2_available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// Lane backends of [`advect_plane_in`].
+const NO_LANES: u8 = 0;
+const AVX2_LANES: u8 = 1;
+const AVX512_LANES: u8 = 2;
+
+/// [`advect_plane`] compiled with AVX-512: eight faces at once, and the AVX2 interior block of
+/// the monotone cubic (`interp::cubic_3d_in::<true>`).
 ///
 /// # Safety
 /// The CPU must support avx2, avx512f, avx512dq and avx512vl ([`simd_available`]).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,avx512f,avx512dq,avx512vl")]
-pub unsafe fn advect_plane_wide(s: &Sampler, c: Comp, k: usize, dt: f64, plane: &mut [f64]) {
-    advect_plane_in::<true>(s, c, k, dt, plane)
+pub unsafe fn advect_plane_avx512(s: &Sampler, c: Comp, k: usize, dt: f64, plane: &mut [f64]) {
+    advect_plane_in::<true, AVX512_LANES>(s, c, k, dt, plane)
+}
+
+/// [`advect_plane`] compiled with AVX2: four faces at once, and the AVX2 interior block of the
+/// monotone cubic.
+///
+/// # Safety
+/// The CPU must support avx2 ([`avx2_available`]).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+pub unsafe fn advect_plane_avx2(s: &Sampler, c: Comp, k: usize, dt: f64, plane: &mut [f64]) {
+    advect_plane_in::<true, AVX2_LANES>(s, c, k, dt, plane)
 }
 
 /// Advect plane `k` of component `c` into `plane`.
@@ -201,12 +278,19 @@ pub unsafe fn advect_plane_wide(s: &Sampler, c: Comp, k: usize, dt: f64, plane: 
 /// same operations in the same order as before.
 #[inline(always)]
 pub fn advect_plane(s: &Sampler, c: Comp, k: usize, dt: f64, plane: &mut [f64]) {
-    advect_plane_in::<false>(s, c, k, dt, plane)
+    advect_plane_in::<false, NO_LANES>(s, c, k, dt, plane)
 }
 
-/// [`advect_plane`]; `WIDE` only inside `advect_plane_wide`.
+/// [`advect_plane`]; `WIDE` (AVX2 code) and `LANES` (a lane backend) only inside the entry
+/// points compiled with those features.
 #[inline(always)]
-fn advect_plane_in<const WIDE: bool>(s: &Sampler, c: Comp, k: usize, dt: f64, plane: &mut [f64]) {
+fn advect_plane_in<const WIDE: bool, const LANES: u8>(
+    s: &Sampler,
+    c: Comp,
+    k: usize,
+    dt: f64,
+    plane: &mut [f64],
+) {
     let g = s.grid;
     let h = g.spacing();
     let [ni, nj, _] = g.dims(c);
@@ -214,7 +298,8 @@ fn advect_plane_in<const WIDE: bool>(s: &Sampler, c: Comp, k: usize, dt: f64, pl
     let roles = g.roles(c);
     let src = s.vel.comp(c);
     #[cfg(target_arch = "x86_64")]
-    let lanes_ok = WIDE && s.interpolant == Interpolant::ClampedCubic && lanes::supports(s);
+    let lanes_ok =
+        LANES != NO_LANES && s.interpolant == Interpolant::ClampedCubic && lanes::supports(s);
     let mut faces: Vec<usize> = Vec::with_capacity(ni);
     let mut pos: Vec<[f64; 3]> = Vec::with_capacity(ni);
     let mut vel: Vec<[f64; 3]> = Vec::with_capacity(ni);
@@ -233,10 +318,16 @@ fn advect_plane_in<const WIDE: bool>(s: &Sampler, c: Comp, k: usize, dt: f64, pl
         }
         #[cfg(target_arch = "x86_64")]
         if lanes_ok {
-            // SAFETY: WIDE is only set inside `advect_plane_wide`, whose features the CPU has;
-            // the sampler uses the clamped cubic and the grid is supported (`lanes_ok`); the
-            // faces are indices into this row.
-            unsafe { lanes::advect_faces(s, c, j, k, dt, &faces, row) };
+            // SAFETY: LANES is only set inside the entry point compiled with that backend's
+            // features, which the CPU has; the sampler uses the clamped cubic and the grid is
+            // supported (`lanes_ok`); the faces are indices into this row.
+            unsafe {
+                if LANES == AVX512_LANES {
+                    lanes::advect_faces::<lanes::Avx512>(s, c, j, k, dt, &faces, row);
+                } else {
+                    lanes::advect_faces::<lanes::Avx2>(s, c, j, k, dt, &faces, row);
+                }
+            }
             continue;
         }
         for &i in &faces {

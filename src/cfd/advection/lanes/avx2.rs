@@ -1,0 +1,123 @@
+//! [`Lanes`] on four f64 lanes of AVX2, 32-bit indices (`super::supports` checks that every
+//! flat index fits).
+//!
+//! The gathers are four scalar loads rather than VGATHERDPD: on the AMD Zen cores of the
+//! development VMs the microcoded gather is slower than the loads it replaces (measured in
+//! docs/cfd.md, "Advection in AVX2 lanes").
+
+#![allow(unsafe_op_in_unsafe_fn)]
+
+use super::Lanes;
+use std::arch::x86_64::*;
+
+/// The AVX2 backend (`super::super::avx2_available`).
+pub struct Avx2;
+
+impl Lanes for Avx2 {
+    const N: usize = 4;
+    type F = __m256d;
+    type I = __m128i;
+    type M = __m256d;
+    #[inline(always)]
+    unsafe fn splat(x: f64) -> __m256d {
+        _mm256_set1_pd(x)
+    }
+    #[inline(always)]
+    unsafe fn load(a: &[f64; 8]) -> __m256d {
+        _mm256_loadu_pd(a.as_ptr())
+    }
+    #[inline(always)]
+    unsafe fn store(v: __m256d, a: &mut [f64; 8]) {
+        _mm256_storeu_pd(a.as_mut_ptr(), v)
+    }
+    #[inline(always)]
+    unsafe fn add(a: __m256d, b: __m256d) -> __m256d {
+        _mm256_add_pd(a, b)
+    }
+    #[inline(always)]
+    unsafe fn sub(a: __m256d, b: __m256d) -> __m256d {
+        _mm256_sub_pd(a, b)
+    }
+    #[inline(always)]
+    unsafe fn mul(a: __m256d, b: __m256d) -> __m256d {
+        _mm256_mul_pd(a, b)
+    }
+    #[inline(always)]
+    unsafe fn div(a: __m256d, b: __m256d) -> __m256d {
+        _mm256_div_pd(a, b)
+    }
+    #[inline(always)]
+    unsafe fn min(a: __m256d, b: __m256d) -> __m256d {
+        _mm256_min_pd(a, b)
+    }
+    #[inline(always)]
+    unsafe fn max(a: __m256d, b: __m256d) -> __m256d {
+        _mm256_max_pd(a, b)
+    }
+    #[inline(always)]
+    unsafe fn lt(a: __m256d, b: __m256d) -> __m256d {
+        _mm256_cmp_pd::<_CMP_LT_OQ>(a, b)
+    }
+    #[inline(always)]
+    unsafe fn gt(a: __m256d, b: __m256d) -> __m256d {
+        _mm256_cmp_pd::<_CMP_GT_OQ>(a, b)
+    }
+    #[inline(always)]
+    unsafe fn select(m: __m256d, a: __m256d, b: __m256d) -> __m256d {
+        _mm256_blendv_pd(a, b, m)
+    }
+    #[inline(always)]
+    unsafe fn bits(m: __m256d) -> u32 {
+        _mm256_movemask_pd(m) as u32
+    }
+    #[inline(always)]
+    unsafe fn isplat(x: usize) -> __m128i {
+        _mm_set1_epi32(x as i32)
+    }
+    #[inline(always)]
+    unsafe fn iadd(a: __m128i, b: __m128i) -> __m128i {
+        _mm_add_epi32(a, b)
+    }
+    #[inline(always)]
+    unsafe fn isub(a: __m128i, b: __m128i) -> __m128i {
+        _mm_sub_epi32(a, b)
+    }
+    #[inline(always)]
+    unsafe fn imul(a: __m128i, b: __m128i) -> __m128i {
+        _mm_mullo_epi32(a, b)
+    }
+    #[inline(always)]
+    unsafe fn imin(a: __m128i, b: __m128i) -> __m128i {
+        _mm_min_epi32(a, b)
+    }
+    #[inline(always)]
+    unsafe fn imax(a: __m128i, b: __m128i) -> __m128i {
+        _mm_max_epi32(a, b)
+    }
+    #[inline(always)]
+    unsafe fn trunc(f: __m256d) -> __m128i {
+        _mm256_cvttpd_epi32(f)
+    }
+    #[inline(always)]
+    unsafe fn to_float(i: __m128i) -> __m256d {
+        _mm256_cvtepi32_pd(i)
+    }
+    #[inline(always)]
+    unsafe fn gather(data: &[f64], idx: __m128i) -> __m256d {
+        if HARDWARE_GATHER {
+            return _mm256_i32gather_pd::<8>(data.as_ptr(), idx);
+        }
+        let mut at = [0i32; 4];
+        _mm_storeu_si128(at.as_mut_ptr().cast(), idx);
+        let p = data.as_ptr();
+        _mm256_set_pd(
+            *p.add(at[3] as usize),
+            *p.add(at[2] as usize),
+            *p.add(at[1] as usize),
+            *p.add(at[0] as usize),
+        )
+    }
+}
+
+/// VGATHERDPD instead of four loads (for measuring one against the other).
+const HARDWARE_GATHER: bool = false;
