@@ -626,6 +626,27 @@ fn masked_updates_body<T: Real>(
     }
 }
 
+/// [`row_sums_body`] with the two strides the kernels use as constants, so each compiles to
+/// its own vectorized loop.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn row_sums_stepped<T: Real>(
+    x: &[T],
+    op: RowOp<T>,
+    first: usize,
+    count: usize,
+    step: usize,
+    nx: usize,
+    layer: usize,
+    out: &mut [T],
+) {
+    if step == 2 {
+        row_sums_body(x, op, first, count, 2, nx, layer, out)
+    } else {
+        row_sums_body(x, op, first, count, 1, nx, layer, out)
+    }
+}
+
 /// [`masked_sums_body`] compiled with AVX-512 (same operations per lane, no FMA).
 ///
 /// # Safety
@@ -643,11 +664,7 @@ unsafe fn masked_sums_wide<T: Real>(
     layer: usize,
     out: &mut [T],
 ) {
-    if step == 2 {
-        row_sums_body(x, op, first, count, 2, nx, layer, out)
-    } else {
-        row_sums_body(x, op, first, count, 1, nx, layer, out)
-    }
+    row_sums_stepped(x, op, first, count, step, nx, layer, out)
 }
 
 /// [`masked_sums_body`] compiled with AVX2 (same operations per lane, no FMA).
@@ -667,11 +684,7 @@ unsafe fn masked_sums_avx2<T: Real>(
     layer: usize,
     out: &mut [T],
 ) {
-    if step == 2 {
-        row_sums_body(x, op, first, count, 2, nx, layer, out)
-    } else {
-        row_sums_body(x, op, first, count, 1, nx, layer, out)
-    }
+    row_sums_stepped(x, op, first, count, step, nx, layer, out)
 }
 
 #[inline(always)]
