@@ -77,5 +77,11 @@ fn x_stage(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, bench, x_stage);
+// No plots: criterion's plotters backend panics on machines without system fonts, and the
+// numbers are what the docs quote.
+criterion_group! {
+    name = benches;
+    config = Criterion::default().without_plots();
+    targets = bench, x_stage
+}
 criterion_main!(benches);
