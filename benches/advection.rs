@@ -38,7 +38,7 @@ fn bench(c: &mut Criterion) {
     let settings = SolverSettings {
         cfl: 1.5,
         smagorinsky: 0.1,
-        z0: 0.0127,
+        z0: geowind::cfd::run::Z0_M,
         perturbation: 0.05,
         divergence_tol: DEFAULT_DIVERGENCE_TOL,
         seed: 1,

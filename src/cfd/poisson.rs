@@ -27,7 +27,6 @@
 //! Dot products are summed in fixed chunks in a fixed order, so results do not depend on the
 //! number of threads.
 
-use super::advection::Kernel;
 use super::mac::{Comp, MacGrid, Role};
 use crate::error::{Error, Result};
 use rayon::prelude::*;
@@ -446,26 +445,18 @@ fn masked_sums<T: Real>(
     out: &mut [T],
 ) {
     #[cfg(target_arch = "x86_64")]
-    match kernel() {
-        // SAFETY: `kernel` names only a build whose features the CPU has.
-        Kernel::Avx512 => {
-            unsafe { masked_sums_wide(x, op, first, count, step, nx, layer, out) };
-            return;
-        }
-        Kernel::Avx2 => {
-            unsafe { masked_sums_avx2(x, op, first, count, step, nx, layer, out) };
-            return;
-        }
-        Kernel::Scalar => {}
+    if wide() {
+        // SAFETY: `wide` is true only where the CPU has the features (`simd_available`).
+        unsafe { masked_sums_wide(x, op, first, count, step, nx, layer, out) };
+        return;
     }
     row_sums_body(x, op, first, count, step, nx, layer, out);
 }
 
-/// Which build the row kernels run: AVX-512, AVX2 or plain (same operations per lane, no FMA,
-/// so the same bits).
+/// Whether the row kernels run their AVX-512 build.
 #[inline(always)]
-fn kernel() -> Kernel {
-    Kernel::best()
+fn wide() -> bool {
+    super::advection::simd_available()
 }
 
 /// The operator a row kernel applies: the fine level's face mask or a coarse level's
@@ -546,17 +537,10 @@ fn masked_updates<T: Real>(
     out: &mut [T],
 ) {
     #[cfg(target_arch = "x86_64")]
-    match kernel() {
+    if wide() {
         // SAFETY: as in `masked_sums`.
-        Kernel::Avx512 => {
-            unsafe { masked_updates_wide(x, op, b, diag, first, count, nx, layer, out) };
-            return;
-        }
-        Kernel::Avx2 => {
-            unsafe { masked_updates_avx2(x, op, b, diag, first, count, nx, layer, out) };
-            return;
-        }
-        Kernel::Scalar => {}
+        unsafe { masked_updates_wide(x, op, b, diag, first, count, nx, layer, out) };
+        return;
     }
     masked_updates_body(x, op, b, diag, first, count, nx, layer, out);
 }
@@ -565,27 +549,6 @@ fn masked_updates<T: Real>(
 #[target_feature(enable = "avx2,avx512f,avx512dq,avx512vl")]
 #[allow(clippy::too_many_arguments)]
 unsafe fn masked_updates_wide<T: Real>(
-    x: &[T],
-    op: RowOp<T>,
-    b: &[T],
-    diag: &[T],
-    first: usize,
-    count: usize,
-    nx: usize,
-    layer: usize,
-    out: &mut [T],
-) {
-    masked_updates_body(x, op, b, diag, first, count, nx, layer, out)
-}
-
-/// [`masked_updates_body`] compiled with AVX2.
-///
-/// # Safety
-/// The CPU must have avx2.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-#[allow(clippy::too_many_arguments)]
-unsafe fn masked_updates_avx2<T: Real>(
     x: &[T],
     op: RowOp<T>,
     b: &[T],
@@ -626,27 +589,6 @@ fn masked_updates_body<T: Real>(
     }
 }
 
-/// [`row_sums_body`] with the two strides the kernels use as constants, so each compiles to
-/// its own vectorized loop.
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn row_sums_stepped<T: Real>(
-    x: &[T],
-    op: RowOp<T>,
-    first: usize,
-    count: usize,
-    step: usize,
-    nx: usize,
-    layer: usize,
-    out: &mut [T],
-) {
-    if step == 2 {
-        row_sums_body(x, op, first, count, 2, nx, layer, out)
-    } else {
-        row_sums_body(x, op, first, count, 1, nx, layer, out)
-    }
-}
-
 /// [`masked_sums_body`] compiled with AVX-512 (same operations per lane, no FMA).
 ///
 /// # Safety
@@ -664,27 +606,11 @@ unsafe fn masked_sums_wide<T: Real>(
     layer: usize,
     out: &mut [T],
 ) {
-    row_sums_stepped(x, op, first, count, step, nx, layer, out)
-}
-
-/// [`masked_sums_body`] compiled with AVX2 (same operations per lane, no FMA).
-///
-/// # Safety
-/// The CPU must have avx2.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-#[allow(clippy::too_many_arguments)]
-unsafe fn masked_sums_avx2<T: Real>(
-    x: &[T],
-    op: RowOp<T>,
-    first: usize,
-    count: usize,
-    step: usize,
-    nx: usize,
-    layer: usize,
-    out: &mut [T],
-) {
-    row_sums_stepped(x, op, first, count, step, nx, layer, out)
+    if step == 2 {
+        row_sums_body(x, op, first, count, 2, nx, layer, out)
+    } else {
+        row_sums_body(x, op, first, count, 1, nx, layer, out)
+    }
 }
 
 #[inline(always)]
