@@ -74,6 +74,35 @@ pub trait Lanes {
     /// # Safety
     /// Every lane of `idx` must be < data.len().
     unsafe fn gather(data: &[f64], idx: Self::I) -> Self::F;
+    /// [data[idx], data[idx + 1]] per lane: the two x-neighbours of a trilinear read. The
+    /// default is two [`Lanes::gather`]s; a backend may load each lane's pair at once.
+    ///
+    /// # Safety
+    /// Every lane of `idx` + 1 must be < data.len().
+    #[inline(always)]
+    unsafe fn gather_pair(data: &[f64], idx: Self::I) -> [Self::F; 2] {
+        [
+            Self::gather(data, idx),
+            Self::gather(data, Self::iadd(idx, Self::isplat(1))),
+        ]
+    }
+    /// [data[idx + c] for c in 0..4] per lane: an unclamped x-row of the cubic stencil.
+    ///
+    /// # Safety
+    /// Every lane of `idx` + 3 must be < data.len().
+    #[inline(always)]
+    unsafe fn gather_quad(data: &[f64], idx: Self::I) -> [Self::F; 4] {
+        let [a, b] = Self::gather_pair(data, idx);
+        let [c, d] = Self::gather_pair(data, Self::iadd(idx, Self::isplat(2)));
+        [a, b, c, d]
+    }
+    /// Whether every lane of `i` lies in lo..=hi, when the backend reads runs of the cubic
+    /// stencil with [`Lanes::gather_quad`]; false (every row through [`Lanes::gather`]) by
+    /// default.
+    #[inline(always)]
+    unsafe fn all_within(_i: Self::I, _lo: usize, _hi: usize) -> bool {
+        false
+    }
 }
 
 /// Whether the lane kernel handles this grid: every axis of every component has at least 2
@@ -245,17 +274,13 @@ unsafe fn linear<V: Lanes>(data: &[f64], dims: [usize; 3], f: &[V::F; 3]) -> V::
     let (bk, tk) = bracket::<V>(f[2], dims[2]);
     // Every index below is ≤ the last sample: each base is in 0..=n − 2 on its axis.
     let base = flat::<V>(dims, bi, bj, bk);
-    let one = V::isplat(1);
     let dj = V::isplat(dims[0]);
     let dk = V::isplat(dims[0] * dims[1]);
     let mut planes = [ti; 2];
     for (n, o) in [base, V::iadd(base, dk)].into_iter().enumerate() {
-        let oj = V::iadd(o, dj);
-        planes[n] = lerp::<V>(
-            lerp::<V>(V::gather(data, o), V::gather(data, V::iadd(o, one)), ti),
-            lerp::<V>(V::gather(data, oj), V::gather(data, V::iadd(oj, one)), ti),
-            tj,
-        );
+        let [a, b] = V::gather_pair(data, o);
+        let [c, d] = V::gather_pair(data, V::iadd(o, dj));
+        planes[n] = lerp::<V>(lerp::<V>(a, b, ti), lerp::<V>(c, d, ti), tj);
     }
     lerp::<V>(planes[0], planes[1], tk)
 }
@@ -319,7 +344,11 @@ unsafe fn clamped_cubic<V: Lanes>(data: &[f64], dims: [usize; 3], f: &[V::F; 3])
         sj[a] = V::imul(sj[a], row);
         sk[a] = V::imul(sk[a], plane);
     }
-    // Every stencil index is within its axis, so every gathered index is < data.len().
+    // Every stencil index is within its axis, so every gathered index is < data.len(). Where
+    // no lane's x-stencil is clamped (base − 1 ≥ 0, base + 2 ≤ ni − 1), each lane's four
+    // x-samples are consecutive: the same values as the four gathers, read as runs.
+    let runs = ni >= 4 && V::all_within(bi, 1, ni - 3);
+    let run_start = V::isub(bi, V::isplat(1));
     let mut lo = V::splat(f64::INFINITY);
     let mut hi_v = V::splat(f64::NEG_INFINITY);
     let mut planes = [lo; 4];
@@ -328,8 +357,12 @@ unsafe fn clamped_cubic<V: Lanes>(data: &[f64], dims: [usize; 3], f: &[V::F; 3])
         for (b, &j) in sj.iter().enumerate() {
             let r = V::iadd(k, j);
             let mut v = [lo; 4];
-            for c in 0..4 {
-                v[c] = V::gather(data, V::iadd(r, si[c]));
+            if runs {
+                v = V::gather_quad(data, V::iadd(r, run_start));
+            } else {
+                for c in 0..4 {
+                    v[c] = V::gather(data, V::iadd(r, si[c]));
+                }
             }
             if (1..=2).contains(&a) && (1..=2).contains(&b) {
                 for &c in &v[1..=2] {

@@ -3,7 +3,9 @@
 //!
 //! The gathers are four scalar loads rather than VGATHERDPD: on the AMD Zen cores of the
 //! development VMs the microcoded gather is slower than the loads it replaces (measured in
-//! docs/cfd.md, "Advection in AVX2 lanes").
+//! docs/cfd.md, "Advection in AVX2 lanes"). Where each lane's samples are consecutive (the
+//! x-pair of a trilinear read, an unclamped x-row of the cubic) they are read as one 128-bit
+//! load per lane and pair of samples, and transposed into the lanes.
 
 #![allow(unsafe_op_in_unsafe_fn)]
 
@@ -117,6 +119,58 @@ impl Lanes for Avx2 {
             *p.add(at[0] as usize),
         )
     }
+    #[inline(always)]
+    unsafe fn gather_pair(data: &[f64], idx: __m128i) -> [__m256d; 2] {
+        let rows = rows_at(data, idx, 0);
+        [low_halves(rows), high_halves(rows)]
+    }
+    #[inline(always)]
+    unsafe fn gather_quad(data: &[f64], idx: __m128i) -> [__m256d; 4] {
+        let (first, second) = (rows_at(data, idx, 0), rows_at(data, idx, 2));
+        [
+            low_halves(first),
+            high_halves(first),
+            low_halves(second),
+            high_halves(second),
+        ]
+    }
+    #[inline(always)]
+    unsafe fn all_within(i: __m128i, lo: usize, hi: usize) -> bool {
+        let below = _mm_cmpgt_epi32(_mm_set1_epi32(lo as i32), i);
+        let above = _mm_cmpgt_epi32(i, _mm_set1_epi32(hi as i32));
+        _mm_testz_si128(_mm_or_si128(below, above), _mm_set1_epi32(-1)) == 1
+    }
+}
+
+/// data[idx_l + offset], data[idx_l + offset + 1] of every lane l, one 128-bit load each.
+///
+/// # Safety
+/// Every idx_l + offset + 1 must be < data.len().
+#[inline(always)]
+unsafe fn rows_at(data: &[f64], idx: __m128i, offset: usize) -> [__m128d; 4] {
+    let mut at = [0i32; 4];
+    _mm_storeu_si128(at.as_mut_ptr().cast(), idx);
+    let p = data.as_ptr().add(offset);
+    [
+        _mm_loadu_pd(p.add(at[0] as usize)),
+        _mm_loadu_pd(p.add(at[1] as usize)),
+        _mm_loadu_pd(p.add(at[2] as usize)),
+        _mm_loadu_pd(p.add(at[3] as usize)),
+    ]
+}
+
+/// The first value of each lane's pair, lane by lane.
+#[inline(always)]
+unsafe fn low_halves(r: [__m128d; 4]) -> __m256d {
+    let (a, b) = (_mm_unpacklo_pd(r[0], r[1]), _mm_unpacklo_pd(r[2], r[3]));
+    _mm256_insertf128_pd::<1>(_mm256_castpd128_pd256(a), b)
+}
+
+/// The second value of each lane's pair, lane by lane.
+#[inline(always)]
+unsafe fn high_halves(r: [__m128d; 4]) -> __m256d {
+    let (a, b) = (_mm_unpackhi_pd(r[0], r[1]), _mm_unpackhi_pd(r[2], r[3]));
+    _mm256_insertf128_pd::<1>(_mm256_castpd128_pd256(a), b)
 }
 
 /// VGATHERDPD instead of four loads (for measuring one against the other).
