@@ -5,7 +5,7 @@
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use geowind::cfd::advection::{Kernel, advect_with};
-use geowind::cfd::solver::{DEFAULT_DIVERGENCE_TOL, Simulation, SolverSettings};
+use geowind::cfd::solver::{Simulation, SolverSettings};
 use geowind::wind::Wind;
 use rand::{Rng, SeedableRng};
 
@@ -36,13 +36,8 @@ fn bench(c: &mut Criterion) {
         dir_deg: 235.0,
     };
     let settings = SolverSettings {
-        cfl: 1.5,
-        smagorinsky: 0.1,
-        z0: geowind::cfd::run::Z0_M,
-        perturbation: 0.05,
-        divergence_tol: DEFAULT_DIVERGENCE_TOL,
         seed: 1,
-        interpolant: Default::default(),
+        ..SolverSettings::default()
     };
     let mut sim = Simulation::new([n, n, nz], [4.0, 4.0, 1.5], &solid, wind, settings)
         .expect("the benchmark city is a valid domain");

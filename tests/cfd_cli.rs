@@ -80,7 +80,10 @@ fn tiny_run_writes_field_sidecar_and_log() {
     let tol = sc["cfd"]["pressure"]["tolerance_max_div_dx_over_U"]
         .as_f64()
         .unwrap();
-    assert_eq!(tol, geowind::cfd::solver::DEFAULT_DIVERGENCE_TOL);
+    assert_eq!(
+        tol,
+        geowind::cfd::defaults::defaults().solver.divergence_tol
+    );
     let final_div = sc["cfd"]["convergence"]["max_div_dx_over_U_final"]
         .as_f64()
         .unwrap();

@@ -267,6 +267,7 @@ impl CaseSettings {
         dz_cells_per_l: f64,
         extent: Extent,
     ) -> Self {
+        let d = super::defaults::defaults();
         CaseSettings {
             length_m,
             cells_per_l,
@@ -276,15 +277,15 @@ impl CaseSettings {
             inflow_length_l: None,
             z0_m: None,
             seed: 0,
-            smagorinsky: 0.1,
+            smagorinsky: d.solver.smagorinsky,
             three_component: false,
             interpolant: Default::default(),
-            cfl: 1.5,
-            spinup_t: 1.0,
-            average_t: 1.0,
-            max_average_t: 5.0,
-            window_t: 0.25,
-            mean_tol: 0.01,
+            cfl: d.solver.cfl,
+            spinup_t: d.schedule.spinup_flow_throughs,
+            average_t: d.schedule.average_flow_throughs,
+            max_average_t: d.schedule.max_average_flow_throughs,
+            window_t: d.schedule.window_flow_throughs,
+            mean_tol: d.schedule.mean_tol,
         }
     }
 

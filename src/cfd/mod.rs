@@ -9,6 +9,7 @@
 //! - [`poisson`], [`projection`]: multigrid-preconditioned CG pressure projection.
 //! - [`solver`]: one time step; [`averaging`]: the converged time mean.
 //! - [`checkpoint`]: resumable state; [`run`]: spin-up, averaging, output.
+//! - [`defaults`]: the default parameters of `configs/cfd.toml`.
 //! - [`validate`]: yaw-symmetry and speed-similarity comparisons of finished fields.
 //! - [`profile`]: a prescribed (measured) inflow profile; [`measured`]: validation cases against
 //!   wind-tunnel data (AIJ Case A), hit rates and figures.
@@ -33,6 +34,7 @@ pub mod advection;
 pub mod averaging;
 pub mod boundary;
 pub mod checkpoint;
+pub mod defaults;
 pub mod interp;
 pub mod les;
 pub mod mac;

@@ -18,20 +18,25 @@ use std::time::Instant;
 /// Minimum domain height, m: the delivered field reaches at least this far.
 pub const MIN_TOP: f64 = 150.0;
 /// The domain top is at least this many times the tallest building above ground, so the
-/// blockage of the free-slip lid stays small (Franke et al. 2007, COST 732 best-practice
-/// guideline, recommend 5 H; 4 H keeps the blockage ratio of typical block cities under 3 %).
-pub const TOP_OVER_HMAX: f64 = 4.0;
+/// blockage of the free-slip lid stays small: `[domain] top_over_hmax` of configs/cfd.toml (4;
+/// Franke et al. 2007, COST 732 best-practice guideline, recommend 5).
+pub fn top_over_hmax() -> f64 {
+    super::defaults::defaults().domain.top_over_hmax
+}
 
 /// Roughness length of ground and roofs, m: the z₀ whose log law has the local power-law
 /// exponent 1/ln(z_ref/z₀) = 0.15 at z_ref = 10 m, matching the inflow profile.
 pub const Z0_M: f64 = 0.0127;
 
-/// Default building-free fetch added around the city on every side, m (docs/cfd.md, "Grid and
-/// domain"). Without it a building on the city's edge meets the prescribed inflow head-on, and
-/// a notch between such a building and the edge becomes a dead end that the inflow must leave
-/// upward as a jet (seen: 42 m/s in a 4 m/s wind). COST 732 (Franke et al. 2007) recommends
-/// 5 H of fetch; 40 m (10 cells) is our cost compromise that removes the jets.
-pub const DEFAULT_MARGIN_M: f64 = 40.0;
+/// Default building-free fetch added around the city on every side, m: `[domain] margin_m` of
+/// configs/cfd.toml (40; docs/cfd.md, "Grid and domain"). Without it a building on the city's
+/// edge meets the prescribed inflow head-on, and a notch between such a building and the edge
+/// becomes a dead end that the inflow must leave upward as a jet (seen: 42 m/s in a 4 m/s
+/// wind). COST 732 (Franke et al. 2007) recommends 5 H of fetch; 40 m (10 cells) is our cost
+/// compromise that removes the jets.
+pub fn default_margin_m() -> f64 {
+    super::defaults::defaults().domain.margin_m
+}
 
 /// The simulation domain for one city.
 #[derive(Clone, Debug)]
@@ -61,7 +66,8 @@ impl Domain {
                 "--margin",
                 format!("{margin_m} is not a length of 0 m or more"),
                 format!(
-                    "give the fetch around the city in metres, e.g. --margin {DEFAULT_MARGIN_M}"
+                    "give the fetch around the city in metres, e.g. --margin {}",
+                    default_margin_m()
                 ),
             ));
         }
@@ -78,8 +84,9 @@ impl Domain {
                     "the tallest building reaches {h_max:.1} m, at or above the domain top {top:.1} m"
                 ),
                 format!(
-                    "give --top above {:.0} m (the solver adds clearance to {TOP_OVER_HMAX}×H_max itself)",
-                    h_max
+                    "give --top above {:.0} m (the solver adds clearance to {}×H_max itself)",
+                    h_max,
+                    top_over_hmax()
                 ),
             ));
         }
@@ -150,7 +157,7 @@ pub fn margin_cells(margin_m: f64, spacing: [f64; 2]) -> [usize; 2] {
 
 /// Layers of the simulated domain for a city of tallest building `h_max` and delivered `top`.
 pub fn domain_layers(top: f64, h_max: f64, dz: f64) -> usize {
-    crate::city::voxel::layers_for(top.max(TOP_OVER_HMAX * h_max), dz)
+    crate::city::voxel::layers_for(top.max(top_over_hmax() * h_max), dz)
 }
 
 /// Working memory of the solver per cell: velocity, scratch and mean (about 12 f64), pressure,
@@ -174,16 +181,18 @@ pub struct Schedule {
 }
 
 impl Schedule {
-    /// Defaults in flow-through times T (domain length along d over the 10 m speed):
-    /// spin-up 1 T, windows of T/4, at least 1 T and at most 5 T of averaging, 1 % tolerance.
+    /// The `[schedule]` of configs/cfd.toml, in flow-through times T (domain length along d
+    /// over the 10 m speed): spin-up 1 T, windows of T/4, at least 1 T and at most 5 T of
+    /// averaging, 1 % tolerance.
     pub fn defaults(domain: &Domain, wind: &Wind) -> Schedule {
         let t = domain.flow_through_s(wind);
+        let d = &super::defaults::defaults().schedule;
         Schedule {
-            spinup_s: t,
-            average_s: t,
-            max_average_s: 5.0 * t,
-            window_s: 0.25 * t,
-            mean_tol: 0.01,
+            spinup_s: d.spinup_flow_throughs * t,
+            average_s: d.average_flow_throughs * t,
+            max_average_s: d.max_average_flow_throughs * t,
+            window_s: d.window_flow_throughs * t,
+            mean_tol: d.mean_tol,
         }
     }
 }

@@ -14,13 +14,7 @@ use crate::wind::Wind;
 use rand::{Rng, SeedableRng};
 use std::time::Instant;
 
-/// Default pressure-solve tolerance, max |∇·u|·Δx/U over fluid cells after each projection.
-/// 10⁻⁴ moves the converged mean field of the CI city by ε_vec = 0.001 against 10⁻⁶ (same
-/// seed), a thirtieth of the seed-to-seed difference (0.032), and needs about half the CG
-/// iterations (docs/cfd.md, "Stopping rule").
-pub const DEFAULT_DIVERGENCE_TOL: f64 = 1e-4;
-
-/// Numerical settings of the solver (CLI defaults in `cli::cfd`).
+/// Numerical settings of the solver; [`SolverSettings::default`] has those of `configs/cfd.toml`.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SolverSettings {
     /// CFL number Δt·U_max/Δx on the horizontal spacing.
@@ -39,6 +33,23 @@ pub struct SolverSettings {
     /// choose the monotone cubic of solver version 3 for comparison.
     #[serde(default, skip_serializing_if = "Interpolant::is_default")]
     pub interpolant: Interpolant,
+}
+
+impl Default for SolverSettings {
+    /// The `[solver]` table of `configs/cfd.toml`, the roughness of the inflow profile
+    /// ([`super::run::Z0_M`]), seed 0 and the default interpolant.
+    fn default() -> Self {
+        let d = &super::defaults::defaults().solver;
+        SolverSettings {
+            cfl: d.cfl,
+            smagorinsky: d.smagorinsky,
+            z0: super::run::Z0_M,
+            perturbation: d.perturbation,
+            divergence_tol: d.divergence_tol,
+            seed: 0,
+            interpolant: Interpolant::default(),
+        }
+    }
 }
 
 /// How the semi-Lagrangian step reads the advected velocity at a departure point.

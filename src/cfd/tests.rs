@@ -6,13 +6,9 @@ use crate::wind::Wind;
 
 pub(crate) fn settings(seed: u64) -> SolverSettings {
     SolverSettings {
-        cfl: 1.5,
-        smagorinsky: 0.1,
-        z0: super::run::Z0_M,
-        perturbation: 0.05,
         divergence_tol: 1e-6,
         seed,
-        interpolant: Default::default(),
+        ..SolverSettings::default()
     }
 }
 
@@ -241,7 +237,7 @@ fn wake_behind_a_tower_fluctuates() {
 /// city's grid and origin.
 #[test]
 fn fetch_margin_removes_the_inflow_jet_of_an_edge_building() {
-    use super::run::{DEFAULT_MARGIN_M, Domain};
+    use super::run::{Domain, default_margin_m};
     let mut city = crate::city::HeightMap::new(16, 16, 4.0, 4.0);
     for j in 2..14 {
         for i in 0..6 {
@@ -264,14 +260,14 @@ fn fetch_margin_removes_the_inflow_jet_of_an_edge_building() {
             .fold(0.0, f64::max)
     };
     let top_speed = wind.profile_speed(120.0);
-    let (without, with) = (max_speed(0.0), max_speed(DEFAULT_MARGIN_M));
+    let (without, with) = (max_speed(0.0), max_speed(default_margin_m()));
     assert!(
         without > 3.0 * top_speed,
         "no jet without a margin: {without:.1} m/s"
     );
     assert!(with < 2.0 * top_speed, "jet with a margin: {with:.1} m/s");
 
-    let d = Domain::from_voxels(&vox, 60.0, DEFAULT_MARGIN_M).unwrap();
+    let d = Domain::from_voxels(&vox, 60.0, default_margin_m()).unwrap();
     assert_eq!(d.margin, [10, 10]);
     assert_eq!(d.city_dims(), [16, 16]);
     assert_eq!(&d.origin[..2], &[-40.0, -40.0]);

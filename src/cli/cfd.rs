@@ -1,5 +1,6 @@
 //! `geowind cfd`: the time-averaged building-resolved wind of a city.
 
+use crate::cfd::defaults::defaults;
 use crate::cfd::run::{self, Domain, RunConfig, Schedule};
 use crate::cfd::solver::SolverSettings;
 use crate::city;
@@ -57,7 +58,7 @@ pub struct CfdArgs {
     #[arg(
         long,
         value_name = "FRACTION",
-        default_value_t = 0.01,
+        default_value_t = defaults().schedule.mean_tol,
         allow_hyphen_values = true
     )]
     pub mean_tol: f64,
@@ -68,7 +69,7 @@ pub struct CfdArgs {
     #[arg(
         long,
         value_name = "C",
-        default_value_t = 1.5,
+        default_value_t = defaults().solver.cfl,
         allow_hyphen_values = true
     )]
     pub cfl: f64,
@@ -76,7 +77,7 @@ pub struct CfdArgs {
     #[arg(
         long,
         value_name = "TOL",
-        default_value_t = crate::cfd::solver::DEFAULT_DIVERGENCE_TOL,
+        default_value_t = defaults().solver.divergence_tol,
         allow_hyphen_values = true
     )]
     pub div_tol: f64,
@@ -89,7 +90,7 @@ pub struct CfdArgs {
     /// Building-free ground added around the city on every side, metres, so buildings on the
     /// city's edge do not meet the prescribed inflow head-on; the output is cropped back to the
     /// city's grid.
-    #[arg(long, value_name = "METRES", default_value_t = run::DEFAULT_MARGIN_M, allow_hyphen_values = true)]
+    #[arg(long, value_name = "METRES", default_value_t = defaults().domain.margin_m, allow_hyphen_values = true)]
     pub margin: f64,
     /// Continue an interrupted run from OUT.ckpt.
     #[arg(long)]
@@ -172,12 +173,9 @@ pub fn run(a: CfdArgs) -> Result<()> {
     schedule.mean_tol = a.mean_tol;
     let solver = SolverSettings {
         cfl: a.cfl,
-        smagorinsky: 0.1,
-        z0: crate::cfd::run::Z0_M,
-        perturbation: 0.05,
         divergence_tol: a.div_tol,
         seed: a.seed,
-        interpolant: Default::default(),
+        ..SolverSettings::default()
     };
     let [nx, ny, nz] = domain.dims;
     eprintln!(

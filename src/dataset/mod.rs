@@ -149,12 +149,9 @@ fn cfd_setup(
     schedule.mean_tol = cfg.mean_tol;
     let solver = SolverSettings {
         cfl: cfg.cfl,
-        smagorinsky: 0.1,
-        z0: cfd_run::Z0_M,
-        perturbation: 0.05,
         divergence_tol: cfg.divergence_tol,
         seed: cfg.cfd_seed,
-        interpolant: Default::default(),
+        ..SolverSettings::default()
     };
     Ok((domain, schedule, solver))
 }
