@@ -1,7 +1,7 @@
 """Time the FNO forward pass per patch in Rust (geowind model bench) and PyTorch CPU with the
 same thread count, in one run, and print a markdown table with ratios and GFLOP/s.
 
-    cargo build --release && python3 train/bench_fno.py [--threads 2] [--repeats 5]
+    cargo build --release && python3 train/bench_fno.py [--threads 2] [--repeats 5] [--only TEXT]
 
 Both use random weights of the same architecture; FLOPs are counted as the Rust pass computes
 them (fno.flops_per_patch), so GFLOP/s compare like with like. The matrix-multiply peaks are a
@@ -29,6 +29,10 @@ CONFIGS = [  # (label, width, modes, layers, hidden, patch, batch, rust f16 spec
     ("paper, batch of 4 (per patch)", 60, 12, 4, 128, 45, 4, False),
     ("W=32, 8 modes, L=4, 45^3", 32, 8, 4, 128, 45, 1, False),
     ("W=32, 8 modes, L=4, 32^3 (ship candidate)", 32, 8, 4, 128, 32, 1, False),
+    # The shipped model (data/models/default: W 24, hidden 96, f16 spectral weights) and the
+    # planned retrain G (train/README.md), in batches of 4 as `geowind predict` runs them.
+    ("shipped: W=24, 8 modes, L=4, hidden 96, 32^3, f16, batch 4", 24, 8, 4, 96, 32, 4, True),
+    ("planned G: W=16, 8 modes, L=3, hidden 64, 32^3, f16, batch 4", 16, 8, 3, 64, 32, 4, True),
 ]
 
 
@@ -78,6 +82,8 @@ def main():
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--geowind", default=str(fno.REPO / "target" / "release" / "geowind"))
+    ap.add_argument("--only", default="",
+                    help="run only the configs whose label contains this text (default all)")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
 
@@ -85,6 +91,8 @@ def main():
     rows = []
     rust_peak = None
     for label, w, m, l, h, p, b, f16 in CONFIGS:
+        if args.only not in label:
+            continue
         cmd = [args.geowind, "--threads", str(args.threads), "model", "bench", "--width", str(w),
                "--modes", str(m), "--layers", str(l), "--hidden", str(h), "--patch", str(p), "--batch", str(b),
                "--repeats", str(args.repeats), "--json"]
