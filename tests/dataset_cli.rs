@@ -61,6 +61,50 @@ fn builds_resumes_and_refuses_mixed_settings() {
     assert_eq!(m["format"], "geowind-dataset/1");
     assert_eq!(m["channels"].as_array().unwrap().len(), 17);
 
+    // `dataset status` reads the state without building: the first city done, the second
+    // not started, then (with a CFD log of the documented format in its folder) running.
+    let status = || {
+        let o = geowind()
+            .args(["dataset", "status", "--jobs", "2", "--config"])
+            .arg(&cfg)
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8_lossy(&o.stdout).into_owned()
+    };
+    let st = status();
+    let line = |st: &str, name: &str| {
+        st.lines()
+            .find(|l| l.starts_with(name))
+            .unwrap_or_else(|| panic!("no line for {name}: {st}"))
+            .to_string()
+    };
+    assert!(
+        line(&st, "train_00_midrise-grid_s7").contains("done in"),
+        "{st}"
+    );
+    assert!(
+        line(&st, "val_01_suburban_s8").contains("not started"),
+        "{st}"
+    );
+    assert!(st.contains("1 of 2 cities done"), "{st}");
+    let second = out.join("cities/val_01_suburban_s8");
+    std::fs::create_dir_all(&second).unwrap();
+    std::fs::write(
+        second.join("cfd.log.csv"),
+        "step,time_s,phase,poisson_iterations\n1,0.5,spinup,4\n2,1.0,spinup,3\n",
+    )
+    .unwrap();
+    let st = status();
+    assert!(
+        line(&st, "val_01_suburban_s8").contains("CFD step 2, spinup: 1 of at least"),
+        "{st}"
+    );
+    assert!(!out.join("cities/val_01_suburban_s8/cfd.npy").exists());
+    std::fs::remove_dir_all(&second).unwrap();
+
     // Then the rest; the first city is not rebuilt.
     let first = out.join("cities/train_00_midrise-grid_s7");
     let stamp = std::fs::metadata(first.join("target.npy"))
@@ -211,6 +255,34 @@ fn zero_jobs_is_a_clear_error() {
     assert_eq!(o.status.code(), Some(1));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("--jobs") && err.contains("fix:"), "{err}");
+}
+
+#[test]
+fn status_of_a_missing_folder_and_a_broken_log_are_clear_errors() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = config(tmp.path(), 0.25);
+    let status = |out: &Path| {
+        geowind()
+            .args(["dataset", "status", "--config"])
+            .arg(&cfg)
+            .arg("--out")
+            .arg(out)
+            .output()
+            .unwrap()
+    };
+    let o = status(&tmp.path().join("no-such-build"));
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("--out") && err.contains("fix:"), "{err}");
+
+    let out = tmp.path().join("ds");
+    let city = out.join("cities/train_00_midrise-grid_s7");
+    std::fs::create_dir_all(&city).unwrap();
+    std::fs::write(city.join("cfd.log.csv"), "step,time_s,phase\nnot,a,step\n").unwrap();
+    let o = status(&out);
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("cfd.log.csv") && err.contains("fix:"), "{err}");
 }
 
 #[test]

@@ -10,6 +10,25 @@ use std::path::PathBuf;
 pub enum DatasetCmd {
     /// Build (or continue building) the training set of the wind model.
     Build(BuildArgs),
+    /// Where a build stands: each city done, running (CFD step and phase) or not started, the
+    /// share of the work done and the time left; builds nothing.
+    Status(StatusArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct StatusArgs {
+    /// Config with a [dataset] table, as given to `dataset build`.
+    #[arg(long, value_name = "FILE", default_value = "configs/train.toml")]
+    pub config: PathBuf,
+    /// The build's output folder.
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// Only the first N cities of the list, as `dataset build --limit`.
+    #[arg(long, value_name = "N")]
+    pub limit: Option<usize>,
+    /// Cities the build runs at the same time, for the time left (as `dataset build --jobs`).
+    #[arg(long, value_name = "N", default_value_t = 1)]
+    pub jobs: usize,
 }
 
 #[derive(Args, Debug)]
@@ -45,17 +64,37 @@ pub struct BuildArgs {
     pub jobs: usize,
 }
 
+fn check_jobs(jobs: usize) -> Result<()> {
+    if jobs == 0 {
+        return Err(crate::error::Error::bad_arg(
+            "--jobs",
+            "must be at least 1",
+            "give the number of cities to build at the same time, e.g. --jobs 2",
+        ));
+    }
+    Ok(())
+}
+
 pub fn run(c: DatasetCmd) -> Result<()> {
     match c {
-        DatasetCmd::Build(a) => {
+        DatasetCmd::Status(a) => {
             let cfg = DatasetConfig::load(&a.config)?;
-            if a.jobs == 0 {
+            check_jobs(a.jobs)?;
+            if !a.out.is_dir() {
                 return Err(crate::error::Error::bad_arg(
-                    "--jobs",
-                    "must be at least 1",
-                    "give the number of cities to build at the same time, e.g. --jobs 2",
+                    "--out",
+                    format!("{} is not a folder", a.out.display()),
+                    "give the folder `geowind dataset build --out` writes to, e.g. --out out/dataset",
                 ));
             }
+            let threads_per_job = (rayon::current_num_threads() / a.jobs).max(1);
+            let st = dataset::status(&cfg, &a.out, a.limit, threads_per_job)?;
+            print!("{}", status_report(&st, a.jobs));
+            Ok(())
+        }
+        DatasetCmd::Build(a) => {
+            let cfg = DatasetConfig::load(&a.config)?;
+            check_jobs(a.jobs)?;
             let opts = BuildOptions {
                 out: a.out,
                 progress: !a.quiet && a.jobs == 1 && std::io::stderr().is_terminal(),
@@ -73,4 +112,56 @@ pub fn run(c: DatasetCmd) -> Result<()> {
             Ok(())
         }
     }
+}
+
+/// The status as a table and a summary line.
+fn status_report(st: &dataset::Status, jobs: usize) -> String {
+    use dataset::{CityState, human_duration};
+    let mut out = String::new();
+    out.push_str(&format!(
+        "{:<32} {:<5} {:<16} state\n",
+        "city", "split", "CFD grid"
+    ));
+    for c in &st.cities {
+        let [nx, ny, nz] = c.dims;
+        let state = match &c.state {
+            CityState::Done { wall_s, cfd_wall_s } => format!(
+                "done in {} (CFD {})",
+                human_duration(*wall_s),
+                human_duration(*cfd_wall_s)
+            ),
+            CityState::CfdDone => "CFD done, features and arrays next".into(),
+            CityState::Running { step, phase, sim_s } => format!(
+                "CFD step {step}, {phase}: {sim_s:.0} of at least {:.0} simulated s ({:.0} %)",
+                c.min_sim_s,
+                100.0 * c.fraction_done()
+            ),
+            CityState::NotStarted => "not started".into(),
+        };
+        out.push_str(&format!(
+            "{:<32} {:<5} {:<16} {state}\n",
+            c.name,
+            c.split,
+            format!("{nx}×{ny}×{nz}")
+        ));
+    }
+    let done = st
+        .cities
+        .iter()
+        .filter(|c| matches!(c.state, CityState::Done { .. }))
+        .count();
+    out.push_str(&format!(
+        "{done} of {} cities done; {:.0} % of the CFD work (cells × steps of the minimum \
+         schedules); about {} left with {jobs} job(s) at {:.2e} cell-updates/s per job ({})\n",
+        st.cities.len(),
+        100.0 * st.work_done() / st.total_work().max(f64::MIN_POSITIVE),
+        human_duration(st.seconds_left(jobs)),
+        st.rate_per_job,
+        if st.rate_measured {
+            "measured on the finished cities"
+        } else {
+            "assumed: no city finished yet"
+        }
+    ));
+    out
 }

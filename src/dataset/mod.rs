@@ -176,29 +176,44 @@ fn generate_city(
     Ok((hm, synth::sidecar_extra(&p, buildings)))
 }
 
-/// Build (or continue) the dataset.
-pub fn build(cfg: &DatasetConfig, opts: &BuildOptions) -> Result<Vec<CityRecord>> {
-    let params = FeatureParams::default();
-    let want = settings(cfg, &params);
-    std::fs::create_dir_all(opts.out.join("cities")).map_err(|e| Error::io(&opts.out, e))?;
-    let n = opts.limit.unwrap_or(cfg.cities.len()).min(cfg.cities.len());
-    let started = Instant::now();
-    // Work of every city in the list, for the overall ETA (generating a city takes well under
-    // a second, its voxel domain less).
+/// One city of the list, ready to build: its height map and sidecar metadata, CFD domain,
+/// schedule and solver settings, and the CFD's work (cells × steps of the minimum schedule).
+type Planned = (
+    city::HeightMap,
+    serde_json::Map<String, Value>,
+    Domain,
+    Schedule,
+    SolverSettings,
+    f64,
+);
+
+/// The first `n` cities of the list, generated and set up (well under a second each), for the
+/// build and its ETA.
+fn plan_cities(cfg: &DatasetConfig, params: &FeatureParams, n: usize) -> Result<Vec<Planned>> {
     let mut plans = Vec::with_capacity(n);
     for spec in &cfg.cities[..n] {
         let (hm, meta) = generate_city(spec, cfg.cell_m)?;
-        let (domain, schedule, solver) = cfd_setup(cfg, &hm, &params)?;
+        let (domain, schedule, solver) = cfd_setup(cfg, &hm, params)?;
         let work = cfd_work(&domain, &schedule, cfg.cfl);
         plans.push((hm, meta, domain, schedule, solver, work));
     }
-    let mut records: Vec<Option<CityRecord>> = Vec::with_capacity(n);
+    Ok(plans)
+}
+
+/// The finished-city records of the first `n` cities (None where not built), refusing records
+/// made with other settings than `want`.
+fn read_records(
+    cfg: &DatasetConfig,
+    out: &Path,
+    want: &Value,
+    n: usize,
+) -> Result<Vec<Option<CityRecord>>> {
+    let mut records = Vec::with_capacity(n);
     for (idx, spec) in cfg.cities[..n].iter().enumerate() {
-        let name = spec.name(idx);
-        let path = city_dir(&opts.out, &name).join("done.json");
+        let path = city_dir(out, &spec.name(idx)).join("done.json");
         let rec = read_record(&path)?;
         if let Some(r) = &rec
-            && label_settings(&r.settings) != want
+            && label_settings(&r.settings) != *want
         {
             return Err(Error::bad_file(
                 &path,
@@ -208,6 +223,29 @@ pub fn build(cfg: &DatasetConfig, opts: &BuildOptions) -> Result<Vec<CityRecord>
         }
         records.push(rec);
     }
+    Ok(records)
+}
+
+/// CFD work per wall second of one job: measured over the finished cities, else the prior
+/// for `threads_per_job` threads.
+fn job_rate<'a>(done: impl Iterator<Item = &'a CityRecord>, threads_per_job: usize) -> f64 {
+    let (work, wall) = done.fold((0.0, 0.0), |(w, s), r| (w + r.cfd_work, s + r.cfd_wall_s));
+    if wall > 0.0 {
+        work / wall
+    } else {
+        PRIOR_CELL_UPDATES_PER_S * threads_per_job as f64 / 2.0
+    }
+}
+
+/// Build (or continue) the dataset.
+pub fn build(cfg: &DatasetConfig, opts: &BuildOptions) -> Result<Vec<CityRecord>> {
+    let params = FeatureParams::default();
+    let want = settings(cfg, &params);
+    std::fs::create_dir_all(opts.out.join("cities")).map_err(|e| Error::io(&opts.out, e))?;
+    let n = opts.limit.unwrap_or(cfg.cities.len()).min(cfg.cities.len());
+    let started = Instant::now();
+    let plans = plan_cities(cfg, &params, n)?;
+    let records = read_records(cfg, &opts.out, &want, n)?;
     let total_work: f64 = plans.iter().map(|p| p.5).sum();
     let jobs = opts.jobs.clamp(1, n.max(1));
     let threads_per_job = (rayon::current_num_threads() / jobs).max(1);
@@ -221,16 +259,8 @@ pub fn build(cfg: &DatasetConfig, opts: &BuildOptions) -> Result<Vec<CityRecord>
         let name = spec.name(idx);
         let (rate, left) = {
             let records = lock();
-            let (done_work, done_wall) = records
-                .iter()
-                .flatten()
-                .fold((0.0, 0.0), |(w, s), r| (w + r.cfd_work, s + r.cfd_wall_s));
             // Cell updates per second of one job (per-city wall times), times the jobs.
-            let rate = if done_wall > 0.0 {
-                done_work / done_wall
-            } else {
-                PRIOR_CELL_UPDATES_PER_S * threads_per_job as f64 / 2.0
-            };
+            let rate = job_rate(records.iter().flatten(), threads_per_job);
             let left: f64 = (idx..n)
                 .filter(|&i| records[i].is_none())
                 .map(|i| plans[i].5)
@@ -331,6 +361,156 @@ pub fn build(cfg: &DatasetConfig, opts: &BuildOptions) -> Result<Vec<CityRecord>
         human_duration(started.elapsed().as_secs_f64())
     );
     Ok(done)
+}
+
+/// Where one city of the list stands (`geowind dataset status`).
+#[derive(Debug, Clone, PartialEq)]
+pub enum CityState {
+    /// Finished: done.json exists.
+    Done {
+        wall_s: f64,
+        cfd_wall_s: f64,
+    },
+    /// The CFD field is written, the features and arrays are not yet.
+    CfdDone,
+    /// The CFD has logged `step` steps, `sim_s` simulated seconds, in `phase`.
+    Running {
+        step: u64,
+        phase: String,
+        sim_s: f64,
+    },
+    NotStarted,
+}
+
+/// One city's line of the status.
+#[derive(Debug, Clone)]
+pub struct CityStatus {
+    pub name: String,
+    pub split: String,
+    pub dims: [usize; 3],
+    /// Simulated seconds of the minimum schedule (spin-up plus minimum averaging).
+    pub min_sim_s: f64,
+    /// CFD work of the minimum schedule, cells × steps.
+    pub work: f64,
+    pub state: CityState,
+}
+
+impl CityStatus {
+    /// Share of the city's CFD work done: 1 when its field exists, else the simulated time
+    /// over the minimum schedule (at most 0.99: the averaging may run longer).
+    pub fn fraction_done(&self) -> f64 {
+        match &self.state {
+            CityState::Done { .. } | CityState::CfdDone => 1.0,
+            CityState::Running { sim_s, .. } => (sim_s / self.min_sim_s).clamp(0.0, 0.99),
+            CityState::NotStarted => 0.0,
+        }
+    }
+}
+
+/// The state of a whole build.
+#[derive(Debug, Clone)]
+pub struct Status {
+    pub cities: Vec<CityStatus>,
+    /// CFD work per wall second of one job, and whether it was measured on finished cities
+    /// (else the prior of docs/cfd.md).
+    pub rate_per_job: f64,
+    pub rate_measured: bool,
+}
+
+impl Status {
+    pub fn total_work(&self) -> f64 {
+        self.cities.iter().map(|c| c.work).sum()
+    }
+
+    pub fn work_done(&self) -> f64 {
+        self.cities.iter().map(|c| c.work * c.fraction_done()).sum()
+    }
+
+    /// Wall seconds left with `jobs` cities built at a time.
+    pub fn seconds_left(&self, jobs: usize) -> f64 {
+        (self.total_work() - self.work_done()) / (self.rate_per_job * jobs.max(1) as f64)
+    }
+}
+
+/// The last step a CFD log (`OUT.log.csv`, docs/cfd.md) records: (step, simulated s, phase).
+pub fn last_logged_step(log: &Path) -> Result<Option<(u64, f64, String)>> {
+    if !log.exists() {
+        return Ok(None);
+    }
+    let text = std::fs::read_to_string(log).map_err(|e| Error::io(log, e))?;
+    // The header is the first line; the last non-empty line after it is the latest step.
+    let Some(line) = text
+        .lines()
+        .rev()
+        .find(|l| !l.trim().is_empty())
+        .filter(|l| !l.starts_with("step,"))
+    else {
+        return Ok(None);
+    };
+    let bad = || {
+        Error::bad_file(
+            log,
+            format!("has a line that is not a CFD log line: {line:?}"),
+            "delete the file (the CFD rewrites it when it continues)",
+        )
+    };
+    let f: Vec<&str> = line.split(',').collect();
+    let step = f.first().and_then(|v| v.parse().ok()).ok_or_else(bad)?;
+    let sim = f.get(1).and_then(|v| v.parse().ok()).ok_or_else(bad)?;
+    let phase = f.get(2).ok_or_else(bad)?.to_string();
+    Ok(Some((step, sim, phase)))
+}
+
+/// Where the build into `out` of the first `limit` cities of `cfg` stands, without building
+/// anything; `threads_per_job` sets the prior rate before any city has finished.
+pub fn status(
+    cfg: &DatasetConfig,
+    out: &Path,
+    limit: Option<usize>,
+    threads_per_job: usize,
+) -> Result<Status> {
+    let params = FeatureParams::default();
+    let want = settings(cfg, &params);
+    let n = limit.unwrap_or(cfg.cities.len()).min(cfg.cities.len());
+    let plans = plan_cities(cfg, &params, n)?;
+    let records = read_records(cfg, out, &want, n)?;
+    let rate_measured = records.iter().flatten().any(|r| r.cfd_wall_s > 0.0);
+    let rate_per_job = job_rate(records.iter().flatten(), threads_per_job);
+    let mut cities = Vec::with_capacity(n);
+    for (idx, (spec, (plan, rec))) in cfg.cities[..n]
+        .iter()
+        .zip(plans.iter().zip(&records))
+        .enumerate()
+    {
+        let name = spec.name(idx);
+        let dir = city_dir(out, &name);
+        let state = if let Some(r) = rec {
+            CityState::Done {
+                wall_s: r.wall_s,
+                cfd_wall_s: r.cfd_wall_s,
+            }
+        } else if dir.join("cfd.npy").exists() {
+            CityState::CfdDone
+        } else if let Some((step, sim_s, phase)) = last_logged_step(&dir.join("cfd.log.csv"))? {
+            CityState::Running { step, phase, sim_s }
+        } else {
+            CityState::NotStarted
+        };
+        let (_, _, domain, schedule, _, work) = plan;
+        cities.push(CityStatus {
+            name,
+            split: spec.split.clone(),
+            dims: domain.dims,
+            min_sim_s: schedule.spinup_s + schedule.average_s,
+            work: *work,
+            state,
+        });
+    }
+    Ok(Status {
+        cities,
+        rate_per_job,
+        rate_measured,
+    })
 }
 
 fn baseline_profile(cfg: &DatasetConfig, done: &[CityRecord], dz: f64) -> Result<profile::Profile> {
