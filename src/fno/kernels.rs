@@ -413,18 +413,22 @@ pub fn small_gemm(
 
 /// Run `f` with AVX-512 or AVX2+FMA code generation where the CPU has it (the default x86-64 target only
 /// assumes SSE2); the scalar code below is written so LLVM vectorizes it either way.
+/// `$fused`, when given, is the body for the FMA builds (explicitly fused steps).
 macro_rules! multiversion {
     ($name:ident, $generic:ident, ($($arg:ident : $ty:ty),*)) => {
+        multiversion!($name, $generic, $generic, ($($arg: $ty),*));
+    };
+    ($name:ident, $generic:ident, $fused:ident, ($($arg:ident : $ty:ty),*)) => {
         pub fn $name($($arg: $ty),*) {
             #[cfg(target_arch = "x86_64")]
             {
                 #[target_feature(enable = "avx2,fma")]
                 unsafe fn wide($($arg: $ty),*) {
-                    $generic($($arg),*)
+                    $fused($($arg),*)
                 }
                 #[target_feature(enable = "avx512f,avx2,fma")]
                 unsafe fn widest($($arg: $ty),*) {
-                    $generic($($arg),*)
+                    $fused($($arg),*)
                 }
                 if std::arch::is_x86_feature_detected!("avx512f") {
                     // SAFETY: the feature was just detected on this CPU.
@@ -442,26 +446,36 @@ macro_rules! multiversion {
     };
 }
 
+/// p·x + c, with one rounding (`FUSED`, only in code compiled with FMA, where it is one
+/// instruction) or two.
+#[inline(always)]
+fn mul_add<const FUSED: bool>(p: f32, x: f32, c: f32) -> f32 {
+    if FUSED { p.mul_add(x, c) } else { p * x + c }
+}
+
 /// erf in f32 as the odd/even rational minimax fit used by Eigen and XLA
 /// (`generic_fast_erf_float`): x clamped to ±4 (beyond which erf is ±1 in f32), then
 /// x·P(x²)/Q(x²) with degrees 6 and 4 in x², exactly ±1 from |x| = 3.9 on. Exp-free, and the
-/// select vectorizes, so it is a dozen FMAs and one division per 16 lanes; the error is a few 1e-7 (`erf_matches_f64_reference`).
+/// select vectorizes: ten multiply–adds and one division per element, a few 1e-7 of error
+/// (`erf_matches_f64_reference`). The multiply–adds are fused where `FUSED` (the FMA builds:
+/// one instruction and one rounding each instead of two).
 #[inline(always)]
-pub fn erf(x: f32) -> f32 {
+fn erf<const FUSED: bool>(x: f32) -> f32 {
     let x = x.clamp(-4.0, 4.0);
     let x2 = x * x;
+    let step = mul_add::<FUSED>;
     let mut p = -2.726_142_3e-10_f32;
-    p = p * x2 + 2.770_681_4e-8;
-    p = p * x2 - 2.101_024e-6;
-    p = p * x2 - 5.692_506_4e-5;
-    p = p * x2 - 7.349_906_3e-4;
-    p = p * x2 - 2.954_600_1e-3;
-    p = p * x2 - 1.609_603_3e-2;
+    p = step(p, x2, 2.770_681_4e-8);
+    p = step(p, x2, -2.101_024e-6);
+    p = step(p, x2, -5.692_506_4e-5);
+    p = step(p, x2, -7.349_906_3e-4);
+    p = step(p, x2, -2.954_600_1e-3);
+    p = step(p, x2, -1.609_603_3e-2);
     let mut q = -1.456_607_2e-5_f32;
-    q = q * x2 - 2.133_740_6e-4;
-    q = q * x2 - 1.682_827e-3;
-    q = q * x2 - 7.373_329_2e-3;
-    q = q * x2 - 1.426_473_9e-2;
+    q = step(q, x2, -2.133_740_6e-4);
+    q = step(q, x2, -1.682_827e-3);
+    q = step(q, x2, -7.373_329_2e-3);
+    q = step(q, x2, -1.426_473_9e-2);
     // From |x| = 3.9 on, 1 − erf(x) < 3e-8 and erf(x) rounds to ±1 exactly.
     if x.abs() >= 3.9 {
         1f32.copysign(x)
@@ -472,12 +486,23 @@ pub fn erf(x: f32) -> f32 {
 
 /// GELU with the exact erf form (PyTorch's default, not the tanh approximation).
 #[inline(always)]
-pub fn gelu(x: f32) -> f32 {
-    0.5 * x * (1.0 + erf(x * std::f32::consts::FRAC_1_SQRT_2))
+fn gelu<const FUSED: bool>(x: f32) -> f32 {
+    0.5 * x * (1.0 + erf::<FUSED>(x * std::f32::consts::FRAC_1_SQRT_2))
 }
 
 #[inline(always)]
 fn bias_gelu_rows_generic(v: &mut [f32], bias: &[f32], activate: bool) {
+    bias_gelu_rows_in::<false>(v, bias, activate)
+}
+
+/// [`bias_gelu_rows_generic`] with the erf steps fused, for the FMA builds.
+#[inline(always)]
+fn bias_gelu_rows_fused(v: &mut [f32], bias: &[f32], activate: bool) {
+    bias_gelu_rows_in::<true>(v, bias, activate)
+}
+
+#[inline(always)]
+fn bias_gelu_rows_in<const FUSED: bool>(v: &mut [f32], bias: &[f32], activate: bool) {
     for row in v.chunks_exact_mut(bias.len()) {
         for (x, b) in row.iter_mut().zip(bias) {
             *x += b;
@@ -487,11 +512,11 @@ fn bias_gelu_rows_generic(v: &mut [f32], bias: &[f32], activate: bool) {
     // vectorized loop.
     if activate {
         for x in v.iter_mut() {
-            *x = gelu(*x);
+            *x = gelu::<FUSED>(*x);
         }
     }
 }
-multiversion!(bias_gelu_rows_simd, bias_gelu_rows_generic, (v: &mut [f32], bias: &[f32], activate: bool));
+multiversion!(bias_gelu_rows_simd, bias_gelu_rows_generic, bias_gelu_rows_fused, (v: &mut [f32], bias: &[f32], activate: bool));
 
 #[inline(always)]
 fn combine_block<const B: usize>(out: &mut [f32], coefs: &[f32], src: &[f32], stride: usize) {
@@ -685,16 +710,21 @@ mod tests {
             }
             sum * 2.0 / std::f64::consts::PI.sqrt()
         }
-        let mut worst = 0f64;
-        for i in -3000..=3000 {
-            let x = i as f64 / 1000.0;
-            worst = worst.max((erf(x as f32) as f64 - erf_series(x)).abs());
+        // Both variants: two roundings per polynomial step (the plain build) and one (FMA).
+        fn check<const FUSED: bool>(erf_series: fn(f64) -> f64) {
+            let mut worst = 0f64;
+            for i in -3000..=3000 {
+                let x = i as f64 / 1000.0;
+                worst = worst.max((erf::<FUSED>(x as f32) as f64 - erf_series(x)).abs());
+            }
+            assert!(worst < 3e-7, "fused {FUSED}: worst abs error {worst}");
+            assert_eq!(erf::<FUSED>(10.0), 1.0);
+            assert_eq!(erf::<FUSED>(-10.0), -1.0);
+            assert_eq!(gelu::<FUSED>(0.0), 0.0);
+            assert!((gelu::<FUSED>(-20.0)).abs() < 1e-30);
         }
-        assert!(worst < 3e-7, "worst abs error {worst}");
-        assert_eq!(erf(10.0), 1.0);
-        assert_eq!(erf(-10.0), -1.0);
-        assert_eq!(gelu(0.0), 0.0);
-        assert!((gelu(-20.0)).abs() < 1e-30);
+        check::<false>(erf_series);
+        check::<true>(erf_series);
     }
 
     #[test]
