@@ -150,18 +150,20 @@ fn status_report(st: &dataset::Status, jobs: usize) -> String {
         .iter()
         .filter(|c| matches!(c.state, CityState::Done { .. }))
         .count();
+    let basis = match st.rate.basis {
+        dataset::RateBasis::StepLogs { cities, overrun } => format!(
+            "the median step times of {cities} CFD log(s), and {overrun:.2}× the minimum \
+             schedule's steps as the finished cities took"
+        ),
+        dataset::RateBasis::Prior => "assumed: no CFD has logged enough steps yet".into(),
+    };
     out.push_str(&format!(
         "{done} of {} cities done; {:.0} % of the CFD work (cells × steps of the minimum \
-         schedules); about {} left with {jobs} job(s) at {:.2e} cell-updates/s per job ({})\n",
+         schedules); about {} left with {jobs} job(s) at {:.2e} cell-updates/s per job ({basis})\n",
         st.cities.len(),
         100.0 * st.work_done() / st.total_work().max(f64::MIN_POSITIVE),
         human_duration(st.seconds_left(jobs)),
-        st.rate_per_job,
-        if st.rate_measured {
-            "measured on the finished cities"
-        } else {
-            "assumed: no city finished yet"
-        }
+        st.rate.per_job,
     ));
     out
 }

@@ -226,15 +226,97 @@ fn read_records(
     Ok(records)
 }
 
-/// CFD work per wall second of one job: measured over the finished cities, else the prior
-/// for `threads_per_job` threads.
-fn job_rate<'a>(done: impl Iterator<Item = &'a CityRecord>, threads_per_job: usize) -> f64 {
-    let (work, wall) = done.fold((0.0, 0.0), |(w, s), r| (w + r.cfd_work, s + r.cfd_wall_s));
-    if wall > 0.0 {
-        work / wall
-    } else {
-        PRIOR_CELL_UPDATES_PER_S * threads_per_job as f64 / 2.0
+/// How fast one job gets through the CFD work (cells × steps of the minimum schedule).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Rate {
+    /// Minimum-schedule work per wall second of one job.
+    pub per_job: f64,
+    pub basis: RateBasis,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum RateBasis {
+    /// From the step times the CFD logs of this build record (`cities` logs; the median step of
+    /// each, so pauses do not count), and `overrun`, the finished cities' steps over their
+    /// minimum schedules (1 before any has finished).
+    StepLogs { cities: usize, overrun: f64 },
+    /// The prior of docs/cfd.md (no log with enough steps yet).
+    Prior,
+}
+
+/// Steps a CFD log records and its median step time (advection + LES + projection, wall s);
+/// None for a missing log or one with fewer than 3 steps.
+fn log_step_times(log: &Path) -> Result<Option<(usize, f64)>> {
+    if !log.exists() {
+        return Ok(None);
     }
+    let text = std::fs::read_to_string(log).map_err(|e| Error::io(log, e))?;
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap_or("").split(',').collect();
+    let column = |name: &str| header.iter().position(|h| *h == name);
+    let (Some(a), Some(l), Some(p)) = (column("advect_s"), column("les_s"), column("project_s"))
+    else {
+        return Ok(None);
+    };
+    let mut walls: Vec<f64> = lines
+        .filter_map(|line| {
+            let f: Vec<&str> = line.split(',').collect();
+            let get = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok());
+            Some(get(a)? + get(l)? + get(p)?)
+        })
+        .collect();
+    if walls.len() < 3 {
+        return Ok(None);
+    }
+    walls.sort_by(f64::total_cmp);
+    Ok(Some((walls.len(), walls[walls.len() / 2])))
+}
+
+/// The rate of one job, measured on the CFD logs under `out` of the cities planned in `plans`
+/// (see [`RateBasis::StepLogs`]), else the prior for `threads_per_job` threads.
+fn job_rate(
+    cfg: &DatasetConfig,
+    out: &Path,
+    plans: &[Planned],
+    records: &[Option<CityRecord>],
+    threads_per_job: usize,
+) -> Result<Rate> {
+    let mut step_rates = Vec::new();
+    let mut overruns = Vec::new();
+    for (idx, (plan, rec)) in plans.iter().zip(records).enumerate() {
+        let log = city_dir(out, &cfg.cities[idx].name(idx)).join("cfd.log.csv");
+        let Some((steps, median)) = log_step_times(&log)? else {
+            continue;
+        };
+        let (domain, work) = (&plan.2, plan.5);
+        let cells = domain.n_cells() as f64;
+        if median > 0.0 {
+            step_rates.push(cells / median);
+        }
+        if rec.is_some() {
+            overruns.push((steps as f64 * cells / work).max(1.0));
+        }
+    }
+    if step_rates.is_empty() {
+        return Ok(Rate {
+            per_job: PRIOR_CELL_UPDATES_PER_S * threads_per_job as f64 / 2.0,
+            basis: RateBasis::Prior,
+        });
+    }
+    step_rates.sort_by(f64::total_cmp);
+    let step_rate = step_rates[step_rates.len() / 2];
+    let overrun = if overruns.is_empty() {
+        1.0
+    } else {
+        overruns.iter().sum::<f64>() / overruns.len() as f64
+    };
+    Ok(Rate {
+        per_job: step_rate / overrun,
+        basis: RateBasis::StepLogs {
+            cities: step_rates.len(),
+            overrun,
+        },
+    })
 }
 
 /// Build (or continue) the dataset.
@@ -259,8 +341,8 @@ pub fn build(cfg: &DatasetConfig, opts: &BuildOptions) -> Result<Vec<CityRecord>
         let name = spec.name(idx);
         let (rate, left) = {
             let records = lock();
-            // Cell updates per second of one job (per-city wall times), times the jobs.
-            let rate = job_rate(records.iter().flatten(), threads_per_job);
+            // Minimum-schedule work per second of one job (its step times), times the jobs.
+            let rate = job_rate(cfg, &opts.out, &plans, &records, threads_per_job)?.per_job;
             let left: f64 = (idx..n)
                 .filter(|&i| records[i].is_none())
                 .map(|i| plans[i].5)
@@ -411,10 +493,7 @@ impl CityStatus {
 #[derive(Debug, Clone)]
 pub struct Status {
     pub cities: Vec<CityStatus>,
-    /// CFD work per wall second of one job, and whether it was measured on finished cities
-    /// (else the prior of docs/cfd.md).
-    pub rate_per_job: f64,
-    pub rate_measured: bool,
+    pub rate: Rate,
 }
 
 impl Status {
@@ -428,7 +507,7 @@ impl Status {
 
     /// Wall seconds left with `jobs` cities built at a time.
     pub fn seconds_left(&self, jobs: usize) -> f64 {
-        (self.total_work() - self.work_done()) / (self.rate_per_job * jobs.max(1) as f64)
+        (self.total_work() - self.work_done()) / (self.rate.per_job * jobs.max(1) as f64)
     }
 }
 
@@ -474,8 +553,7 @@ pub fn status(
     let n = limit.unwrap_or(cfg.cities.len()).min(cfg.cities.len());
     let plans = plan_cities(cfg, &params, n)?;
     let records = read_records(cfg, out, &want, n)?;
-    let rate_measured = records.iter().flatten().any(|r| r.cfd_wall_s > 0.0);
-    let rate_per_job = job_rate(records.iter().flatten(), threads_per_job);
+    let rate = job_rate(cfg, out, &plans, &records, threads_per_job)?;
     let mut cities = Vec::with_capacity(n);
     for (idx, (spec, (plan, rec))) in cfg.cities[..n]
         .iter()
@@ -506,11 +584,7 @@ pub fn status(
             state,
         });
     }
-    Ok(Status {
-        cities,
-        rate_per_job,
-        rate_measured,
-    })
+    Ok(Status { cities, rate })
 }
 
 fn baseline_profile(cfg: &DatasetConfig, done: &[CityRecord], dz: f64) -> Result<profile::Profile> {
@@ -692,6 +766,30 @@ pub fn human_duration(s: f64) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn step_times_are_the_median_of_a_log_so_a_paused_step_does_not_count() {
+        let dir = tempfile::tempdir().unwrap();
+        let log = dir.path().join("cfd.log.csv");
+        let header = "step,time_s,phase,poisson_iterations,max_div_dx_over_U,\
+                      outflow_correction_m_s,max_speed_m_s,window_mean_change,advect_s,les_s,\
+                      project_s,advect_cpu_s,les_cpu_s,project_cpu_s";
+        let mut text = format!("{header}\n");
+        // Steps of 1 + 0.25 + 0.75 = 2 s, one of them 300 s (the build was paused in it).
+        for (step, advect) in [(1, 1.0), (2, 1.0), (3, 299.0), (4, 1.0), (5, 1.0)] {
+            text += &format!("{step},0.5,spinup,4,1e-4,0,6,,{advect},0.25,0.75,1,0.25,0.75\n");
+        }
+        std::fs::write(&log, &text).unwrap();
+        assert_eq!(log_step_times(&log).unwrap(), Some((5, 2.0)));
+        // Too short a log, or none, gives no rate.
+        std::fs::write(
+            &log,
+            format!("{header}\n1,0.5,spinup,4,1e-4,0,6,,1,1,1,1,1,1\n"),
+        )
+        .unwrap();
+        assert_eq!(log_step_times(&log).unwrap(), None);
+        assert_eq!(log_step_times(&dir.path().join("none.csv")).unwrap(), None);
+    }
 
     #[test]
     fn records_of_label_compatible_solver_versions_match() {
