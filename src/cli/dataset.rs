@@ -15,17 +15,24 @@ pub enum DatasetCmd {
     Status(StatusArgs),
 }
 
+/// Which build: what `dataset build` and `dataset status` share.
 #[derive(Args, Debug)]
-pub struct StatusArgs {
-    /// Config with a [dataset] table, as given to `dataset build`.
+pub struct Target {
+    /// Config with a [dataset] table (other tables are ignored).
     #[arg(long, value_name = "FILE", default_value = "configs/train.toml")]
     pub config: PathBuf,
-    /// The build's output folder.
+    /// The build's output folder (`build` creates it if missing).
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
-    /// Only the first N cities of the list, as `dataset build --limit`.
+    /// Only the first N cities of the list.
     #[arg(long, value_name = "N")]
     pub limit: Option<usize>,
+}
+
+#[derive(Args, Debug)]
+pub struct StatusArgs {
+    #[command(flatten)]
+    pub target: Target,
     /// Cities the build runs at the same time, for the time left (as `dataset build --jobs`).
     #[arg(long, value_name = "N", default_value_t = 1)]
     pub jobs: usize,
@@ -42,15 +49,8 @@ Resumable: finished cities are skipped, an interrupted CFD continues from its ch
 rerunning the same command after an interruption continues where it stopped. Deterministic: the \
 same config gives the same files. Layout and runtimes: docs/dataset.md.")]
 pub struct BuildArgs {
-    /// Config with a [dataset] table (other tables are ignored).
-    #[arg(long, value_name = "FILE", default_value = "configs/train.toml")]
-    pub config: PathBuf,
-    /// Output folder (created if missing).
-    #[arg(long, value_name = "DIR")]
-    pub out: PathBuf,
-    /// Build only the first N cities of the list.
-    #[arg(long, value_name = "N")]
-    pub limit: Option<usize>,
+    #[command(flatten)]
+    pub target: Target,
     /// Also write the profile baseline to this file, e.g. data/models/default/profile.json.
     #[arg(long, value_name = "FILE")]
     pub profile_out: Option<PathBuf>,
@@ -78,27 +78,28 @@ fn check_jobs(jobs: usize) -> Result<()> {
 pub fn run(c: DatasetCmd) -> Result<()> {
     match c {
         DatasetCmd::Status(a) => {
-            let cfg = DatasetConfig::load(&a.config)?;
+            let t = a.target;
+            let cfg = DatasetConfig::load(&t.config)?;
             check_jobs(a.jobs)?;
-            if !a.out.is_dir() {
+            if !t.out.is_dir() {
                 return Err(crate::error::Error::bad_arg(
                     "--out",
-                    format!("{} is not a folder", a.out.display()),
+                    format!("{} is not a folder", t.out.display()),
                     "give the folder `geowind dataset build --out` writes to, e.g. --out out/dataset",
                 ));
             }
             let threads_per_job = (rayon::current_num_threads() / a.jobs).max(1);
-            let st = dataset::status(&cfg, &a.out, a.limit, threads_per_job)?;
+            let st = dataset::status(&cfg, &t.out, t.limit, threads_per_job)?;
             print!("{}", status_report(&st, a.jobs));
             Ok(())
         }
         DatasetCmd::Build(a) => {
-            let cfg = DatasetConfig::load(&a.config)?;
+            let cfg = DatasetConfig::load(&a.target.config)?;
             check_jobs(a.jobs)?;
             let opts = BuildOptions {
-                out: a.out,
+                out: a.target.out,
                 progress: !a.quiet && a.jobs == 1 && std::io::stderr().is_terminal(),
-                limit: a.limit,
+                limit: a.target.limit,
                 profile_out: a.profile_out,
                 jobs: a.jobs,
             };
