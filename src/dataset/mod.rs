@@ -339,24 +339,17 @@ pub fn build(cfg: &DatasetConfig, opts: &BuildOptions) -> Result<Vec<CityRecord>
     let work_on = |idx: usize| -> Result<()> {
         let spec = &cfg.cities[idx];
         let name = spec.name(idx);
-        let (rate, left) = {
-            let records = lock();
-            // Minimum-schedule work per second of one job (its step times), times the jobs.
-            let rate = job_rate(cfg, &opts.out, &plans, &records, threads_per_job)?.per_job;
-            let left: f64 = (idx..n)
-                .filter(|&i| records[i].is_none())
-                .map(|i| plans[i].5)
-                .sum();
-            (rate, left)
-        };
+        // The same estimate as `dataset status`: every city's share done (running ones from
+        // their logs), minimum-schedule work per second of one job from the step times.
+        let st = status_of(cfg, &opts.out, &plans, &lock(), threads_per_job)?;
         let [nx, ny, nz] = plans[idx].2.dims;
         eprintln!(
-            "dataset: [{}/{n}] {name}: CFD {nx} × {ny} × {nz} cells, about {} for this city; \
+            "dataset: [{}/{n}] {name}: CFD {nx} × {ny} × {nz} cells, about {} left for this city; \
              {:.0}% of the work done, about {} left in all",
             idx + 1,
-            human_duration(plans[idx].5 / rate),
-            100.0 * (1.0 - left / total_work),
-            human_duration(left / (rate * jobs as f64)),
+            human_duration(plans[idx].5 * (1.0 - st.cities[idx].fraction_done()) / st.rate.per_job),
+            100.0 * st.work_done() / total_work,
+            human_duration(st.seconds_left(jobs)),
         );
         let (hm, meta, domain, schedule, solver, work) = &plans[idx];
         let plan = (hm, meta.clone(), domain, schedule, solver, *work);
@@ -553,11 +546,22 @@ pub fn status(
     let n = limit.unwrap_or(cfg.cities.len()).min(cfg.cities.len());
     let plans = plan_cities(cfg, &params, n)?;
     let records = read_records(cfg, out, &want, n)?;
-    let rate = job_rate(cfg, out, &plans, &records, threads_per_job)?;
-    let mut cities = Vec::with_capacity(n);
-    for (idx, (spec, (plan, rec))) in cfg.cities[..n]
+    status_of(cfg, out, &plans, &records, threads_per_job)
+}
+
+/// The status of the planned cities given their records (the build's ETA and `status`).
+fn status_of(
+    cfg: &DatasetConfig,
+    out: &Path,
+    plans: &[Planned],
+    records: &[Option<CityRecord>],
+    threads_per_job: usize,
+) -> Result<Status> {
+    let rate = job_rate(cfg, out, plans, records, threads_per_job)?;
+    let mut cities = Vec::with_capacity(plans.len());
+    for (idx, (spec, (plan, rec))) in cfg.cities[..plans.len()]
         .iter()
-        .zip(plans.iter().zip(&records))
+        .zip(plans.iter().zip(records))
         .enumerate()
     {
         let name = spec.name(idx);
