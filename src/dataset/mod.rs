@@ -244,48 +244,82 @@ pub enum RateBasis {
     Prior,
 }
 
-/// Steps a CFD log records and its median step time (advection + LES + projection, wall s);
-/// None for a missing log or one with fewer than 3 steps.
-fn log_step_times(log: &Path) -> Result<Option<(usize, f64)>> {
-    if !log.exists() {
-        return Ok(None);
-    }
-    let text = std::fs::read_to_string(log).map_err(|e| Error::io(log, e))?;
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().unwrap_or("").split(',').collect();
-    let column = |name: &str| header.iter().position(|h| *h == name);
-    let (Some(a), Some(l), Some(p)) = (column("advect_s"), column("les_s"), column("project_s"))
-    else {
-        return Ok(None);
-    };
-    let mut walls: Vec<f64> = lines
-        .filter_map(|line| {
-            let f: Vec<&str> = line.split(',').collect();
-            let get = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok());
-            Some(get(a)? + get(l)? + get(p)?)
-        })
-        .collect();
-    if walls.len() < 3 {
-        return Ok(None);
-    }
-    walls.sort_by(f64::total_cmp);
-    Ok(Some((walls.len(), walls[walls.len() / 2])))
+/// A city's CFD log (`cfd.log.csv`, docs/cfd.md), read once for its status and the rate.
+struct CfdLog {
+    path: PathBuf,
+    text: String,
 }
 
-/// The rate of one job, measured on the CFD logs under `out` of the cities planned in `plans`
-/// (see [`RateBasis::StepLogs`]), else the prior for `threads_per_job` threads.
+impl CfdLog {
+    /// The log at `path`, None where there is none.
+    fn read(path: PathBuf) -> Result<Option<CfdLog>> {
+        if !path.exists() {
+            return Ok(None);
+        }
+        let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
+        Ok(Some(CfdLog { path, text }))
+    }
+
+    /// The last step it records: (step, simulated s, phase); None before the first step.
+    fn last_step(&self) -> Result<Option<(u64, f64, String)>> {
+        // The header is the first line; the last non-empty line after it is the latest step.
+        let Some(line) = self
+            .text
+            .lines()
+            .rev()
+            .find(|l| !l.trim().is_empty())
+            .filter(|l| !l.starts_with("step,"))
+        else {
+            return Ok(None);
+        };
+        let bad = || {
+            Error::bad_file(
+                &self.path,
+                format!("has a line that is not a CFD log line: {line:?}"),
+                "delete the file (the CFD rewrites it when it continues)",
+            )
+        };
+        let f: Vec<&str> = line.split(',').collect();
+        let step = f.first().and_then(|v| v.parse().ok()).ok_or_else(bad)?;
+        let sim = f.get(1).and_then(|v| v.parse().ok()).ok_or_else(bad)?;
+        let phase = f.get(2).ok_or_else(bad)?.to_string();
+        Ok(Some((step, sim, phase)))
+    }
+
+    /// Steps with step times and their median (advection + LES + projection, wall s); None
+    /// for fewer than 3 or a log without those columns.
+    fn step_times(&self) -> Option<(usize, f64)> {
+        let mut lines = self.text.lines();
+        let header: Vec<&str> = lines.next().unwrap_or("").split(',').collect();
+        let column = |name: &str| header.iter().position(|h| *h == name);
+        let (a, l, p) = (column("advect_s")?, column("les_s")?, column("project_s")?);
+        let mut walls: Vec<f64> = lines
+            .filter_map(|line| {
+                let f: Vec<&str> = line.split(',').collect();
+                let get = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok());
+                Some(get(a)? + get(l)? + get(p)?)
+            })
+            .collect();
+        if walls.len() < 3 {
+            return None;
+        }
+        walls.sort_by(f64::total_cmp);
+        Some((walls.len(), walls[walls.len() / 2]))
+    }
+}
+
+/// The rate of one job, measured on the CFD logs of the cities planned in `plans` (see
+/// [`RateBasis::StepLogs`]), else the prior for `threads_per_job` threads.
 fn job_rate(
-    cfg: &DatasetConfig,
-    out: &Path,
     plans: &[Planned],
     records: &[Option<CityRecord>],
+    logs: &[Option<CfdLog>],
     threads_per_job: usize,
-) -> Result<Rate> {
+) -> Rate {
     let mut step_rates = Vec::new();
     let mut overruns = Vec::new();
-    for (idx, (plan, rec)) in plans.iter().zip(records).enumerate() {
-        let log = city_dir(out, &cfg.cities[idx].name(idx)).join("cfd.log.csv");
-        let Some((steps, median)) = log_step_times(&log)? else {
+    for ((plan, rec), log) in plans.iter().zip(records).zip(logs) {
+        let Some((steps, median)) = log.as_ref().and_then(CfdLog::step_times) else {
             continue;
         };
         let (domain, work) = (&plan.2, plan.5);
@@ -298,10 +332,10 @@ fn job_rate(
         }
     }
     if step_rates.is_empty() {
-        return Ok(Rate {
+        return Rate {
             per_job: PRIOR_CELL_UPDATES_PER_S * threads_per_job as f64 / 2.0,
             basis: RateBasis::Prior,
-        });
+        };
     }
     step_rates.sort_by(f64::total_cmp);
     let step_rate = step_rates[step_rates.len() / 2];
@@ -310,13 +344,13 @@ fn job_rate(
     } else {
         overruns.iter().sum::<f64>() / overruns.len() as f64
     };
-    Ok(Rate {
+    Rate {
         per_job: step_rate / overrun,
         basis: RateBasis::StepLogs {
             cities: step_rates.len(),
             overrun,
         },
-    })
+    }
 }
 
 /// Build (or continue) the dataset.
@@ -504,35 +538,6 @@ impl Status {
     }
 }
 
-/// The last step a CFD log (`OUT.log.csv`, docs/cfd.md) records: (step, simulated s, phase).
-pub fn last_logged_step(log: &Path) -> Result<Option<(u64, f64, String)>> {
-    if !log.exists() {
-        return Ok(None);
-    }
-    let text = std::fs::read_to_string(log).map_err(|e| Error::io(log, e))?;
-    // The header is the first line; the last non-empty line after it is the latest step.
-    let Some(line) = text
-        .lines()
-        .rev()
-        .find(|l| !l.trim().is_empty())
-        .filter(|l| !l.starts_with("step,"))
-    else {
-        return Ok(None);
-    };
-    let bad = || {
-        Error::bad_file(
-            log,
-            format!("has a line that is not a CFD log line: {line:?}"),
-            "delete the file (the CFD rewrites it when it continues)",
-        )
-    };
-    let f: Vec<&str> = line.split(',').collect();
-    let step = f.first().and_then(|v| v.parse().ok()).ok_or_else(bad)?;
-    let sim = f.get(1).and_then(|v| v.parse().ok()).ok_or_else(bad)?;
-    let phase = f.get(2).ok_or_else(bad)?.to_string();
-    Ok(Some((step, sim, phase)))
-}
-
 /// Where the build into `out` of the first `limit` cities of `cfg` stands, without building
 /// anything; `threads_per_job` sets the prior rate before any city has finished.
 pub fn status(
@@ -557,11 +562,14 @@ fn status_of(
     records: &[Option<CityRecord>],
     threads_per_job: usize,
 ) -> Result<Status> {
-    let rate = job_rate(cfg, out, plans, records, threads_per_job)?;
+    let logs = (0..plans.len())
+        .map(|idx| CfdLog::read(city_dir(out, &cfg.cities[idx].name(idx)).join("cfd.log.csv")))
+        .collect::<Result<Vec<_>>>()?;
+    let rate = job_rate(plans, records, &logs, threads_per_job);
     let mut cities = Vec::with_capacity(plans.len());
-    for (idx, (spec, (plan, rec))) in cfg.cities[..plans.len()]
+    for (idx, (spec, (plan, (rec, log)))) in cfg.cities[..plans.len()]
         .iter()
-        .zip(plans.iter().zip(records))
+        .zip(plans.iter().zip(records.iter().zip(&logs)))
         .enumerate()
     {
         let name = spec.name(idx);
@@ -573,7 +581,9 @@ fn status_of(
             }
         } else if dir.join("cfd.npy").exists() {
             CityState::CfdDone
-        } else if let Some((step, sim_s, phase)) = last_logged_step(&dir.join("cfd.log.csv"))? {
+        } else if let Some((step, sim_s, phase)) =
+            log.as_ref().map(CfdLog::last_step).transpose()?.flatten()
+        {
             CityState::Running { step, phase, sim_s }
         } else {
             CityState::NotStarted
@@ -784,15 +794,18 @@ mod tests {
             text += &format!("{step},0.5,spinup,4,1e-4,0,6,,{advect},0.25,0.75,1,0.25,0.75\n");
         }
         std::fs::write(&log, &text).unwrap();
-        assert_eq!(log_step_times(&log).unwrap(), Some((5, 2.0)));
-        // Too short a log, or none, gives no rate.
+        let read = |p: &Path| CfdLog::read(p.to_path_buf()).unwrap();
+        let full = read(&log).unwrap();
+        assert_eq!(full.step_times(), Some((5, 2.0)));
+        assert_eq!(full.last_step().unwrap(), Some((5, 0.5, "spinup".into())));
+        // Too short a log gives no rate, a missing one no log.
         std::fs::write(
             &log,
             format!("{header}\n1,0.5,spinup,4,1e-4,0,6,,1,1,1,1,1,1\n"),
         )
         .unwrap();
-        assert_eq!(log_step_times(&log).unwrap(), None);
-        assert_eq!(log_step_times(&dir.path().join("none.csv")).unwrap(), None);
+        assert_eq!(read(&log).unwrap().step_times(), None);
+        assert!(read(&dir.path().join("none.csv")).is_none());
     }
 
     #[test]
