@@ -109,24 +109,19 @@ impl Lanes for Avx2 {
         if HARDWARE_GATHER {
             return _mm256_i32gather_pd::<8>(data.as_ptr(), idx);
         }
-        let mut at = [0i32; 4];
-        _mm_storeu_si128(at.as_mut_ptr().cast(), idx);
+        let at = lane_indices(idx);
         let p = data.as_ptr();
-        _mm256_set_pd(
-            *p.add(at[3] as usize),
-            *p.add(at[2] as usize),
-            *p.add(at[1] as usize),
-            *p.add(at[0] as usize),
-        )
+        _mm256_set_pd(*p.add(at[3]), *p.add(at[2]), *p.add(at[1]), *p.add(at[0]))
     }
     #[inline(always)]
     unsafe fn gather_pair(data: &[f64], idx: __m128i) -> [__m256d; 2] {
-        let rows = rows_at(data, idx, 0);
+        let rows = rows_at(data, lane_indices(idx), 0);
         [low_halves(rows), high_halves(rows)]
     }
     #[inline(always)]
     unsafe fn gather_quad(data: &[f64], idx: __m128i) -> [__m256d; 4] {
-        let (first, second) = (rows_at(data, idx, 0), rows_at(data, idx, 2));
+        let at = lane_indices(idx);
+        let (first, second) = (rows_at(data, at, 0), rows_at(data, at, 2));
         [
             low_halves(first),
             high_halves(first),
@@ -142,20 +137,26 @@ impl Lanes for Avx2 {
     }
 }
 
-/// data[idx_l + offset], data[idx_l + offset + 1] of every lane l, one 128-bit load each.
-///
-/// # Safety
-/// Every idx_l + offset + 1 must be < data.len().
+/// The four 32-bit lane indices (non-negative: the kernel's brackets are clamped at 0).
 #[inline(always)]
-unsafe fn rows_at(data: &[f64], idx: __m128i, offset: usize) -> [__m128d; 4] {
+unsafe fn lane_indices(idx: __m128i) -> [usize; 4] {
     let mut at = [0i32; 4];
     _mm_storeu_si128(at.as_mut_ptr().cast(), idx);
+    at.map(|i| i as usize)
+}
+
+/// data[at_l + offset], data[at_l + offset + 1] of every lane l, one 128-bit load each.
+///
+/// # Safety
+/// Every at_l + offset + 1 must be < data.len().
+#[inline(always)]
+unsafe fn rows_at(data: &[f64], at: [usize; 4], offset: usize) -> [__m128d; 4] {
     let p = data.as_ptr().add(offset);
     [
-        _mm_loadu_pd(p.add(at[0] as usize)),
-        _mm_loadu_pd(p.add(at[1] as usize)),
-        _mm_loadu_pd(p.add(at[2] as usize)),
-        _mm_loadu_pd(p.add(at[3] as usize)),
+        _mm_loadu_pd(p.add(at[0])),
+        _mm_loadu_pd(p.add(at[1])),
+        _mm_loadu_pd(p.add(at[2])),
+        _mm_loadu_pd(p.add(at[3])),
     ]
 }
 
