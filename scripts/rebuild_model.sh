@@ -25,7 +25,8 @@
 # the sample cities scored, whose CFD takes hours each; empty for none), CFD_DIR
 # (results/suite/cfd), ACC_DIR (out/acc), THREADS (2), JOBS (2: cities built at a time),
 # MAX_MINUTES (training minutes per call; empty = to the end), STOP_AFTER (dataset, train,
-# export or accuracy).
+# export or accuracy), LIMIT (build and train on only the first LIMIT cities of the config's
+# list: a prefix, which is how the shipped model of 21 Dec 2026 was made, MODEL_CARD.md).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 CONFIG=${CONFIG:-configs/train.toml}
@@ -39,6 +40,9 @@ THREADS=${THREADS:-2}
 JOBS=${JOBS:-2}
 MAX_MINUTES=${MAX_MINUTES:-}
 STOP_AFTER=${STOP_AFTER:-}
+LIMIT=${LIMIT:-}
+limit=()
+[ -n "$LIMIT" ] && limit=(--limit "$LIMIT")
 T=(--threads "$THREADS")
 G=target/release/geowind
 cargo build --release --quiet
@@ -51,7 +55,7 @@ stop_after() { [ "$STOP_AFTER" = "$1" ] && { say "stopping after $1 (STOP_AFTER)
 
 # 1. Training set. Returns when every city of the config is built (or fails with the reason).
 say "dataset: building or continuing $DATASET"
-"$G" "${T[@]}" dataset build --config "$CONFIG" --out "$DATASET" --jobs "$JOBS"
+"$G" "${T[@]}" dataset build --config "$CONFIG" --out "$DATASET" --jobs "$JOBS" "${limit[@]}"
 stop_after dataset
 
 # 2. Training, resumed from the run's checkpoint when there is one.
