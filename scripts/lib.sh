@@ -14,7 +14,8 @@ field_solver_version() {
 }
 
 # cached_cfd OUT_NPY CITY SPEED DIR LOG [extra geowind cfd flags…]
-# The CFD field of data/cities/CITY.npy at SPEED m/s from DIR degrees, written to OUT_NPY unless
+# The CFD field of data/cities/CITY.npy (or of CITY itself when it is a path ending in .npy) at
+# SPEED m/s from DIR degrees, written to OUT_NPY unless
 # it is there already from a solver version LABEL_VERSION..SOLVER_VERSION (a field of another
 # version is moved aside to OUT.vN.npy and recomputed); an interrupted run resumes from OUT_NPY's checkpoint. Start and
 # end are logged to stdout and appended to LOG.
@@ -35,7 +36,9 @@ cached_cfd() {
   local name
   name=$(basename "${f%.npy}")
   echo "cfd $name start $(stamp)" | tee -a "$log"
-  "$G" "${T[@]}" cfd --city "data/cities/$city.npy" --wind "$speed,$dir" --out "$f" \
+  local city_npy="data/cities/$city.npy"
+  [[ "$city" == *.npy ]] && city_npy=$city
+  "$G" "${T[@]}" cfd --city "$city_npy" --wind "$speed,$dir" --out "$f" \
     "${resume[@]}" "$@"
   echo "cfd $name end $(stamp)" | tee -a "$log"
 }

@@ -24,7 +24,9 @@
 # DATASET (out/dataset), RUN (out/runs/default), MODEL (data/models/default), HELDOUT ("C A":
 # the sample cities scored, whose CFD takes hours each; empty for none), CFD_DIR
 # (results/suite/cfd), ACC_DIR (out/acc), THREADS (2), JOBS (2: cities built at a time),
-# MAX_MINUTES (training minutes per call; empty = to the end), STOP_AFTER (dataset, train,
+# HELDOUT_CROPS (e.g. "A:480": the central 480 m square of sample city A, cut by
+# scripts/crop_city.py into out/crops/ and simulated as a city of its own; empty for none),
+# STATUS (the model card's status line), MAX_MINUTES (training minutes per call; empty = to the end), STOP_AFTER (dataset, train,
 # export or accuracy), LIMIT (build and train on only the first LIMIT cities of the config's
 # list: a prefix, which is how the shipped model of 21 Dec 2026 was made, MODEL_CARD.md).
 set -euo pipefail
@@ -34,6 +36,8 @@ DATASET=${DATASET:-out/dataset}
 RUN=${RUN:-out/runs/default}
 MODEL=${MODEL:-data/models/default}
 HELDOUT=${HELDOUT-"C A"}
+HELDOUT_CROPS=${HELDOUT_CROPS:-}
+STATUS=${STATUS:-}
 CFD_DIR=${CFD_DIR:-results/suite/cfd}
 ACC_DIR=${ACC_DIR:-out/acc}
 THREADS=${THREADS:-2}
@@ -114,8 +118,18 @@ for city in $HELDOUT; do
   cached_cfd "$f" "$city" 4 270 "$LOG" --quiet
   score "$city" "data/cities/$city.npy" "$f"
 done
+for spec in $HELDOUT_CROPS; do
+  city=${spec%%:*}
+  size=${spec##*:}
+  crop="out/crops/$city$size.npy"
+  [ -f "$crop" ] || python3 scripts/crop_city.py "data/cities/$city.npy" "$crop" --size "$size"
+  f="$CFD_DIR/$city${size}_4_270.npy"
+  cached_cfd "$f" "$crop" 4 270 "$LOG" --quiet
+  score "$city$size" "$crop" "$f"
+done
 stop_after accuracy
 
 # 5. The model card from the run, the folder and the accuracy files.
-python3 train/model_card.py --run "$RUN" --model "$MODEL" --accuracy "${accs[@]}" --threads "$THREADS"
+python3 train/model_card.py --run "$RUN" --model "$MODEL" --accuracy "${accs[@]}" --threads "$THREADS" \
+  --status "$STATUS"
 say "done: $MODEL/MODEL_CARD.md"
