@@ -178,14 +178,14 @@ fn generate_city(
 
 /// One city of the list, ready to build: its height map and sidecar metadata, CFD domain,
 /// schedule and solver settings, and the CFD's work (cells × steps of the minimum schedule).
-type Planned = (
-    city::HeightMap,
-    serde_json::Map<String, Value>,
-    Domain,
-    Schedule,
-    SolverSettings,
-    f64,
-);
+struct Planned {
+    hm: city::HeightMap,
+    meta: serde_json::Map<String, Value>,
+    domain: Domain,
+    schedule: Schedule,
+    solver: SolverSettings,
+    work: f64,
+}
 
 /// The first `n` cities of the list, generated and set up (well under a second each), for the
 /// build and its ETA.
@@ -195,7 +195,14 @@ fn plan_cities(cfg: &DatasetConfig, params: &FeatureParams, n: usize) -> Result<
         let (hm, meta) = generate_city(spec, cfg.cell_m)?;
         let (domain, schedule, solver) = cfd_setup(cfg, &hm, params)?;
         let work = cfd_work(&domain, &schedule, cfg.cfl);
-        plans.push((hm, meta, domain, schedule, solver, work));
+        plans.push(Planned {
+            hm,
+            meta,
+            domain,
+            schedule,
+            solver,
+            work,
+        });
     }
     Ok(plans)
 }
@@ -322,8 +329,7 @@ fn job_rate(
         let Some((steps, median)) = log.as_ref().and_then(CfdLog::step_times) else {
             continue;
         };
-        let (domain, work) = (&plan.2, plan.5);
-        let cells = domain.n_cells() as f64;
+        let (cells, work) = (plan.domain.n_cells() as f64, plan.work);
         if median > 0.0 {
             step_rates.push(cells / median);
         }
@@ -362,7 +368,7 @@ pub fn build(cfg: &DatasetConfig, opts: &BuildOptions) -> Result<Vec<CityRecord>
     let started = Instant::now();
     let plans = plan_cities(cfg, &params, n)?;
     let records = read_records(cfg, &opts.out, &want, n)?;
-    let total_work: f64 = plans.iter().map(|p| p.5).sum();
+    let total_work: f64 = plans.iter().map(|p| p.work).sum();
     let jobs = opts.jobs.clamp(1, n.max(1));
     let threads_per_job = (rayon::current_num_threads() / jobs).max(1);
     let records = std::sync::Mutex::new(records);
@@ -376,17 +382,16 @@ pub fn build(cfg: &DatasetConfig, opts: &BuildOptions) -> Result<Vec<CityRecord>
         // The same estimate as `dataset status`: every city's share done (running ones from
         // their logs), minimum-schedule work per second of one job from the step times.
         let st = status_of(cfg, &opts.out, &plans, &lock(), threads_per_job)?;
-        let [nx, ny, nz] = plans[idx].2.dims;
+        let plan = &plans[idx];
+        let [nx, ny, nz] = plan.domain.dims;
         eprintln!(
             "dataset: [{}/{n}] {name}: CFD {nx} × {ny} × {nz} cells, about {} left for this city; \
              {:.0}% of the work done, about {} left in all",
             idx + 1,
-            human_duration(plans[idx].5 * (1.0 - st.cities[idx].fraction_done()) / st.rate.per_job),
+            human_duration(plan.work * (1.0 - st.cities[idx].fraction_done()) / st.rate.per_job),
             100.0 * st.work_done() / total_work,
             human_duration(st.seconds_left(jobs)),
         );
-        let (hm, meta, domain, schedule, solver, work) = &plans[idx];
-        let plan = (hm, meta.clone(), domain, schedule, solver, *work);
         let rec = build_city(cfg, opts, &params, &want, spec, &name, plan)?;
         eprintln!(
             "dataset: [{}/{n}] {name} done in {} (CFD {})",
@@ -588,13 +593,12 @@ fn status_of(
         } else {
             CityState::NotStarted
         };
-        let (_, _, domain, schedule, _, work) = plan;
         cities.push(CityStatus {
             name,
             split: spec.split.clone(),
-            dims: domain.dims,
-            min_sim_s: schedule.spinup_s + schedule.average_s,
-            work: *work,
+            dims: plan.domain.dims,
+            min_sim_s: plan.schedule.spinup_s + plan.schedule.average_s,
+            work: plan.work,
             state,
         });
     }
@@ -610,15 +614,6 @@ fn baseline_profile(cfg: &DatasetConfig, done: &[CityRecord], dz: f64) -> Result
     profile::combine(&train, dz, U_REF, DIR_REF, cfg.interior_edge_fraction)
 }
 
-type CityPlan<'a> = (
-    &'a city::HeightMap,
-    serde_json::Map<String, Value>,
-    &'a Domain,
-    &'a Schedule,
-    &'a SolverSettings,
-    f64,
-);
-
 fn build_city(
     cfg: &DatasetConfig,
     opts: &BuildOptions,
@@ -626,14 +621,21 @@ fn build_city(
     want: &Value,
     spec: &CitySpec,
     name: &str,
-    plan: CityPlan,
+    plan: &Planned,
 ) -> Result<CityRecord> {
-    let (hm, meta, domain, schedule, solver, work) = plan;
+    let Planned {
+        hm,
+        meta,
+        domain,
+        schedule,
+        solver,
+        work,
+    } = plan;
     let t0 = Instant::now();
     let dir = city_dir(&opts.out, name);
     std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
     let city_path = dir.join("city.npy");
-    hm.save(&city_path, meta)?;
+    hm.save(&city_path, meta.clone())?;
 
     // CFD at the reference wind; an interrupted run resumes from its checkpoint.
     let cfd_path = dir.join("cfd.npy");
@@ -704,7 +706,7 @@ fn build_city(
         fluid_cells: fluid.iter().map(|&v| v as usize).sum(),
         profile: prof,
         cfd: cfd_sidecar,
-        cfd_work: work,
+        cfd_work: *work,
         cfd_wall_s,
         wall_s: t0.elapsed().as_secs_f64(),
     };
