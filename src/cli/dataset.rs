@@ -88,8 +88,7 @@ pub fn run(c: DatasetCmd) -> Result<()> {
                     "give the folder `geowind dataset build --out` writes to, e.g. --out out/dataset",
                 ));
             }
-            let threads_per_job = (rayon::current_num_threads() / a.jobs).max(1);
-            let st = dataset::status(&cfg, &t.out, t.limit, threads_per_job)?;
+            let st = dataset::status(&cfg, &t.out, t.limit, dataset::threads_per_job(a.jobs))?;
             print!("{}", status_report(&st, a.jobs));
             Ok(())
         }

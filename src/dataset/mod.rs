@@ -359,6 +359,11 @@ fn job_rate(
     }
 }
 
+/// Worker threads of each of `jobs` cities built at a time: the current pool's share, at least 1.
+pub fn threads_per_job(jobs: usize) -> usize {
+    (rayon::current_num_threads() / jobs.max(1)).max(1)
+}
+
 /// Build (or continue) the dataset.
 pub fn build(cfg: &DatasetConfig, opts: &BuildOptions) -> Result<Vec<CityRecord>> {
     let params = FeatureParams::default();
@@ -370,7 +375,7 @@ pub fn build(cfg: &DatasetConfig, opts: &BuildOptions) -> Result<Vec<CityRecord>
     let records = read_records(cfg, &opts.out, &want, n)?;
     let total_work: f64 = plans.iter().map(|p| p.work).sum();
     let jobs = opts.jobs.clamp(1, n.max(1));
-    let threads_per_job = (rayon::current_num_threads() / jobs).max(1);
+    let threads_per_job = threads_per_job(jobs);
     let records = std::sync::Mutex::new(records);
     let lock = || records.lock().unwrap_or_else(|e| e.into_inner());
     // Cities are handed out in list order; each job builds one at a time on its own pool.
