@@ -8,14 +8,17 @@
 #
 #   bash scripts/accuracy.sh                                   # the CI city, 5 winds (~1.5 h)
 #   CASES="A_4_225 A_4_300" bash scripts/accuracy.sh           # sample city A (many hours)
+#   CITY_DIR=out/heldout CASES="val01_4_225" bash scripts/accuracy.sh   # another held-out city
 #
-# Environment: CASES (space-separated CITY_SPEED_DIR, CITY one of data/cities/*), MODEL
-# (data/models/default), CFD_DIR (results/suite/cfd), OUT (results/accuracy), THREADS.
+# Environment: CASES (space-separated CITY_SPEED_DIR, CITY a file CITY.npy with its sidecar in
+# CITY_DIR or else data/cities, no underscore in CITY), CITY_DIR (searched first), MODEL (data/models/default), CFD_DIR
+# (results/suite/cfd), OUT (results/accuracy), THREADS.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 CASES=${CASES:-"ci_4_270 ci_4_225 ci_4_300 ci_2_270 ci_8_270"}
 MODEL=${MODEL:-data/models/default}
 CFD_DIR=${CFD_DIR:-results/suite/cfd}
+CITY_DIR=${CITY_DIR:-data/cities}
 OUT=${OUT:-results/accuracy}
 T=()
 [ -n "${THREADS:-}" ] && T=(--threads "$THREADS")
@@ -28,9 +31,12 @@ mkdir -p "$CFD_DIR" "$OUT"
 for c in $CASES; do
   IFS=_ read -r city speed dir <<<"$c"
   f="$CFD_DIR/$c.npy"
-  cached_cfd "$f" "$city" "$speed" "$dir" "$OUT/accuracy.log" --quiet
+  city_npy="$CITY_DIR/$city.npy"
+  [ -f "$city_npy" ] || city_npy="data/cities/$city.npy"
+  [ -f "$city_npy" ] || { echo "accuracy: no city $city.npy in $CITY_DIR or data/cities (set CITY_DIR or CASES)" >&2; exit 2; }
+  cached_cfd "$f" "$city_npy" "$speed" "$dir" "$OUT/accuracy.log" --quiet
   # Diagonal mission from the city's extent (sidecar dx, dy and the height map's shape).
-  read -r sx sy gx gy < <(python3 - "data/cities/$city.npy" <<'PY'
+  read -r sx sy gx gy < <(python3 - "$city_npy" <<'PY'
 import json, sys, numpy as np
 p = sys.argv[1]
 h = np.load(p, mmap_mode="r")
@@ -40,10 +46,10 @@ w, l = h.shape[1] * meta.get("dx", 4.0), h.shape[0] * meta.get("dy", 4.0)
 print(ox + 0.1 * w, oy + 0.1 * l, ox + 0.9 * w, oy + 0.9 * l)
 PY
   )
-  "$G" "${T[@]}" accuracy --city "data/cities/$city.npy" --cfd "$f" --wind "$speed,$dir" \
+  "$G" "${T[@]}" accuracy --city "$city_npy" --cfd "$f" --wind "$speed,$dir" \
     --model "$MODEL" --start "$sx,$sy,75" --goal "$gx,$gy,75" --json "$OUT/${c}_corridor.json" \
     > /dev/null
-  "$G" "${T[@]}" accuracy --city "data/cities/$city.npy" --cfd "$f" --wind "$speed,$dir" \
+  "$G" "${T[@]}" accuracy --city "$city_npy" --cfd "$f" --wind "$speed,$dir" \
     --model "$MODEL" --json "$OUT/${c}_full.json" > /dev/null
   echo "accuracy: scored $c $(stamp)"
 done

@@ -8,23 +8,24 @@
 #   SUITE_CASES="ci_4_270" MISSIONS=16 INITS=3 bash scripts/suite.sh   # a quick check
 #
 # Environment: SUITE_CASES (space-separated CITY_SPEED_DIR names, CITY one of data/cities/*),
-# MISSIONS (256), INITS (10), METHODS (gt,profile,agnostic), CORRIDOR_CITY (A; "" skips the
+# MISSIONS (256), INITS (10), METHODS (gt,ours,profile,agnostic), CORRIDOR_CITY (A; "" skips the
 # corridor study), THREADS (all cores), OUT (results/suite), CFD_JOBS (1: the CFD fields one
 # at a time on THREADS threads; N > 1: all fields first, N at a time on THREADS / N threads
 # each, which gives more fields per hour because the CFD's parallel efficiency is below 1;
-# the fields are the same either way).
+# the fields are the same either way), GEOWIND (a built binary to use instead of building
+# target/release/geowind, e.g. a copy that keeps running while the checkout is edited).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-results/suite}
 MISSIONS=${MISSIONS:-256}
 INITS=${INITS:-10}
-METHODS=${METHODS:-gt,profile,agnostic}
+METHODS=${METHODS:-gt,ours,profile,agnostic}
 CASES=${SUITE_CASES:-"A_4_270 A_2_270 A_8_270 B_4_270 C_4_270 D_4_270 E_4_270 A_4_225"}
 CORRIDOR_CITY=${CORRIDOR_CITY-A}
 T=()
 [ -n "${THREADS:-}" ] && T=(--threads "$THREADS")
-cargo build --release --quiet
-G=target/release/geowind
+G=${GEOWIND:-target/release/geowind}
+[ -n "${GEOWIND:-}" ] || cargo build --release --quiet
 mkdir -p "$OUT/cfd" "$OUT/eval" "$OUT/corridor" "$OUT/logs"
 # shellcheck source=scripts/lib.sh
 . scripts/lib.sh
