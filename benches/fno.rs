@@ -22,6 +22,7 @@ fn config(width: usize, modes: usize, patch: usize) -> FnoConfig {
         projection_hidden: 128,
         patch: [patch; 3],
         output_norm: None,
+        base_profile: None,
     }
 }
 

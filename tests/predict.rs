@@ -248,6 +248,45 @@ fn dir_270_takes_the_unrotated_path_exactly() {
     assert_eq!(p.predicted_cells(), p.grid.len());
 }
 
+/// A residual model (config.base_profile) predicts the same network output plus its base
+/// profile at each fluid cell's height, along the wind: at DIR 270 the city field minus the
+/// plain model's is (u(z), 0, w(z)) · U/U_ref in every predicted fluid cell and 0 in buildings.
+#[test]
+fn residual_model_adds_its_base_profile() {
+    let h = random_city(5, 40, 36);
+    let plain = model();
+    let mut residual = model();
+    let base = geowind::fno::BaseProfile {
+        dz: 3.0,
+        u: (0..15).map(|k| 1.0 + 0.2 * k as f32).collect(),
+        w: (0..15).map(|k| 0.01 * k as f32).collect(),
+    };
+    residual.config.base_profile = Some(base.clone());
+    let o = Options::new(Region::Full);
+    let city = City::Heights(h.clone());
+    let w = wind(6.0, 270.0);
+    let a = predict::predict(&city, &w, &plain, &params(), &o).unwrap();
+    let b = predict::predict(&city, &w, &residual, &params(), &o).unwrap();
+    let g = a.grid;
+    let vox = voxel::voxelize(&h, 1.5, 45.0).unwrap();
+    let mut fluid = 0;
+    for k in 0..g.nz {
+        let want = base.at((k as f64 + 0.5) * g.dz).map(|v| v * 1.5);
+        for c in k * g.nx * g.ny..(k + 1) * g.nx * g.ny {
+            for (d, &w_d) in want.iter().enumerate() {
+                let diff = b.data[3 * c + d] - a.data[3 * c + d];
+                let expect = if vox.solid[c] != 0 { 0.0 } else { w_d };
+                assert!(
+                    (diff - expect).abs() <= 1e-5,
+                    "cell {c} comp {d}: {diff} vs {expect}"
+                );
+            }
+            fluid += usize::from(vox.solid[c] == 0);
+        }
+    }
+    assert!(fluid > g.len() / 2);
+}
+
 /// The prediction for a city turned by `q` quarter turns counter-clockwise, turned back onto
 /// the original grid (index rotation by −q and the vector rotated by −q·90°).
 fn unturn(p: &Prediction, q: i32, orig: &Grid3) -> Vec<f32> {

@@ -48,6 +48,9 @@ class Batch:
     y: np.ndarray  # (B, pz, py, px, 3) float32, dimensionless (velocity / u_ref)
     fluid: np.ndarray  # (B, pz, py, px) bool
     band: np.ndarray  # (B, pz, py, px) bool: fluid and cell centre in the flight band
+    # (B, pz, 3) the base profile (velocity / u_ref) already taken off y at fluid cells; zero
+    # without one. The full velocity of a fluid cell is y + base.
+    base: np.ndarray
 
 
 def _load_array(root: Path, rel: str, dtype, shape) -> np.ndarray:
@@ -98,8 +101,11 @@ class PatchSampler:
     """Random patches of one split. `rng` is a numpy Generator owned by the caller (its state
     goes into checkpoints)."""
 
-    def __init__(self, ds: Dataset, split: str, patch, mirror: bool):
+    def __init__(self, ds: Dataset, split: str, patch, mirror: bool, base=None):
+        """`base`: the base profile of the model (`base_profile_layers`), taken off the target
+        at fluid cells so the network learns the deviation from it; None for none."""
         self.ds = ds
+        self.base = None if base is None else np.asarray(base, dtype=np.float32)
         self.cities = ds.split(split)
         self.patch = tuple(int(p) for p in patch)
         self.mirror = mirror
@@ -139,18 +145,25 @@ class PatchSampler:
         fluid = np.array(c.fluid[sl]) != 0
         if mir:
             x, y, fluid = mirror_patch(x, y, fluid, self.ds.sine_channels)
+        base = np.zeros((pz, 3), dtype=np.float32)
+        if self.base is not None:
+            if z0 + pz > len(self.base):
+                raise DatasetError(f"city {c.name}: {c.shape[0]} layers, but the base profile "
+                                   f"has {len(self.base)}; rebuild the profile")
+            base = self.base[z0:z0 + pz]
+            y -= base[:, None, None, :] * fluid[..., None]
         zc = (np.arange(z0, z0 + pz) + 0.5) * c.dz
         lo, hi = self.ds.flight_band
         in_band = (zc >= lo) & (zc <= hi)
         band = fluid & in_band[:, None, None]
-        return x, y, fluid, band
+        return x, y, fluid, band, base
 
     def batch(self, rng: np.random.Generator, batch_size: int) -> Batch:
         return self.assemble(self.positions(rng, batch_size))
 
     def assemble(self, positions) -> Batch:
         parts = [self.read(p) for p in positions]
-        return Batch(*(np.stack([p[i] for p in parts]) for i in range(4)))
+        return Batch(*(np.stack([p[i] for p in parts]) for i in range(5)))
 
 
 def mirror_patch(x: np.ndarray, y: np.ndarray, fluid: np.ndarray, sine_channels) -> tuple:
@@ -163,15 +176,37 @@ def mirror_patch(x: np.ndarray, y: np.ndarray, fluid: np.ndarray, sine_channels)
     return x, y, fluid
 
 
-def target_stats(ds: Dataset, split: str = "train") -> dict:
+def base_profile_layers(profile: dict, dz: float, nz: int) -> np.ndarray:
+    """(nz, 3) base profile (velocity / u_ref) at the layer centres (k + 1/2)·dz from a
+    geowind-profile/1 document (the dataset's profile.json): u and w linearly interpolated in
+    z (held constant beyond its ends), v = 0 (the mirror symmetry), NaN layers (no fluid
+    cell) as 0."""
+    if profile.get("format") != "geowind-profile/1":
+        raise DatasetError(f"profile format {profile.get('format')!r}, expected "
+                           "'geowind-profile/1'")
+    z = np.asarray(profile["z_m"], dtype=np.float64)
+    zc = (np.arange(nz) + 0.5) * dz
+    out = np.zeros((nz, 3), dtype=np.float64)
+    for col, key in ((0, "u_over_uref"), (2, "w_over_uref")):
+        v = np.asarray(profile[key], dtype=np.float64)
+        ok = np.isfinite(v)
+        if ok.any():
+            out[:, col] = np.interp(zc, z[ok], v[ok])
+    return out.astype(np.float32)
+
+
+def target_stats(ds: Dataset, split: str = "train", base=None) -> dict:
     """Mean and standard deviation of the target per component over the fluid cells of a
-    split (float64 sums, read z-layer block by block so memory stays small)."""
+    split (float64 sums, read z-layer block by block so memory stays small); with `base`
+    ((nz, 3), see PatchSampler), of the target minus the base profile."""
     s = np.zeros(3)
     s2 = np.zeros(3)
     n = 0
     for c in ds.split(split):
         for k0 in range(0, c.shape[0], 8):
             t = np.asarray(c.target[k0:k0 + 8], dtype=np.float64)
+            if base is not None:
+                t = t - np.asarray(base[k0:k0 + t.shape[0]], dtype=np.float64)[:, None, None, :]
             f = np.asarray(c.fluid[k0:k0 + 8]) != 0
             v = t[f]
             s += v.sum(0)

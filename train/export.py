@@ -92,8 +92,13 @@ def run(argv=None) -> int:
     u_ref = float(ck.get("u_ref", U_REF))
     norm = cfg.output_norm or {"mean": [0.0] * cfg.out_channels,
                                "std": [1.0] * cfg.out_channels}
+    base = cfg.base_profile
+    if base is not None:  # the base profile too: velocity / u_ref in training, m/s exported
+        base = {"dz": base["dz"], "u": [u_ref * v for v in base["u"]],
+                "w": [u_ref * v for v in base["w"]]}
     cfg_out = fno.FnoConfig(**{**ck["model_config"], "output_norm": {
-        "mean": [u_ref * m for m in norm["mean"]], "std": [u_ref * s for s in norm["std"]]}})
+        "mean": [u_ref * m for m in norm["mean"]], "std": [u_ref * s for s in norm["std"]]},
+        "base_profile": base})
     exported = fno.FNO(cfg_out)
     exported.load_state_dict(model.state_dict())
     exported.eval()

@@ -52,6 +52,11 @@ class FnoConfig:
     projection_hidden: int = 128
     patch: list = field(default_factory=lambda: [45, 45, 45])
     output_norm: dict | None = None
+    # The network predicts the deviation from this height profile, which the caller adds back
+    # at each fluid cell: {"dz": m, "u": [...], "w": [...]} per layer (k + 1/2)·dz of the
+    # feature grid, in the output's units (velocity / u_ref in training, m/s at u_ref once
+    # exported; docs/model-format.md). None: the network predicts the velocity itself.
+    base_profile: dict | None = None
     format: str = CONFIG_FORMAT
 
     def save(self, path: Path) -> None:

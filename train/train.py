@@ -63,6 +63,9 @@ TRAINER_KEYS = {  # name: (type, default)
     "checkpoint_minutes": (float, 5.0),
 }
 MODEL_KEYS = {"width", "modes", "n_layers", "projection_hidden", "patch"}
+# Optional [model] keys and their defaults. base: "profile" (learn the deviation from the
+# dataset's profile.json, the profile baseline) or "none" (learn the velocity itself).
+MODEL_OPTIONAL = {"base": "none"}
 # Hyperparameters that may change on --resume (they do not change what was already computed).
 RESUMABLE_CHANGES = {"epochs", "checkpoint_minutes"}
 
@@ -100,12 +103,17 @@ def read_config(path: Path) -> tuple[dict, dict]:
             raise TrainError(f"{path}: trainer.{k} = {tr[k]} must be at least 1")
     if not tr["lr"] > 0 or tr["weight_decay"] < 0 or not 0 < tr["lr_gamma"] <= 1:
         raise TrainError(f"{path}: trainer.lr must be > 0, weight_decay >= 0, lr_gamma in (0, 1]")
-    m = doc["model"]
-    unknown = set(m) - MODEL_KEYS
+    m = dict(doc["model"])
+    unknown = set(m) - MODEL_KEYS - set(MODEL_OPTIONAL)
     missing = MODEL_KEYS - set(m)
     if unknown or missing:
         raise TrainError(f"{path}: [model] has unknown keys {sorted(unknown)} / lacks "
-                         f"{sorted(missing)}; it needs exactly {sorted(MODEL_KEYS)}")
+                         f"{sorted(missing)}; it needs {sorted(MODEL_KEYS)} and may have "
+                         f"{sorted(MODEL_OPTIONAL)}")
+    for k, v in MODEL_OPTIONAL.items():
+        m.setdefault(k, v)
+    if m["base"] not in ("none", "profile"):
+        raise TrainError(f"{path}: model.base = {m['base']!r} must be \"none\" or \"profile\"")
     for k in ("modes", "patch"):
         if (not isinstance(m[k], list) or len(m[k]) != 3
                 or not all(isinstance(v, int) and v > 0 for v in m[k])):
@@ -114,6 +122,32 @@ def read_config(path: Path) -> tuple[dict, dict]:
         if not isinstance(m[k], int) or m[k] < 1:
             raise TrainError(f"{path}: model.{k} = {m[k]!r} must be a positive integer")
     return tr, dict(m)
+
+
+def base_profile(m: dict, ds: data.Dataset) -> dict | None:
+    """The [model] base's profile per layer of the dataset's feature grid (velocity / u_ref),
+    or None for base = "none"."""
+    if m["base"] == "none":
+        return None
+    path = ds.root / "profile.json"
+    if not path.is_file():
+        raise TrainError(f"{path}: missing (model.base = \"profile\" needs the dataset's profile; "
+                         "`geowind dataset build` writes it)")
+    dz = ds.cities[0].dz
+    nz = max(c.shape[0] for c in ds.cities)
+    layers = data.base_profile_layers(json.loads(path.read_text()), dz, nz)
+    return {"dz": dz, "u": [float(v) for v in layers[:, 0]],
+            "w": [float(v) for v in layers[:, 2]]}
+
+
+def base_layers(cfg: fno.FnoConfig) -> np.ndarray | None:
+    """(nz, 3) base profile of a config, v = 0; None without one."""
+    b = cfg.base_profile
+    if b is None:
+        return None
+    out = np.zeros((len(b["u"]), 3), dtype=np.float32)
+    out[:, 0], out[:, 2] = b["u"], b["w"]
+    return out
 
 
 def model_config(m: dict, ds: data.Dataset, output_norm: dict | None) -> fno.FnoConfig:
@@ -126,7 +160,7 @@ def model_config(m: dict, ds: data.Dataset, output_norm: dict | None) -> fno.Fno
     return fno.FnoConfig(features_version=version, in_channels=channels, width=m["width"],
                          modes={"z": mz, "y": my, "x": mx}, n_layers=m["n_layers"],
                          projection_hidden=m["projection_hidden"], patch=list(m["patch"]),
-                         output_norm=output_norm)
+                         output_norm=output_norm, base_profile=base_profile(m, ds))
 
 
 def masked_rmse(pred_n: torch.Tensor, y_n: torch.Tensor, fluid: torch.Tensor) -> torch.Tensor:
@@ -153,7 +187,8 @@ def evaluate(model, val_batches, device) -> tuple[float, float]:
     with torch.no_grad():
         for b in val_batches:
             pred = model(torch.from_numpy(b.x).to(device)).cpu().numpy()
-            sums += val_metrics(pred, b.y, b.band)
+            base = b.base[:, :, None, None, :]  # the full velocity: network output + base
+            sums += val_metrics(pred + base, b.y + base, b.band)
     model.train()
     if sums[2] <= 0:
         return math.nan, math.nan
@@ -245,7 +280,7 @@ def run(argv=None) -> int:
         if ck.get("format") != CHECKPOINT_FORMAT:
             raise TrainError(f"{ckpt_path}: not a {CHECKPOINT_FORMAT} checkpoint")
         diff = {k for k in tr if tr[k] != ck["trainer"].get(k)} - RESUMABLE_CHANGES
-        if diff or ck["model_table"] != mtab:
+        if diff or {**MODEL_OPTIONAL, **ck["model_table"]} != mtab:
             raise TrainError(f"--resume: {args.config} differs from the checkpoint's settings "
                              f"({sorted(diff) or '[model]'}); resume with the config the run "
                              "started with (only epochs and checkpoint_minutes may change)")
@@ -268,15 +303,17 @@ def run(argv=None) -> int:
                              "it or choose another --out")
         out.mkdir(parents=True, exist_ok=True)
         say("computing output_norm over the fluid cells of the training cities ...")
-        stats = data.target_stats(ds, "train")
-        cfg = model_config(mtab, ds, {"mean": stats["mean"], "std": stats["std"]})
+        cfg = model_config(mtab, ds, None)
+        stats = data.target_stats(ds, "train", base_layers(cfg))
+        cfg.output_norm = {"mean": stats["mean"], "std": stats["std"]}
         ck = None
     patch = tuple(cfg.patch)
-    train_s = data.PatchSampler(ds, "train", patch, mirror=True)
+    base = base_layers(cfg)
+    train_s = data.PatchSampler(ds, "train", patch, mirror=True, base=base)
     val_cities = ds.split("val")
     val_batches = []
     if val_cities:
-        val_s = data.PatchSampler(ds, "val", patch, mirror=False)
+        val_s = data.PatchSampler(ds, "val", patch, mirror=False, base=base)
         vpos = val_s.positions(np.random.default_rng([tr["seed"], 1]), tr["val_patches"])
         val_batches = [val_s.assemble(vpos[i:i + tr["val_batch"]])
                        for i in range(0, len(vpos), tr["val_batch"])]

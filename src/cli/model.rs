@@ -120,6 +120,17 @@ fn info(a: InfoArgs) -> Result<()> {
         Some(n) => println!("output norm       mean {:?}, std {:?}", n.mean, n.std),
         None => println!("output norm       none"),
     }
+    match &cfg.base_profile {
+        Some(b) => println!(
+            "base profile      residual model: the wind is the output plus a height profile \
+             ({} layers of {} m, u {:.2}..{:.2} m/s at U_ref)",
+            b.u.len(),
+            b.dz,
+            b.u.iter().copied().fold(f32::INFINITY, f32::min),
+            b.u.iter().copied().fold(f32::NEG_INFINITY, f32::max)
+        ),
+        None => println!("base profile      none (the output is the wind)"),
+    }
     println!("parameters        {params}");
     println!(
         "spectral weights  {}",
@@ -220,6 +231,7 @@ fn bench(a: BenchArgs) -> Result<()> {
         projection_hidden: a.hidden,
         patch: [a.patch; 3],
         output_norm: None,
+        base_profile: None,
     };
     let shape = cfg.patch;
     let n: usize = shape.iter().product();

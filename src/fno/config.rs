@@ -26,6 +26,31 @@ pub struct OutputNorm {
     pub std: Vec<f32>,
 }
 
+/// A height profile the network's output is a deviation from (a residual model): the wind at a
+/// fluid cell is the network's output plus the profile at the cell's height, along the
+/// reference wind (`u` streamwise, `w` vertical, no lateral part, so the mirror symmetry
+/// y → −y holds). Values per layer centre (k + ½)·dz above the ground, m/s at U_ref.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BaseProfile {
+    pub dz: f64,
+    pub u: Vec<f32>,
+    pub w: Vec<f32>,
+}
+
+impl BaseProfile {
+    /// (u, 0, w) at height z (m): linear between layer centres, the end values beyond them.
+    pub fn at(&self, z: f64) -> [f32; 3] {
+        let n = self.u.len();
+        let s = (z / self.dz - 0.5).clamp(0.0, (n - 1) as f64);
+        let k = (s.floor() as usize).min(n.saturating_sub(2));
+        let t = if n > 1 { (s - k as f64) as f32 } else { 0.0 };
+        let k1 = (k + 1).min(n - 1);
+        let lerp = |v: &[f32]| v[k] + t * (v[k1] - v[k]);
+        [lerp(&self.u), 0.0, lerp(&self.w)]
+    }
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FnoConfig {
@@ -45,6 +70,10 @@ pub struct FnoConfig {
     pub patch: [usize; 3],
     #[serde(default)]
     pub output_norm: Option<OutputNorm>,
+    /// When given, the network predicts the deviation from this profile and
+    /// [`crate::predict`] adds it back (docs/model-format.md).
+    #[serde(default)]
+    pub base_profile: Option<BaseProfile>,
 }
 
 /// A model-folder file that is absent gets a message saying what a model folder holds.
@@ -149,6 +178,25 @@ impl FnoConfig {
                 );
             }
         }
+        if let Some(b) = &self.base_profile {
+            if !(b.dz.is_finite() && b.dz > 0.0) || b.u.is_empty() || b.u.len() != b.w.len() {
+                return bad(
+                    format!(
+                        "base_profile has dz {} and {} u / {} w values",
+                        b.dz,
+                        b.u.len(),
+                        b.w.len()
+                    ),
+                    "export the model again with train/export.py (dz > 0, one u and w per layer)",
+                );
+            }
+            if b.u.iter().chain(&b.w).any(|v| !v.is_finite()) {
+                return bad(
+                    "base_profile has a non-finite value".into(),
+                    "export the model again with train/export.py",
+                );
+            }
+        }
         Ok(())
     }
 
@@ -213,6 +261,7 @@ mod tests {
                 mean: vec![0.0; 3],
                 std: vec![1.0; 3],
             }),
+            base_profile: None,
         }
     }
 
@@ -257,6 +306,40 @@ mod tests {
         assert_eq!((k.z_pos, k.z_neg, k.y_pos, k.y_neg, k.x), (5, 4, 5, 5, 4));
         let k = c.kept_modes([1, 2, 1]);
         assert_eq!((k.z(), k.y(), k.x), (1, 2, 1));
+    }
+
+    #[test]
+    fn base_profile_interpolates_between_layer_centres() {
+        let b = BaseProfile {
+            dz: 2.0,
+            u: vec![1.0, 3.0, 4.0],
+            w: vec![0.0, 0.5, 0.5],
+        };
+        // Layer centres at 1, 3, 5 m.
+        assert_eq!(b.at(1.0), [1.0, 0.0, 0.0]);
+        assert_eq!(b.at(2.0), [2.0, 0.0, 0.25]);
+        assert_eq!(b.at(4.5), [3.75, 0.0, 0.5]);
+        assert_eq!(b.at(0.0), [1.0, 0.0, 0.0]);
+        assert_eq!(b.at(99.0), [4.0, 0.0, 0.5]);
+        let one = BaseProfile {
+            dz: 1.5,
+            u: vec![2.0],
+            w: vec![0.1],
+        };
+        assert_eq!(one.at(10.0), [2.0, 0.0, 0.1]);
+        let mut c = cfg();
+        c.base_profile = Some(BaseProfile {
+            dz: 1.5,
+            u: vec![1.0, f32::NAN],
+            w: vec![0.0, 0.0],
+        });
+        assert!(err(&c).contains("non-finite"));
+        c.base_profile = Some(BaseProfile {
+            dz: 1.5,
+            u: vec![1.0],
+            w: vec![],
+        });
+        assert!(err(&c).contains("1 u / 0 w"));
     }
 
     #[test]

@@ -590,6 +590,7 @@ mod tests {
             projection_hidden: 4,
             patch: [5, 6, 7],
             output_norm: None,
+            base_profile: None,
         }
     }
 

@@ -12,7 +12,7 @@ mod kernels;
 pub mod model;
 pub mod plan;
 
-pub use config::{FnoConfig, KeptModes, Modes, OutputNorm};
+pub use config::{BaseProfile, FnoConfig, KeptModes, Modes, OutputNorm};
 pub use forward::{GROUP, Workspace};
 pub use model::{
     Fno, SpectralPrecision, TensorSpec, parameter_count, random_tensors, save_model, tensor_specs,

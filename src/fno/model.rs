@@ -470,6 +470,7 @@ mod tests {
             projection_hidden: 5,
             patch: [4, 4, 4],
             output_norm: None,
+            base_profile: None,
         }
     }
 

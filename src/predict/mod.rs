@@ -340,7 +340,10 @@ pub fn predict(
             wsolid.extend_from_slice(&rv.voxels.solid[row + win.i0..row + win.i0 + win.nx]);
         }
     }
-    let reference = blender.finish(&wsolid);
+    let mut reference = blender.finish(&wsolid);
+    if let Some(base) = &model.config.base_profile {
+        add_base_profile(&mut reference, &wsolid, &wgrid, base);
+    }
     tm.blend += t.elapsed().as_secs_f64();
 
     let t = Instant::now();
@@ -380,6 +383,27 @@ pub fn predict(
 }
 
 use blend::Blender;
+
+/// A residual model's output is the deviation from its base profile: add the profile at each
+/// predicted fluid cell's height (the blending weights sum to 1, so adding it after blending
+/// is adding it to every patch). Not-predicted (NaN) and solid cells stay as they are.
+fn add_base_profile(field: &mut [f32], solid: &[u8], grid: &Grid3, base: &crate::fno::BaseProfile) {
+    let layer = grid.nx * grid.ny;
+    for (k, (cells, solid)) in field
+        .chunks_exact_mut(3 * layer)
+        .zip(solid.chunks_exact(layer))
+        .enumerate()
+    {
+        let b = base.at(grid.origin[2] + (k as f64 + 0.5) * grid.dz);
+        for (v, &s) in cells.chunks_exact_mut(3).zip(solid) {
+            if s == 0 && !v[0].is_nan() {
+                for (x, bx) in v.iter_mut().zip(b) {
+                    *x += bx;
+                }
+            }
+        }
+    }
+}
 
 /// The patch-selection test of a corridor: a patch runs when its layers meet the flight band
 /// and its horizontal rectangle meets Q_θ Ω_task(r), both dilated by `dilate_cells`.

@@ -101,7 +101,7 @@ class TestData(ToyCase):
         city = s.cities[0]
         nz, ny, nx = city.shape
         z0, y0, x0 = 2, 5, 7
-        x, y, fl, band = s.read((0, z0, y0, x0, True))
+        x, y, fl, band, _ = s.read((0, z0, y0, x0, True))
         # brute force: mirror the whole city, then cut the patch at the mirrored position
         f = np.array(city.features)[:, ::-1].copy()
         t = np.array(city.target)[:, ::-1].copy()
@@ -115,7 +115,7 @@ class TestData(ToyCase):
         self.assertEqual(self.ds.sine_channels, [5, 7, 9])
         # twice is the identity
         x2, y2, fl2 = data.mirror_patch(x, y, fl, self.ds.sine_channels)
-        x0_, y0_, fl0_, _ = s.read((0, z0, y0, x0, False))
+        x0_, y0_, fl0_, _, _ = s.read((0, z0, y0, x0, False))
         np.testing.assert_array_equal(x2, x0_)
         np.testing.assert_array_equal(y2, y0_)
         np.testing.assert_array_equal(fl2, fl0_)
@@ -123,7 +123,7 @@ class TestData(ToyCase):
     def test_band_is_fluid_in_30_to_120_m(self):
         s = data.PatchSampler(self.ds, "val", (16, 16, 16), mirror=False)
         c = s.cities[0]
-        _, _, fl, band = s.read((0, 4, 0, 0, False))
+        _, _, fl, band, _ = s.read((0, 4, 0, 0, False))
         zc = (np.arange(4, 20) + 0.5) * c.dz
         want = fl & ((zc >= 30) & (zc <= 120))[:, None, None]
         np.testing.assert_array_equal(band, want)
@@ -136,6 +136,41 @@ class TestData(ToyCase):
         np.testing.assert_allclose(st["mean"], v.mean(0), rtol=1e-10, atol=1e-12)
         np.testing.assert_allclose(st["std"], v.std(0), rtol=1e-8)
         self.assertEqual(st["cells"], len(v))
+
+
+class TestBaseProfile(ToyCase):
+    PROFILE = {"format": "geowind-profile/1", "z_m": [0.75, 2.25, 3.75, 5.25],
+               "u_over_uref": [0.1, 0.4, float("nan"), 1.0], "w_over_uref": [0.0, 0.1, 0.2, 0.3]}
+
+    def test_layers_interpolate_and_skip_nan(self):
+        b = data.base_profile_layers(self.PROFILE, 1.5, 6)
+        # u: NaN at 3.75 m is left out, so 3.75 m lies between 0.4 (2.25 m) and 1.0 (5.25 m)
+        np.testing.assert_allclose(b[:, 0], [0.1, 0.4, 0.7, 1.0, 1.0, 1.0], rtol=1e-6)
+        np.testing.assert_allclose(b[:, 2], [0.0, 0.1, 0.2, 0.3, 0.3, 0.3], rtol=1e-6)
+        np.testing.assert_array_equal(b[:, 1], 0.0)
+        with self.assertRaises(data.DatasetError):
+            data.base_profile_layers({"format": "other"}, 1.5, 6)
+
+    def test_sampler_takes_the_base_off_fluid_cells(self):
+        nz = self.ds.cities[0].shape[0]
+        base = np.stack([np.linspace(0.2, 1.4, nz), np.zeros(nz), np.linspace(0, 0.1, nz)],
+                        axis=1).astype(np.float32)
+        plain = data.PatchSampler(self.ds, "train", (16, 16, 16), mirror=True)
+        res = data.PatchSampler(self.ds, "train", (16, 16, 16), mirror=True, base=base)
+        for pos in [(0, 3, 2, 1, True), (1, 0, 4, 6, False)]:
+            x, y, fl, band, b0 = plain.read(pos)
+            xr, yr, flr, bandr, b = res.read(pos)
+            np.testing.assert_array_equal(b0, 0.0)
+            np.testing.assert_array_equal(b, base[pos[1]:pos[1] + 16])
+            np.testing.assert_array_equal(x, xr)
+            want = y - b[:, None, None, :] * fl[..., None]
+            np.testing.assert_allclose(yr, want, rtol=0, atol=1e-7)
+            np.testing.assert_array_equal(yr[~fl], 0.0)  # solid cells stay 0
+        st = data.target_stats(self.ds, "train", base)
+        v = np.concatenate([(np.array(c.target) - base[:, None, None, :])[np.array(c.fluid) != 0]
+                            for c in self.ds.split("train")]).astype(np.float64)
+        np.testing.assert_allclose(st["mean"], v.mean(0), rtol=1e-6, atol=1e-9)
+        np.testing.assert_allclose(st["std"], v.std(0), rtol=1e-6)
 
 
 class TestLossAndMetrics(unittest.TestCase):
@@ -193,6 +228,8 @@ class TestFastSpectral(unittest.TestCase):
 
 
 class TestTrainResumeExport(ToyCase):
+    PROFILE_DOC = {"format": "geowind-profile/1"}
+
     def params(self, run):
         return torch.load(run / "checkpoint.pt", weights_only=False)
 
@@ -320,6 +357,31 @@ class TestTrainResumeExport(ToyCase):
                 if f16 and k.endswith("spectral.weight"):
                     v = v.half().float()
                 self.assertTrue(torch.equal(got, v), k)
+        # A residual model ([model] base = "profile"): the dataset's profile per layer, in the
+        # config as velocity / u_ref during training and as m/s at u_ref once exported.
+        nz = max(c.shape[0] for c in self.ds.cities)
+        prof = dict(self.PROFILE_DOC, z_m=[(k + 0.5) * self.ds.cities[0].dz for k in range(nz)],
+                    u_over_uref=[0.5 + 0.01 * k for k in range(nz)],
+                    w_over_uref=[0.001 * k for k in range(nz)])
+        rdata = self.tmp / "toy_profile"
+        shutil.copytree(self.data, rdata)
+        (rdata / "profile.json").write_text(json.dumps(prof))
+        rconfig = self.tmp / "train_res.toml"
+        rconfig.write_text(TOY_CONFIG.replace("patch = [16, 16, 16]",
+                                              'patch = [16, 16, 16]\nbase = "profile"'))
+        rrun = self.tmp / "export_res"
+        self.assertEqual(train.run(["--data", str(rdata), "--out", str(rrun), "--config",
+                                    str(rconfig), "--threads", "1", "--device", "cpu", "--quiet",
+                                    "--epochs", "1"]), 0)
+        mc = json.loads((rrun / "model_config.json").read_text())
+        np.testing.assert_allclose(mc["base_profile"]["u"], prof["u_over_uref"], rtol=1e-6)
+        self.assertLess(abs(mc["output_norm"]["mean"][0]), 0.5)  # the residual's, not u's
+        rout = self.tmp / "model_res"
+        self.assertEqual(export.run(["--run", str(rrun), "--out", str(rout)]), 0)
+        cfg = json.loads((rout / "config.json").read_text())
+        np.testing.assert_allclose(cfg["base_profile"]["u"],
+                                   [4.0 * v for v in prof["u_over_uref"]], rtol=1e-6)
+        self.assertTrue(json.loads((rrun / "export_model_res.json").read_text())["passed"])
         # A few toy steps leave the spectral weights near their small initial scale; make the
         # spectral path dominate (as in a trained model) so the parity check exercises it.
         strong = self.tmp / "export_strong"
