@@ -42,6 +42,43 @@ def read_summary(d: Path):
     return rows
 
 
+def verdicts(s, case):
+    """Issue 8's verdict lines for one case: per regime, whether ours < profile < agnostic held
+    (mean CFD Wh/km over the missions every method solved), ours' share of the ground truth's
+    saving (goal >= 0.90) and ours' overhead vs ground truth (goal <= 1 % at 4 m/s and <= 3 % at
+    8 m/s, all regimes), whatever they are."""
+    speed = case.split("_")[1] if case.count("_") >= 2 else ""
+    goal = 3.0 if speed == "8" else 1.0
+    out = ["Verdicts (goals of issue 8):", "",
+           "| regime | ours < profile < agnostic | ours' share of gt saving (goal ≥ 0.90) | "
+           f"ours' overhead vs gt (goal ≤ {goal:g} % over all regimes) |",
+           "|---|---|---:|---:|"]
+    for g in REGIMES:
+        o, p, a = (s.get((g, m)) for m in ("ours", "profile", "agnostic"))
+        if o is None:
+            continue
+        wh = {m: float(r["wh_per_km_mean"]) for m, r in (("ours", o), ("profile", p),
+                                                        ("agnostic", a)) if r is not None}
+        if len(wh) == 3:
+            order = "yes" if wh["ours"] < wh["profile"] < wh["agnostic"] else (
+                f"no (ours {wh['ours']:.2f}, profile {wh['profile']:.2f}, "
+                f"agnostic {wh['agnostic']:.2f})")
+        else:
+            order = "– (a method was not run)"
+        share = o.get("share_of_gt_saving")
+        met = ""
+        try:
+            met = " (met)" if float(share) >= 0.9 else " (not met)"
+        except (TypeError, ValueError):
+            pass
+        over = o.get("overhead_vs_gt_pct")
+        over_s = fmt(over, 2) + " %" if over not in (None, "") else "–"
+        if g == "all" and over not in (None, ""):
+            over_s += " (met)" if float(over) <= goal else " (not met)"
+        out.append(f"| {g} | {order} | {fmt(share, 3)}{met} | {over_s} |")
+    return out
+
+
 def fmt(v, nd=2):
     try:
         return f"{float(v):.{nd}f}"
@@ -123,7 +160,7 @@ def main():
                 p = PAPER[case].get(m)
                 row += (" " + " / ".join(f"{v:.1f}" for v in p) + " |") if p else " – |"
             lines.append(row)
-        lines += ["", (d / "summary.md").read_text().split("\n", 2)[2], ""]
+        lines += ["", *verdicts(s, case), "", (d / "summary.md").read_text().split("\n", 2)[2], ""]
     if a.corridor_case:
         lines += [f"## Corridor study ({a.corridor_case}, all regimes)", "",
                   "| method | corridor | Wh/km | failures | paper Wh/km |", "|---|---|---:|---:|---:|"]

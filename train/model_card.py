@@ -59,6 +59,12 @@ def main(argv=None) -> int:
           f"{cfg['patch'][0] * 1.5:.0f} m × {cfg['patch'][1] * 4:.0f} m × {cfg['patch'][2] * 4:.0f} m; "
           f"features {cfg['features_version']} ({cfg['in_channels']} channels). Output: (u, v, w) "
           f"in m/s at the reference inflow 4 m/s from 270° (output_norm {cfg.get('output_norm')}). "
+          + (f"Residual model: the network predicts the deviation from the training set's "
+             f"profile baseline (config.base_profile, {len(cfg['base_profile']['u'])} layers of "
+             f"{cfg['base_profile']['dz']} m, {min(cfg['base_profile']['u']):.2f}–"
+             f"{max(cfg['base_profile']['u']):.2f} m/s at U_ref), which `geowind predict` adds "
+             f"back at each fluid cell (docs/model-format.md). "
+             if cfg.get("base_profile") else "") +
           f"Folder size {size / 1e6:.2f} MB "
           f"({export.get('spectral_dtype', '?')} spectral weights).", ""]
     L += ["## Training data", "",
