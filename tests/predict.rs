@@ -782,3 +782,45 @@ fn plan_uses_the_prediction_and_compares_methods() {
         "{e}"
     );
 }
+
+/// Without --model, an installed binary run from any directory finds the shipped model of the
+/// checkout it was built from; GEOWIND_MODEL overrides that, and a missing folder is named.
+#[test]
+fn default_model_is_found_from_any_directory() {
+    let repo = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let city = repo.join("data/cities/ci.npy");
+    let dir = std::env::temp_dir().join(format!("gw-default-model-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let run = |env: Option<&str>| {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_geowind"));
+        c.current_dir(&dir).env_remove("GEOWIND_MODEL");
+        if let Some(v) = env {
+            c.env("GEOWIND_MODEL", v);
+        }
+        let o = c
+            .args(["--threads", "1", "predict", "--city"])
+            .arg(&city)
+            .args(["--wind", "4,270", "--full", "--out", "w.npy"])
+            .output()
+            .unwrap();
+        (
+            o.status.success(),
+            String::from_utf8_lossy(&o.stderr).into_owned(),
+        )
+    };
+    let (ok, err) = run(None);
+    assert!(ok, "{err}");
+    let side = std::fs::read_to_string(dir.join("w.json")).unwrap();
+    assert!(side.contains("data/models/default"), "{side}");
+    let fixture = repo.join(MODEL);
+    let (ok, err) = run(Some(fixture.to_str().unwrap()));
+    assert!(ok, "{err}");
+    let side = std::fs::read_to_string(dir.join("w.json")).unwrap();
+    assert!(side.contains("patch16"), "{side}");
+    let (ok, err) = run(Some("/nonexistent/model"));
+    assert!(
+        !ok && err.contains("/nonexistent/model") && err.contains("GEOWIND_MODEL"),
+        "{err}"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -32,7 +32,7 @@ pub struct AccuracyArgs {
     #[arg(long, value_name = "SPEED,DIR", allow_hyphen_values = true)]
     pub wind: String,
     /// Model folder.
-    #[arg(long, value_name = "DIR", default_value = predict::DEFAULT_MODEL)]
+    #[arg(long, value_name = "DIR", default_value_os_t = predict::default_model_dir())]
     pub model: PathBuf,
     /// Mission start X,Y,Z (m): score only the corridor of this mission.
     #[arg(

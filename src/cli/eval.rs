@@ -48,7 +48,7 @@ pub struct EvalArgs {
     #[arg(long, value_name = "LIST", default_value = "gt,ours,profile,agnostic")]
     pub methods: String,
     /// Model folder for ours and profile.
-    #[arg(long, value_name = "DIR", default_value = crate::predict::DEFAULT_MODEL)]
+    #[arg(long, value_name = "DIR", default_value_os_t = crate::predict::default_model_dir())]
     pub model: PathBuf,
     /// Seed of the mission sampler and the warm starts.
     #[arg(long, value_name = "N", default_value_t = 0)]

@@ -65,7 +65,7 @@ pub struct PlanArgs {
     )]
     pub planning_wind: String,
     /// Model folder for --planning-wind ours (and its profile.json for profile).
-    #[arg(long, value_name = "DIR", default_value = crate::predict::DEFAULT_MODEL)]
+    #[arg(long, value_name = "DIR", default_value_os_t = crate::predict::default_model_dir())]
     pub model: PathBuf,
     /// With ours: predict the whole domain and do not restrict the planner to a corridor.
     #[arg(long)]

@@ -46,7 +46,7 @@ pub struct PredictArgs {
     #[arg(long)]
     pub full: bool,
     /// Model folder (config.json + weights.safetensors).
-    #[arg(long, value_name = "DIR", default_value = predict::DEFAULT_MODEL)]
+    #[arg(long, value_name = "DIR", default_value_os_t = predict::default_model_dir())]
     pub model: PathBuf,
     /// Output field (.npy); its sidecar .json is written beside it.
     #[arg(long, value_name = "wind.npy")]

@@ -21,12 +21,34 @@ use crate::grid::Grid3;
 use crate::wind::{U_REF, Wind};
 use rayon::prelude::*;
 use serde::Serialize;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 use std::time::Instant;
 
-/// Default model folder, relative to the working directory.
+/// The shipped model's folder, relative to the repository root.
 pub const DEFAULT_MODEL: &str = "data/models/default";
+/// Environment variable naming the default model folder.
+pub const MODEL_ENV: &str = "GEOWIND_MODEL";
+
+/// The default of every `--model` flag: the folder in `$GEOWIND_MODEL` when that is set; else
+/// data/models/default under the working directory when it holds a model (inside the
+/// repository: the path stays relative, as in the files that record it); else the shipped
+/// model of the checkout this binary was built from, so an installed `geowind` finds it from
+/// any directory; else data/models/default, whose absence [`load_model`] explains.
+pub fn default_model_dir() -> PathBuf {
+    if let Some(p) = std::env::var_os(MODEL_ENV).filter(|p| !p.is_empty()) {
+        return PathBuf::from(p);
+    }
+    let local = PathBuf::from(DEFAULT_MODEL);
+    if local.join(crate::fno::model::CONFIG_FILE).is_file() {
+        return local;
+    }
+    let built = Path::new(env!("CARGO_MANIFEST_DIR")).join(DEFAULT_MODEL);
+    if built.join(crate::fno::model::CONFIG_FILE).is_file() {
+        return built;
+    }
+    local
+}
 
 /// Patches run through the FNO per call, by one worker task (the FNO's own group size: they
 /// share each read of the spectral weights).
@@ -141,9 +163,10 @@ pub fn load_model(dir: &Path) -> Result<Fno> {
                 dir.display()
             ),
             format!(
-                "train a model into {DEFAULT_MODEL} (train/README.md) or pass --model DIR with a \
-                 folder holding config.json and weights.safetensors (docs/model-format.md); \
-                 tests/fixtures/fno/patch45 is a random-weight model for trying the pipeline"
+                "train a model into {DEFAULT_MODEL} (train/README.md), or pass --model DIR or set \
+                 {MODEL_ENV}=DIR with a folder holding config.json and weights.safetensors \
+                 (docs/model-format.md); tests/fixtures/fno/patch45 is a random-weight model \
+                 for trying the pipeline"
             ),
         ));
     }
