@@ -768,9 +768,11 @@ fn plan_uses_the_prediction_and_compares_methods() {
         }
     }
 
-    // The default planning wind is ours; with no model folder the error says how to get one.
+    // The default planning wind is ours; with no model folder the error says how to get one
+    // (GEOWIND_MODEL names a missing one: otherwise the checkout's shipped model is found).
     let o = Command::new(env!("CARGO_BIN_EXE_geowind"))
         .current_dir(dir.path())
+        .env("GEOWIND_MODEL", dir.path().join("data/models/default"))
         .args(["plan", "--city", city.to_str().unwrap(), "--wind", "4,250"])
         .args(["--start", "20,120,60", "--goal", "260,120,60"])
         .output()
