@@ -79,6 +79,21 @@ def verdicts(s, case):
     return out
 
 
+def inference_time(d: Path, r: str):
+    """(seconds, patches) of ours' prediction at corridor width r from an eval folder's
+    prediction.json: the full field for r = full, else the mean of its timed corridor
+    missions; None when absent."""
+    p = d / "prediction.json"
+    if not p.is_file():
+        return None
+    doc = json.loads(p.read_text())
+    if r == "full":
+        f = doc.get("full") or {}
+        return (f["seconds"], f["patches"]) if "seconds" in f else None
+    c = doc.get("corridor") or {}
+    return (c["mean_s"], c["mean_patches"]) if "mean_s" in c else None
+
+
 def fmt(v, nd=2):
     try:
         return f"{float(v):.{nd}f}"
@@ -168,8 +183,12 @@ def main():
         lines += [f"## Corridor study ({a.corridor_case}, all regimes)", "",
                   "| method | corridor | missions | Wh/km | failures | paper Wh/km |",
                   "|---|---|---:|---:|---:|---:|"]
+        times = []
         for r in ["full", "0.5", "0.2", "0.1"]:
             s = read_summary(a.out / "corridor" / f"{a.corridor_case}_r{r}")
+            t = inference_time(a.out / "corridor" / f"{a.corridor_case}_r{r}", r)
+            if t:
+                times.append(f"| {r} | {t[0]:.2f} | {t[1]:.0f} |")
             if s is None:
                 lines.append(f"| – | {r} | – | not run | – | – |")
                 continue
@@ -181,6 +200,11 @@ def main():
                              f"{fmt(row['wh_per_km_std'])} | {row['failures']} | "
                              f"{fmt(p, 1) if p else '–'} |")
         lines.append("")
+        if times:
+            lines += ["Inference time of ours per width (`prediction.json`: the full field once, "
+                      "the corridor prediction of the first five missions, mean; wall s on the "
+                      "eval's threads):", "", "| corridor | s | patches |", "|---|---:|---:|",
+                      *times, ""]
     (a.out / "REPORT.md").write_text("\n".join(lines) + "\n")
     print(f"wrote {a.out / 'REPORT.md'}")
 
