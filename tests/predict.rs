@@ -826,3 +826,33 @@ fn default_model_is_found_from_any_directory() {
     );
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// A full prediction at a general angle skips the patches in the empty corners of the rotated
+/// city's bounding box: fewer patches, the same city field bit for bit (a cell's blend only
+/// involves the patches covering it).
+#[test]
+fn full_prediction_skips_patches_outside_the_city_exactly() {
+    // Large enough against the 16-cell patches for whole patches to fit in the corners.
+    let h = random_city(11, 150, 140);
+    let city = City::Heights(h);
+    for dir in [250.0, 225.0, 300.0] {
+        let w = wind(4.0, dir);
+        let skip =
+            predict::predict(&city, &w, &model(), &params(), &Options::new(Region::Full)).unwrap();
+        let mut o = Options::new(Region::Full);
+        o.keep_outside_patches = true;
+        let all = predict::predict(&city, &w, &model(), &params(), &o).unwrap();
+        assert_eq!(all.patches_run, all.patches_total);
+        assert!(
+            skip.patches_run < all.patches_run,
+            "DIR {dir}: {} of {} patches",
+            skip.patches_run,
+            all.patches_run
+        );
+        assert_eq!(skip.data.len(), all.data.len());
+        for (a, b) in skip.data.iter().zip(&all.data) {
+            assert_eq!(a.to_bits(), b.to_bits(), "DIR {dir}");
+        }
+        assert_eq!(skip.predicted_cells(), skip.grid.len());
+    }
+}

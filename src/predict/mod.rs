@@ -83,6 +83,10 @@ pub struct Options {
     /// The patch lattice to use. None: the standard lattice for the full domain; for a
     /// corridor, the one with the fewest patches ([`CorridorBox::fewest_patches_lattice`]).
     pub lattice: Option<PatchGrid>,
+    /// For `Region::Full`, also run the patches that meet no city cell (the corners of the
+    /// rotated city's bounding box). They change nothing on the city grid, since a cell's
+    /// blend only involves the patches covering it; tests use this to show that.
+    pub keep_outside_patches: bool,
 }
 
 impl Options {
@@ -93,6 +97,7 @@ impl Options {
             dilate_cells: 2.0,
             keep_reference: false,
             lattice: None,
+            keep_outside_patches: false,
         }
     }
 }
@@ -199,7 +204,13 @@ pub fn predict(
                 .lattice
                 .clone()
                 .unwrap_or_else(|| PatchGrid::new(dims, patch));
-            let all = pg.all();
+            let mut all = pg.all();
+            if !opts.keep_outside_patches {
+                // At a general angle the rotated city fills about 60–80 % of its bounding box:
+                // the patches in the empty corners feed no city cell (docs/predict.md).
+                let domain = CorridorBox::city_domain(&city_vox.grid, &rv.frame, &full);
+                all.retain(|p| domain.meets(p, pg.shape()));
+            }
             (pg, all)
         }
         Some(near) => {
@@ -444,6 +455,25 @@ impl CorridorBox {
         CorridorBox {
             poly: c.in_reference(frame),
             band: c.band,
+            full: *full,
+            dilate_cells: d,
+            dilate: [d * full.dx, d * full.dy, d * full.dz],
+        }
+    }
+
+    /// The whole city's rectangle in the reference frame, every layer, dilated by the
+    /// resampling margin: a patch that misses it holds no reference cell the resampling onto
+    /// the city grid reads (its bilinear stencil reaches at most √2 cells from a city cell's
+    /// mapped centre, which lies inside the rectangle).
+    fn city_domain(city: &Grid3, frame: &WindFrame, full: &Grid3) -> CorridorBox {
+        let [ox, oy, _] = city.origin;
+        let (w, l) = (city.nx as f64 * city.dx, city.ny as f64 * city.dy);
+        let d = RESAMPLE_MARGIN_CELLS;
+        CorridorBox {
+            poly: [[ox, oy], [ox + w, oy], [ox + w, oy + l], [ox, oy + l]]
+                .map(|p| frame.to_ref(p))
+                .to_vec(),
+            band: [f64::NEG_INFINITY, f64::INFINITY],
             full: *full,
             dilate_cells: d,
             dilate: [d * full.dx, d * full.dy, d * full.dz],
