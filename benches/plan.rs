@@ -119,7 +119,7 @@ fn main() {
         let mut best = f64::INFINITY;
         for r in 0..runs {
             let (w0, c0) = (Instant::now(), thread_cpu());
-            let c = planner::run_candidate(&cfg, &veh, &field, &ws, START, GOAL, 0, r);
+            let c = planner::run_candidate(&cfg, &veh, &field, &ws, START, GOAL, 0, r, runs);
             wall += w0.elapsed().as_secs_f64();
             cpu += thread_cpu() - c0;
             rrt += c.rrt_s;

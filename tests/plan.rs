@@ -86,7 +86,17 @@ impl Mission {
         let ws = self.workspace();
         let cands: Vec<Candidate> = (0..inits)
             .map(|r| {
-                planner::run_candidate(&self.cfg, &self.vehicle, wind, &ws, start, goal, seed, r)
+                planner::run_candidate(
+                    &self.cfg,
+                    &self.vehicle,
+                    wind,
+                    &ws,
+                    start,
+                    goal,
+                    seed,
+                    r,
+                    inits,
+                )
             })
             .collect();
         let best = planner::best_candidate(&cands).unwrap_or_else(|| {
@@ -326,6 +336,7 @@ fn closed_courtyard_exhausts_the_rrt_budget() {
         [900.0, 600.0, 75.0],
         0,
         0,
+        1,
     );
     let e = c.error.unwrap();
     assert!(c.trajectory.is_none() && e.contains("RRT budget"), "{e}");
@@ -354,6 +365,129 @@ fn warm_starts_differ_by_seed_and_stream_and_repeat_exactly() {
     }
 }
 
+/// Above the roofs the start sees the goal, so every RRT path is the same straight line; warm
+/// starts 1..R then fly its track at cruise levels spread over the band (the middles of R − 1
+/// equal layers), with ramps no steeper than `cruise_climb_deg`, and every edge stays free.
+#[test]
+fn spread_warm_starts_cruise_at_levels_over_the_flight_band() {
+    let m = Mission::new(&open_city());
+    let ws = m.workspace();
+    let (lo, hi) = (m.cfg.z_min, m.cfg.z_max);
+    let count = 10;
+    let tan = m.cfg.rrt.cruise_climb_deg.to_radians().tan();
+    for index in 0..count {
+        let (path, stats) =
+            planner::rrt::warm_start(&m.cfg, &ws, START, GOAL, 0, index, count).unwrap();
+        assert_eq!(path[0], START);
+        assert_eq!(*path.last().unwrap(), GOAL);
+        if index == 0 {
+            assert_eq!(stats.cruise_altitude_m, None);
+            assert_eq!(path, vec![START, GOAL], "the straight line");
+            continue;
+        }
+        let level = lo + (index as f64 - 0.5) / (count - 1) as f64 * (hi - lo);
+        assert_eq!(stats.cruise_altitude_m, Some(level), "warm start {index}");
+        assert!(
+            (stats.length_m - path.windows(2).map(|w| dist(w[0], w[1])).sum::<f64>()).abs() < 1e-9
+        );
+        for p in &path[1..path.len() - 1] {
+            assert!(
+                (p[2] - level).abs() < 1e-9,
+                "warm start {index}: {p:?} off {level} m"
+            );
+        }
+        for w in path.windows(2) {
+            let run = ((w[1][0] - w[0][0]).powi(2) + (w[1][1] - w[0][1]).powi(2)).sqrt();
+            assert!(
+                (w[1][2] - w[0][2]).abs() <= tan * run + 1e-9,
+                "ramp too steep: {w:?}"
+            );
+        }
+    }
+    // The levels are the middles of 9 layers of 10 m: 35, 45, …, 115 m.
+    let levels: Vec<f64> = (1..count)
+        .map(|r| planner::rrt::cruise_level(&m.cfg, r, count).unwrap())
+        .collect();
+    assert_eq!(
+        levels,
+        (0..9).map(|k| 35.0 + 10.0 * k as f64).collect::<Vec<_>>()
+    );
+    // Off in the planner file: every warm start is the RRT path.
+    let mut off = m.cfg;
+    off.rrt.spread_altitudes = false;
+    let (p, st) = planner::rrt::warm_start(&off, &ws, START, GOAL, 0, 3, count).unwrap();
+    assert_eq!((p, st.cruise_altitude_m), (vec![START, GOAL], None));
+}
+
+/// A 60 m wall across the route blocks the cruise levels that would not clear it by d_clr plus
+/// the RRT margin; those warm starts fall back to the RRT path, the higher ones cruise.
+#[test]
+fn blocked_cruise_levels_fall_back_to_the_rrt_path() {
+    let mut h = open_city();
+    block(&mut h, [58, 62], [0, 120], 60.0);
+    let m = Mission::new(&h);
+    let ws = m.workspace();
+    let keep = m.cfg.clearance + m.cfg.rrt.margin;
+    for index in 1..10 {
+        let level = planner::rrt::cruise_level(&m.cfg, index, 10).unwrap();
+        let (path, stats) =
+            planner::rrt::warm_start(&m.cfg, &ws, START, GOAL, 0, index, 10).unwrap();
+        if level < 60.0 + keep {
+            assert_eq!(
+                stats.cruise_altitude_m, None,
+                "level {level} m crosses the wall"
+            );
+        } else {
+            assert_eq!(stats.cruise_altitude_m, Some(level));
+        }
+        for p in &path {
+            assert!(exact_clearance(&h, *p) >= m.cfg.clearance - 1e-6, "{p:?}");
+        }
+    }
+}
+
+/// Two basins: a head wind of 8 m/s above 60 m and 2 m/s below 45 m (smooth in between), so
+/// from the straight line at 75 m the optimizer sees no vertical gradient at all. Warm start 0
+/// stays high; a spread warm start finds the calm layer, and it is the one chosen.
+#[test]
+fn spread_warm_starts_find_a_calm_layer_the_straight_one_misses() {
+    let m = Mission::new(&open_city());
+    let g = m.grid;
+    let mut data = Vec::with_capacity(g.len() * 3);
+    for k in 0..g.nz {
+        for j in 0..g.ny {
+            for i in 0..g.nx {
+                let z = g.centre(k, j, i)[2];
+                let t = ((z - 45.0) / 15.0).clamp(0.0, 1.0);
+                let s = t * t * (3.0 - 2.0 * t);
+                data.extend([-(2.0 + 6.0 * s) as f32, 0.0, 0.0]);
+            }
+        }
+    }
+    let wind = GridWind::new(g, data, Interpolation::CatmullRom).unwrap();
+    let (cands, best) = m.plan(&wind, START, GOAL, 10, 0);
+    let t0 = cands[0].trajectory.as_ref().expect("warm start 0 solved");
+    let tb = cands[best].trajectory.as_ref().unwrap();
+    eprintln!(
+        "warm start 0: {:.3} Wh at mean z {:.1} m; chosen {best}: {:.3} Wh at {:.1} m",
+        t0.energy / 3600.0,
+        mean_z(t0),
+        tb.energy / 3600.0,
+        mean_z(tb)
+    );
+    assert!(
+        mean_z(t0) > 60.0,
+        "warm start 0 left the upper basin: {}",
+        mean_z(t0)
+    );
+    assert!(
+        best != 0 && mean_z(tb) < 50.0,
+        "chosen {best} at {}",
+        mean_z(tb)
+    );
+    assert!(tb.energy < 0.9 * t0.energy);
+}
+
 #[test]
 fn corridor_mode_keeps_the_trajectory_inside_the_corridor() {
     let m = Mission::new(&open_city());
@@ -368,7 +502,7 @@ fn corridor_mode_keeps_the_trajectory_inside_the_corridor() {
         speed: 6.0,
         dir_deg: 200.0,
     });
-    let c = planner::run_candidate(&m.cfg, &m.vehicle, &wind, &ws, s, g, 0, 0);
+    let c = planner::run_candidate(&m.cfg, &m.vehicle, &wind, &ws, s, g, 0, 0, 1);
     assert!(c.feasible(), "{:?}", c.error);
     let hp = corridor.half_planes().unwrap();
     for p in &c.trajectory.unwrap().positions {

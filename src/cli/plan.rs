@@ -168,6 +168,8 @@ struct Spec {
     seed: u64,
     /// Model folder (ours, and profile.json for profile).
     model: PathBuf,
+    /// Warm starts R of the mission (each one's cruise level depends on it).
+    inits: usize,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -348,6 +350,7 @@ impl Setup {
             spec.goal,
             spec.seed,
             r,
+            spec.inits,
         )
     }
 }
@@ -512,7 +515,7 @@ pub fn run(a: PlanArgs, threads: Option<usize>) -> Result<()> {
     } else {
         a.corridor
     };
-    let base = Spec {
+    let mut base = Spec {
         city: a.city.clone(),
         cell: a.cell,
         wind,
@@ -524,6 +527,7 @@ pub fn run(a: PlanArgs, threads: Option<usize>) -> Result<()> {
         corridor,
         seed: a.seed,
         model: a.model.clone(),
+        inits: 0, // set below, once the planner file is read
     };
     // The number of warm starts comes from the config unless given; read it cheaply first.
     let cfg = match &a.config {
@@ -531,6 +535,7 @@ pub fn run(a: PlanArgs, threads: Option<usize>) -> Result<()> {
         None => PlannerConfig::default(),
     };
     let inits = a.inits.unwrap_or(cfg.rrt.inits);
+    base.inits = inits;
     let workers = threads
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
         .clamp(1, inits.max(1));

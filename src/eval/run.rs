@@ -222,6 +222,7 @@ impl Setup {
                             m.goal,
                             seed,
                             r,
+                            self.spec.inits,
                         )
                     })
                     .collect();

@@ -1142,8 +1142,9 @@ impl Candidate {
     }
 }
 
-/// Warm start `index` of a mission: RRT on seed stream `index` of `seed`, then the NLP, then
-/// the post-check. Depends only on its arguments, so candidates can run anywhere (threads,
+/// Warm start `index` of the `count` of a mission ([`rrt::warm_start`]: RRT on seed stream
+/// `index` of `seed`, at a spread cruise level for index ≥ 1), then the NLP, then the
+/// post-check. Depends only on its arguments, so candidates can run anywhere (threads,
 /// worker processes) and in any order with the same results.
 #[allow(clippy::too_many_arguments)]
 pub fn run_candidate(
@@ -1155,6 +1156,7 @@ pub fn run_candidate(
     goal: [f64; 3],
     seed: u64,
     index: usize,
+    count: usize,
 ) -> Candidate {
     let mut c = Candidate {
         index,
@@ -1167,7 +1169,7 @@ pub fn run_candidate(
         check_s: 0.0,
     };
     let t0 = std::time::Instant::now();
-    let path = rrt::plan(cfg, ws, start, goal, seed, index as u64);
+    let path = rrt::warm_start(cfg, ws, start, goal, seed, index, count);
     c.rrt_s = t0.elapsed().as_secs_f64();
     let path = match path {
         Ok((p, stats)) => {

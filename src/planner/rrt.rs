@@ -38,6 +38,11 @@ pub struct RrtSettings {
     pub shortcut_tries: usize,
     /// Corner-cutting passes after shortcutting.
     pub smoothing_passes: usize,
+    /// Warm starts 1..R cruise at altitudes spread evenly over the flight band (warm start 0
+    /// keeps the RRT path); see [`warm_start`].
+    pub spread_altitudes: bool,
+    /// Climb and descent angle of those warm starts' ramps to and from their cruise level, deg.
+    pub cruise_climb_deg: f64,
 }
 
 /// A simple polygon in the horizontal plane (vertices in order, either orientation, not
@@ -145,6 +150,10 @@ pub struct RrtStats {
     pub waypoints: usize,
     pub raw_length_m: f64,
     pub length_m: f64,
+    /// The cruise level of an altitude-spread warm start ([`warm_start`]); None for the RRT
+    /// path itself (warm start 0, or a level the buildings block).
+    #[serde(default)]
+    pub cruise_altitude_m: Option<f64>,
 }
 
 /// The free-space test shared by sampling, edge checks and smoothing.
@@ -318,16 +327,129 @@ pub fn plan(
     raw.reverse();
     let taut = random_shortcuts(&free, shortcut(&free, &raw), s.shortcut_tries, &mut rng);
     let path = smooth(&free, &taut, s.smoothing_passes);
-    let length = |p: &[[f64; 3]]| p.windows(2).map(|w| dist(w[0], w[1])).sum::<f64>();
     let stats = RrtStats {
         iterations,
         tree_nodes: nodes.len(),
         raw_waypoints: raw.len(),
         waypoints: path.len(),
-        raw_length_m: length(&raw),
-        length_m: length(&path),
+        raw_length_m: path_length(&raw),
+        length_m: path_length(&path),
+        cruise_altitude_m: None,
     };
     Ok((path, stats))
+}
+
+fn path_length(p: &[[f64; 3]]) -> f64 {
+    p.windows(2).map(|w| dist(w[0], w[1])).sum()
+}
+
+/// Cruise level of warm start `index` of `count` when altitudes are spread: warm starts
+/// 1..count split the flight band into count − 1 equal layers and take their middles (35, 45,
+/// …, 115 m for R = 10 and the 30–120 m band); warm start 0 has none.
+pub fn cruise_level(cfg: &PlannerConfig, index: usize, count: usize) -> Option<f64> {
+    if !cfg.rrt.spread_altitudes || index == 0 || index >= count {
+        return None;
+    }
+    let layers = (count - 1) as f64;
+    Some(cfg.z_min + (index as f64 - 0.5) / layers * (cfg.z_max - cfg.z_min))
+}
+
+/// Warm start `index` of `count` for a mission: the RRT path of seed stream `index`
+/// ([`plan`]), and for index ≥ 1 (with `spread_altitudes`) the same horizontal track flown at
+/// the warm start's [`cruise_level`], reached and left by straight ramps at `cruise_climb_deg`.
+///
+/// Why: in open air above the roofs the start sees the goal, and every RRT warm start is then
+/// the same straight line at the start's altitude; the NLP refines each one into the same
+/// local optimum, so R warm starts explore no more than one. Where a planning wind's vertical
+/// gradient near that altitude is weak, the optimum a few tens of metres lower (or higher) is
+/// never found. Spreading the warm starts over the band lets the multi-start see it. A level
+/// whose path the buildings (or the corridor) block falls back to the RRT path.
+#[allow(clippy::too_many_arguments)]
+pub fn warm_start(
+    cfg: &PlannerConfig,
+    ws: &Workspace,
+    start: [f64; 3],
+    goal: [f64; 3],
+    seed: u64,
+    index: usize,
+    count: usize,
+) -> Result<(Vec<[f64; 3]>, RrtStats)> {
+    let (path, mut stats) = plan(cfg, ws, start, goal, seed, index as u64)?;
+    let Some(level) = cruise_level(cfg, index, count) else {
+        return Ok((path, stats));
+    };
+    let free = FreeSpace {
+        ws,
+        lo: [ws.x_range[0], ws.y_range[0], cfg.z_min],
+        hi: [ws.x_range[1], ws.y_range[1], cfg.z_max],
+        keep: cfg.clearance + cfg.rrt.margin,
+        check_spacing: cfg.rrt.check_spacing,
+    };
+    match at_cruise_level(&free, &path, level, cfg.rrt.cruise_climb_deg) {
+        Some(cruise) => {
+            stats.waypoints = cruise.len();
+            stats.length_m = path_length(&cruise);
+            stats.cruise_altitude_m = Some(level);
+            Ok((cruise, stats))
+        }
+        None => Ok((path, stats)),
+    }
+}
+
+/// `path`'s horizontal track at altitude `level`: from the start a straight ramp at
+/// `climb_deg` to `level`, the track's interior vertices at `level`, a ramp down (or up) to the
+/// goal. None if the ramps do not fit in the track (they may take at most 80 % of it) or any
+/// edge is not free.
+fn at_cruise_level(
+    free: &FreeSpace,
+    path: &[[f64; 3]],
+    level: f64,
+    climb_deg: f64,
+) -> Option<Vec<[f64; 3]>> {
+    let n = path.len();
+    if n < 2 || !(climb_deg > 0.0 && climb_deg < 90.0) {
+        return None;
+    }
+    let mut s = vec![0.0; n];
+    for k in 1..n {
+        let (dx, dy) = (path[k][0] - path[k - 1][0], path[k][1] - path[k - 1][1]);
+        s[k] = s[k - 1] + (dx * dx + dy * dy).sqrt();
+    }
+    let total = s[n - 1];
+    let tan = climb_deg.to_radians().tan();
+    let ramp_in = (level - path[0][2]).abs() / tan;
+    let ramp_out = (level - path[n - 1][2]).abs() / tan;
+    if !(total > 0.0 && ramp_in + ramp_out <= 0.8 * total) {
+        return None;
+    }
+    // The track's horizontal position at arc length x.
+    let at = |x: f64| {
+        let k = s.partition_point(|&c| c <= x).clamp(1, n - 1);
+        let len = s[k] - s[k - 1];
+        let t = if len > 0.0 { (x - s[k - 1]) / len } else { 0.0 };
+        let (p, q) = (path[k - 1], path[k]);
+        [p[0] + t * (q[0] - p[0]), p[1] + t * (q[1] - p[1])]
+    };
+    let (a, b) = (ramp_in, total - ramp_out);
+    let mut out = vec![path[0]];
+    let mut push = |p: [f64; 3]| {
+        if dist(*out.last().expect("non-empty"), p) > 1e-6 {
+            out.push(p);
+        }
+    };
+    let [x, y] = at(a);
+    push([x, y, level]);
+    for k in 1..n - 1 {
+        if s[k] > a && s[k] < b {
+            push([path[k][0], path[k][1], level]);
+        }
+    }
+    let [x, y] = at(b);
+    push([x, y, level]);
+    push(path[n - 1]);
+    out.windows(2)
+        .all(|w| free.edge_free(w[0], w[1]))
+        .then_some(out)
 }
 
 fn dist2(a: [f64; 3], b: [f64; 3]) -> f64 {
