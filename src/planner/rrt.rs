@@ -13,6 +13,10 @@
 //! The raw path is then shortcut (greedily: from each waypoint, jump to the farthest later
 //! waypoint it sees) and its corners are cut (each corner replaced by points ¼ and ¾ of the way
 //! along its two legs, when those legs stay free), so the NLP starts from a taut, smooth path.
+//!
+//! [`warm_start`] is what the planner calls: warm start 0 is that path; warm starts 1..R fly its
+//! horizontal track at cruise levels spread over the flight band, so that the R warm starts do
+//! not all collapse onto the one straight line the RRT returns whenever the start sees the goal.
 
 use super::{PlannerConfig, Workspace, dist};
 use crate::error::{Error, Result};
