@@ -156,6 +156,18 @@ fn eval_plans_every_method_resumes_and_is_deterministic() {
     assert_eq!(o.status.code(), Some(1));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("run.json") && err.contains("fix:"), "{err}");
+
+    // The same planner file, edited between runs (here: how warm starts are made), is another
+    // evaluation too: the identity records the effective settings, not only the file's name.
+    let cfg = tmp.path().join("planner.toml");
+    std::fs::write(&cfg, "[rrt]\nspread_altitudes = true\n").unwrap();
+    let c = tmp.path().join("c");
+    ok(eval(&c).arg("--config").arg(&cfg));
+    std::fs::write(&cfg, "[rrt]\nspread_altitudes = false\n").unwrap();
+    let o = eval(&c).arg("--config").arg(&cfg).output().unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("run.json") && err.contains("fix:"), "{err}");
 }
 
 #[test]

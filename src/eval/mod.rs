@@ -23,13 +23,19 @@ pub struct EvalOptions {
 }
 
 /// What identifies a run; a resumed run must match it.
-fn run_identity(spec: &EvalSpec, opts: &EvalOptions) -> serde_json::Value {
-    serde_json::json!({
+fn run_identity(spec: &EvalSpec, opts: &EvalOptions) -> Result<serde_json::Value> {
+    // The effective planner and vehicle settings, not only the files named: a change of the
+    // built-in defaults (e.g. how warm starts are made) must not be resumed into old rows.
+    let (cfg, vehicle) =
+        crate::planner::mission::settings(spec.config.as_deref(), spec.vehicle.as_deref())?;
+    Ok(serde_json::json!({
         "format": "geowind-eval/1",
         "spec": spec,
         "missions": opts.missions,
         "rule": opts.rule,
-    })
+        "planner": format!("{cfg:?}"),
+        "vehicle": format!("{vehicle:?}"),
+    }))
 }
 
 /// Rows already in missions.jsonl. A torn last line (an interrupted write) is dropped and
@@ -70,7 +76,7 @@ fn read_rows(path: &Path) -> Result<Vec<Row>> {
 pub fn evaluate(spec: &EvalSpec, opts: &EvalOptions) -> Result<(Vec<Mission>, Vec<Row>)> {
     std::fs::create_dir_all(&opts.out).map_err(|e| Error::io(&opts.out, e))?;
     let id_path = opts.out.join("run.json");
-    let id = run_identity(spec, opts);
+    let id = run_identity(spec, opts)?;
     if id_path.exists() {
         let old: serde_json::Value = std::fs::read_to_string(&id_path)
             .ok()
