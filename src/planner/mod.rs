@@ -49,8 +49,29 @@ pub struct IpoptSettings {
     pub max_iter: i32,
     pub acceptable_tol: f64,
     pub mu_init: f64,
+    /// Barrier parameter update (Ipopt "mu_strategy"): "monotone" or "adaptive".
+    pub mu_strategy: MuStrategy,
     /// KKT factorization: "geowind-ldl" or "mumps" (docs/ipopt.md).
     pub linear_solver: ipopt::LinearSolver,
+}
+
+/// Ipopt's barrier parameter update rule.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum MuStrategy {
+    /// Fiacco–McCormick: μ decreases after each barrier subproblem (Ipopt's default).
+    Monotone,
+    /// μ chosen each iteration from the complementarity (Nocedal, Wächter and Waltz 2009).
+    Adaptive,
+}
+
+impl MuStrategy {
+    fn ipopt_name(self) -> &'static str {
+        match self {
+            MuStrategy::Monotone => "monotone",
+            MuStrategy::Adaptive => "adaptive",
+        }
+    }
 }
 
 /// What the trajectory may do at its two ends.
@@ -1101,6 +1122,7 @@ pub fn optimize(
         .int("max_iter", cfg.ipopt.max_iter)
         .num("acceptable_tol", cfg.ipopt.acceptable_tol)
         .num("mu_init", cfg.ipopt.mu_init)
+        .str("mu_strategy", cfg.ipopt.mu_strategy.ipopt_name())
         .linear_solver(cfg.ipopt.linear_solver);
     let sol = ipopt::solve(&mut nlp, &options)?.into_success("trajectory optimization")?;
     let z = &sol.x;

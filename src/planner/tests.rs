@@ -341,6 +341,21 @@ fn default_config_parses_and_bad_values_are_rejected() {
     let text = DEFAULT_PLANNER_TOML.replace("z_min = 30.0", "z_min = 130.0");
     let e = PlannerConfig::from_toml_str(&text, Path::new("p.toml")).unwrap_err();
     assert!(e.to_string().contains("flight band"), "{e}");
+    // The barrier strategy and the warm-start spreading are settings of the file.
+    assert_eq!(c.ipopt.mu_strategy, MuStrategy::Monotone);
+    assert!(c.rrt.spread_altitudes && c.rrt.cruise_climb_deg == 20.0);
+    let c = PlannerConfig::from_toml_str(
+        "[ipopt]\nmu_strategy = \"adaptive\"\n[rrt]\nspread_altitudes = false",
+        Path::new("p.toml"),
+    )
+    .unwrap();
+    assert_eq!(
+        (c.ipopt.mu_strategy, c.rrt.spread_altitudes),
+        (MuStrategy::Adaptive, false)
+    );
+    let e = PlannerConfig::from_toml_str("[ipopt]\nmu_strategy = \"probing\"", Path::new("p.toml"))
+        .unwrap_err();
+    assert!(e.to_string().contains("p.toml"), "{e}");
 }
 
 /// The experiment behind docs/windfield.md: does the C1 interpolant help the optimizer?
