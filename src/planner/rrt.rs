@@ -170,7 +170,18 @@ struct FreeSpace<'a> {
     check_spacing: f64,
 }
 
-impl FreeSpace<'_> {
+impl<'a> FreeSpace<'a> {
+    /// The flight band over the workspace's box, buildings kept d_clr + the RRT margin away.
+    fn of(cfg: &PlannerConfig, ws: &'a Workspace<'a>) -> Self {
+        FreeSpace {
+            ws,
+            lo: [ws.x_range[0], ws.y_range[0], cfg.z_min],
+            hi: [ws.x_range[1], ws.y_range[1], cfg.z_max],
+            keep: cfg.clearance + cfg.rrt.margin,
+            check_spacing: cfg.rrt.check_spacing,
+        }
+    }
+
     /// Free radius at p: how far p is from leaving the free space through a building (∞ without
     /// an SDF), or a negative number if p is not free.
     fn radius(&self, p: [f64; 3]) -> f64 {
@@ -223,15 +234,8 @@ pub fn plan(
     stream: u64,
 ) -> Result<(Vec<[f64; 3]>, RrtStats)> {
     let s = &cfg.rrt;
-    let mut lo = [ws.x_range[0], ws.y_range[0], cfg.z_min];
-    let mut hi = [ws.x_range[1], ws.y_range[1], cfg.z_max];
-    let mut free = FreeSpace {
-        ws,
-        lo,
-        hi,
-        keep: cfg.clearance + s.margin,
-        check_spacing: s.check_spacing,
-    };
+    let mut free = FreeSpace::of(cfg, ws);
+    let (mut lo, mut hi) = (free.lo, free.hi);
     // An endpoint inside the margin band (but clear of d_clr) would block every edge from it;
     // the margin is a convenience for the NLP, so drop it rather than fail.
     if !(free.is_free(start) && free.is_free(goal)) {
@@ -382,14 +386,12 @@ pub fn warm_start(
     let Some(level) = cruise_level(cfg, index, count) else {
         return Ok((path, stats));
     };
-    let free = FreeSpace {
-        ws,
-        lo: [ws.x_range[0], ws.y_range[0], cfg.z_min],
-        hi: [ws.x_range[1], ws.y_range[1], cfg.z_max],
-        keep: cfg.clearance + cfg.rrt.margin,
-        check_spacing: cfg.rrt.check_spacing,
-    };
-    match at_cruise_level(&free, &path, level, cfg.rrt.cruise_climb_deg) {
+    match at_cruise_level(
+        &FreeSpace::of(cfg, ws),
+        &path,
+        level,
+        cfg.rrt.cruise_climb_deg,
+    ) {
         Some(cruise) => {
             stats.waypoints = cruise.len();
             stats.length_m = path_length(&cruise);
