@@ -28,8 +28,10 @@ use std::time::Instant;
 #[derive(Args, Debug)]
 #[command(
     long_about = "Plan a minimum-energy multirotor trajectory from --start to --goal through a city.\n\n\
-R RRT warm starts (--inits) in the flight band are each refined by a trapezoidal-collocation NLP \
-(Ipopt) that minimizes the rotor energy under the planning wind; the lowest-energy candidate that \
+R warm starts (--inits) are each refined by a trapezoidal-collocation NLP (Ipopt): warm start 0 \
+is the RRT path through the flight band, the others fly its track at cruise levels spread over \
+the band (configs/planner.toml [rrt] spread_altitudes; docs/planner.md). The NLP minimizes the \
+rotor energy under the planning wind; the lowest-energy candidate that \
 Ipopt solved and that passes a dense post-check (clearance, limits) is returned. Warm starts run \
 on --threads threads (worker processes with linear_solver = \"mumps\"); the result does not \
 depend on their number.\n\n\
@@ -515,7 +517,13 @@ pub fn run(a: PlanArgs, threads: Option<usize>) -> Result<()> {
     } else {
         a.corridor
     };
-    let mut base = Spec {
+    // The number of warm starts comes from the config unless given; read it cheaply first.
+    let cfg = match &a.config {
+        Some(p) => PlannerConfig::load(p)?,
+        None => PlannerConfig::default(),
+    };
+    let inits = a.inits.unwrap_or(cfg.rrt.inits);
+    let base = Spec {
         city: a.city.clone(),
         cell: a.cell,
         wind,
@@ -527,15 +535,8 @@ pub fn run(a: PlanArgs, threads: Option<usize>) -> Result<()> {
         corridor,
         seed: a.seed,
         model: a.model.clone(),
-        inits: 0, // set below, once the planner file is read
+        inits,
     };
-    // The number of warm starts comes from the config unless given; read it cheaply first.
-    let cfg = match &a.config {
-        Some(p) => PlannerConfig::load(p)?,
-        None => PlannerConfig::default(),
-    };
-    let inits = a.inits.unwrap_or(cfg.rrt.inits);
-    base.inits = inits;
     let workers = threads
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
         .clamp(1, inits.max(1));

@@ -372,7 +372,6 @@ pub fn cruise_level(cfg: &PlannerConfig, index: usize, count: usize) -> Option<f
 /// gradient near that altitude is weak, the optimum a few tens of metres lower (or higher) is
 /// never found. Spreading the warm starts over the band lets the multi-start see it. A level
 /// whose path the buildings (or the corridor) block falls back to the RRT path.
-#[allow(clippy::too_many_arguments)]
 pub fn warm_start(
     cfg: &PlannerConfig,
     ws: &Workspace,
