@@ -8,7 +8,8 @@ use std::path::PathBuf;
 
 #[derive(Subcommand, Debug)]
 pub enum DatasetCmd {
-    /// Build (or continue building) the training set of the wind model.
+    // An attribute, not a doc comment: that would also reset BuildArgs' long_about.
+    #[command(about = "Build (or continue building) the training set of the wind model")]
     Build(BuildArgs),
     /// Where a build stands: each city done, running (CFD step and phase) or not started, the
     /// share of the work done and the time left; builds nothing.

@@ -56,27 +56,37 @@ pub struct Cli {
 }
 
 #[derive(Subcommand, Debug)]
+// Subcommands whose Args struct carries a long_about name their one-line about in an attribute,
+// not a doc comment: a variant's doc comment also resets long_about, hiding the struct's.
 pub enum Command {
     /// Make, inspect and convert city geometry.
     #[command(subcommand)]
     City(city::CityCmd),
-    /// Compute geometry features (occupancy, SDF, MDDF) in the reference-wind frame.
+    #[command(
+        about = "Compute geometry features (occupancy, SDF, MDDF) in the reference-wind frame"
+    )]
     Features(features::FeaturesArgs),
     /// Inspect, run and time the wind model (Fourier neural operator).
     #[command(subcommand)]
     Model(model::ModelCmd),
-    /// Predict the building-resolved wind for a mission corridor or the whole city (FNO).
+    #[command(
+        about = "Predict the building-resolved wind for a mission corridor or the whole city (FNO)"
+    )]
     Predict(predict::PredictArgs),
-    /// Plan a minimum-energy trajectory from start to goal under a planning wind.
+    #[command(about = "Plan a minimum-energy trajectory from start to goal under a planning wind")]
     Plan(plan::PlanArgs),
     /// Internal: run some of `plan`'s warm starts (job as JSON on stdin, reply on stdout).
     #[command(hide = true)]
     PlanWorker,
-    /// Simulate the building-resolved mean wind of a city (LES), the ground truth.
+    #[command(about = "Simulate the building-resolved mean wind of a city (LES), the ground truth")]
     Cfd(cfd::CfdArgs),
-    /// Score predicted wind (ours, profile, zero) against a CFD field: relative L2 errors.
+    #[command(
+        about = "Score predicted wind (ours, profile, zero) against a CFD field: relative L2 errors"
+    )]
     Accuracy(accuracy::AccuracyArgs),
-    /// Evaluate planning methods on sampled missions under the CFD wind (the paper's tables).
+    #[command(
+        about = "Evaluate planning methods on sampled missions under the CFD wind (the paper's tables)"
+    )]
     Eval(eval::EvalArgs),
     /// Internal: plan missions for `eval` (spec, then one mission per line on stdin).
     #[command(hide = true)]
@@ -137,6 +147,39 @@ pub fn main() -> i32 {
         Err(e) => {
             eprintln!("error: {e}");
             1
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Cli;
+    use clap::CommandFactory;
+
+    /// `geowind help CMD` shows the Args struct's long_about (a variant doc comment once hid it).
+    #[test]
+    fn subcommands_keep_their_long_help() {
+        let cli = Cli::command();
+        for (path, opening) in [
+            (&["plan"][..], "Plan a minimum-energy multirotor trajectory"),
+            (&["eval"], "The paper's decision-level evaluation"),
+            (&["cfd"], "Simulate the wind through a city"),
+            (&["predict"], "Predict the mean wind of a city"),
+            (&["features"], "Compute the neural operator's input features"),
+            (&["accuracy"], "Compare predicted wind with a CFD field"),
+            (&["dataset", "build"], "Build the wind model's training set"),
+            (&["city", "synth"], "Generate a synthetic city"),
+        ] {
+            let mut cmd = &cli;
+            for name in path {
+                cmd = cmd.find_subcommand(name).unwrap();
+            }
+            let long = cmd.get_long_about().map(|s| s.to_string());
+            assert!(
+                long.as_deref().is_some_and(|s| s.starts_with(opening)),
+                "{path:?}: long help {long:?}"
+            );
+            assert!(cmd.get_about().is_some(), "{path:?} has no one-line help");
         }
     }
 }
