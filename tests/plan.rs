@@ -488,6 +488,96 @@ fn spread_warm_starts_find_a_calm_layer_the_straight_one_misses() {
     assert!(tb.energy < 0.9 * t0.energy);
 }
 
+/// A head wind of 4.0 m/s below 40 m, 4.6 m/s from 50 to 90 m and 4.3 m/s above 100 m: weak
+/// altitude gradients (as in the predicted fields of city C) and two basins, the low one best.
+fn two_basin_headwind(g: Grid3) -> GridWind {
+    let step = |z: f64, z0: f64, z1: f64| {
+        let t = ((z - z0) / (z1 - z0)).clamp(0.0, 1.0);
+        t * t * (3.0 - 2.0 * t)
+    };
+    let mut data = Vec::with_capacity(g.len() * 3);
+    for k in 0..g.nz {
+        for _ in 0..g.ny * g.nx {
+            let z = g.centre(k, 0, 0)[2];
+            let u = 4.0 + 0.6 * step(z, 40.0, 50.0) - 0.3 * step(z, 90.0, 100.0);
+            data.extend([-u as f32, 0.0, 0.0]);
+        }
+    }
+    GridWind::new(g, data, Interpolation::CatmullRom).unwrap()
+}
+
+#[test]
+fn altitude_tubes_keep_spread_warm_starts_at_their_levels() {
+    let mut m = Mission::new(&open_city());
+    let wind = two_basin_headwind(m.grid);
+    let (tubed, best) = m.plan(&wind, START, GOAL, 10, 0);
+    m.cfg.rrt.cruise_tube_m = 0.0;
+    let (whole, best_whole) = m.plan(&wind, START, GOAL, 10, 0);
+    let report = |c: &Candidate| {
+        c.trajectory
+            .as_ref()
+            .map(|t| format!("{:.1} m {:.3} Wh", mean_z(t), t.energy / 3600.0))
+            .unwrap_or_else(|| format!("{:?}", c.error))
+    };
+    for (a, b) in tubed.iter().zip(&whole) {
+        eprintln!(
+            "warm start {}: tube {} | band {}",
+            a.index,
+            report(a),
+            report(b)
+        );
+    }
+    let tb = tubed[best].trajectory.as_ref().unwrap();
+    let wb = whole[best_whole].trajectory.as_ref().unwrap();
+    eprintln!(
+        "chosen: tube {best} {:.3} Wh at {:.1} m; band {best_whole} {:.3} Wh at {:.1} m",
+        tb.energy / 3600.0,
+        mean_z(tb),
+        wb.energy / 3600.0,
+        mean_z(wb)
+    );
+    // Warm start 0 has the whole band in both runs; the others only in the second.
+    assert!(tubed[0].altitude_tube_m.is_none() && whole[0].altitude_tube_m.is_none());
+    for c in &tubed[1..] {
+        let level = c.rrt.as_ref().unwrap().cruise_altitude_m.unwrap();
+        assert_eq!(c.altitude_tube_m, Some(15.0));
+        let t = c
+            .trajectory
+            .as_ref()
+            .expect("every spread warm start solved");
+        // Cruise nodes stay within the tube around the level (ramps hold the ends nearer 75 m).
+        let mid = &t.positions[t.positions.len() / 3..2 * t.positions.len() / 3];
+        for p in mid {
+            assert!(
+                (p[2] - level).abs() <= 15.0 + 1e-6,
+                "warm start {} at {} m left its tube around {level} m",
+                c.index,
+                p[2]
+            );
+        }
+    }
+    // The two lowest levels (35 and 45 m) end in the calm layer in their tubes; with the whole
+    // band the barrier drags both up into the strong layer's basin first (the flaw the tubes
+    // mend; with the whole band only a lucky warm start from high up reaches the calm layer).
+    for r in [1, 2] {
+        let (t, w) = (&tubed[r], &whole[r]);
+        let (t, w) = (
+            t.trajectory.as_ref().unwrap(),
+            w.trajectory.as_ref().unwrap(),
+        );
+        assert!(mean_z(t) < 55.0, "tube {r} at {} m", mean_z(t));
+        assert!(mean_z(w) > 60.0, "band {r} at {} m", mean_z(w));
+        assert!(t.energy < 0.98 * w.energy);
+    }
+    assert!(mean_z(tb) < 55.0, "chosen {best} at {} m", mean_z(tb));
+    assert!(
+        tb.energy <= 1.001 * wb.energy,
+        "tube {} J vs band {} J",
+        tb.energy,
+        wb.energy
+    );
+}
+
 #[test]
 fn corridor_mode_keeps_the_trajectory_inside_the_corridor() {
     let m = Mission::new(&open_city());
@@ -614,6 +704,12 @@ fn cli_still_air_plan_and_json_fields() {
     }
     assert_eq!(doc["method"], "agnostic");
     assert_eq!(doc["feasible"], true);
+    // Two warm starts: the RRT path in the whole band, one spread level in its tube.
+    let cands = doc["candidates"].as_array().unwrap();
+    assert_eq!(cands[0]["altitude_tube_m"], Value::Null);
+    assert_eq!(cands[0]["rrt"]["cruise_altitude_m"], Value::Null);
+    assert_eq!(cands[1]["altitude_tube_m"], 15.0);
+    assert_eq!(cands[1]["rrt"]["cruise_altitude_m"], 75.0);
     let node = &doc["nodes"][3];
     for key in ["t", "pos", "vel", "acc", "airspeed", "power_w"] {
         assert!(node.get(key).is_some(), "node lacks {key}");

@@ -1124,6 +1124,7 @@ fn plan_json(
             "iterations": c.trajectory.as_ref().map(|t| t.iterations),
             "energy_wh": c.trajectory.as_ref().map(|t| t.energy / 3600.0),
             "rrt": c.rrt,
+            "altitude_tube_m": c.altitude_tube_m,
             "error": c.error,
         })).collect::<Vec<_>>(),
         "timings": times.json(),

@@ -219,6 +219,15 @@ impl PlannerConfig {
                 "set e.g. goal_bias = 0.1, step_min = 4, step_max = 60 in [rrt]",
             );
         }
+        if !(self.rrt.cruise_tube_m.is_finite() && self.rrt.cruise_tube_m >= 0.0) {
+            return bad(
+                format!(
+                    "\"rrt.cruise_tube_m\" is {}; it must be ≥ 0 m",
+                    self.rrt.cruise_tube_m
+                ),
+                "set e.g. cruise_tube_m = 15 in [rrt], or 0 for the whole flight band",
+            );
+        }
         if self.ipopt.max_iter < 1 {
             return bad(
                 format!("\"ipopt.max_iter\" is {}", self.ipopt.max_iter),
@@ -407,6 +416,9 @@ struct CollocationNlp<'a> {
     alphas: Vec<f64>,
     /// Corridor half-planes a·(x, y) ≤ b, applied to every interior node.
     half_planes: Vec<([f64; 2], f64)>,
+    /// Per node altitude bounds (m), inside the flight band: the band itself, or a tube
+    /// around the warm start ([`optimize_within`]).
+    z_bounds: Vec<[f64; 2]>,
     timing: CallbackTimes,
 }
 
@@ -870,6 +882,8 @@ impl Nlp for CollocationNlp<'_> {
                     (self.start[c], self.start[c])
                 } else if i == self.n() - 1 {
                     (self.goal[c], self.goal[c])
+                } else if c == 2 {
+                    (self.z_bounds[i][0], self.z_bounds[i][1])
                 } else {
                     (box_lo[c], box_hi[c])
                 };
@@ -1027,7 +1041,8 @@ pub fn check_endpoint(name: &str, p: [f64; 3], cfg: &PlannerConfig, ws: &Workspa
 }
 
 /// Refine one warm start (a polyline from `start` to `goal`, e.g. an RRT path) into the
-/// minimum-energy trajectory under `wind`. A solve that does not converge is an error.
+/// minimum-energy trajectory under `wind`, anywhere in the flight band. A solve that does not
+/// converge is an error.
 pub fn optimize(
     cfg: &PlannerConfig,
     vehicle: &Vehicle,
@@ -1036,6 +1051,30 @@ pub fn optimize(
     start: [f64; 3],
     goal: [f64; 3],
     warm_path: &[[f64; 3]],
+) -> Result<Trajectory> {
+    optimize_within(cfg, vehicle, wind, workspace, start, goal, warm_path, None)
+}
+
+/// [`optimize`], with each node's altitude held within ± `altitude_tube` m of the warm start's
+/// altitude at that node (and inside the band) when given.
+///
+/// Why: the energy's altitude gradient is weak (a few % of the power over the band), while
+/// Ipopt's log barrier on the band bounds, μ (1/(z − z_min) − 1/(z_max − z)) per node at
+/// μ₀ = 0.1, is not; in the whole band every warm start is dragged to one basin near the band's
+/// middle before μ is small (docs/planner.md, "Altitude tubes"). In a tube centred on the warm
+/// start that pull is centred on the warm start's own level, so warm starts at different levels
+/// end at different levels, and best-of-R picks among them. The warm start itself is inside
+/// the tube, so the tube never makes a solvable warm start infeasible.
+#[allow(clippy::too_many_arguments)]
+pub fn optimize_within(
+    cfg: &PlannerConfig,
+    vehicle: &Vehicle,
+    wind: &dyn WindField,
+    workspace: &Workspace,
+    start: [f64; 3],
+    goal: [f64; 3],
+    warm_path: &[[f64; 3]],
+    altitude_tube: Option<f64>,
 ) -> Result<Trajectory> {
     check_endpoint("start", start, cfg, workspace)?;
     check_endpoint("goal", goal, cfg, workspace)?;
@@ -1104,6 +1143,16 @@ pub fn optimize(
         .segment_samples
         .max((seg_len / cfg.sample_spacing).ceil() as usize - 1);
     let alphas = (1..=k_seg).map(|k| k as f64 / (k_seg + 1) as f64).collect();
+    let z_bounds = pts
+        .iter()
+        .map(|p| match altitude_tube {
+            Some(h) if h > 0.0 => [
+                (p[2] - h).clamp(cfg.z_min, cfg.z_max),
+                (p[2] + h).clamp(cfg.z_min, cfg.z_max),
+            ],
+            _ => [cfg.z_min, cfg.z_max],
+        })
+        .collect();
     let mut nlp = CollocationNlp {
         cfg,
         vehicle,
@@ -1115,6 +1164,7 @@ pub fn optimize(
         energy_scale,
         alphas,
         half_planes,
+        z_bounds,
         timing: CallbackTimes::default(),
     };
     let options = Options::default()
@@ -1148,6 +1198,9 @@ pub struct Candidate {
     pub trajectory: Option<Trajectory>,
     pub check: Option<CheckReport>,
     pub error: Option<String>,
+    /// The altitude tube the NLP kept this warm start in (m, ± around it), if any.
+    #[serde(default)]
+    pub altitude_tube_m: Option<f64>,
     /// Seconds spent in the RRT, the NLP and the post-check.
     pub rrt_s: f64,
     pub nlp_s: f64,
@@ -1186,6 +1239,7 @@ pub fn run_candidate(
         trajectory: None,
         check: None,
         error: None,
+        altitude_tube_m: None,
         rrt_s: 0.0,
         nlp_s: 0.0,
         check_s: 0.0,
@@ -1205,7 +1259,16 @@ pub fn run_candidate(
     };
     let t1 = std::time::Instant::now();
     let interior = &path[1..path.len() - 1];
-    let t = optimize(cfg, vehicle, wind, ws, start, goal, interior);
+    // Warm starts at a spread cruise level are optimized in a tube around it (see
+    // optimize_within); warm start 0 and fallbacks to the RRT path get the whole band.
+    let tube = c
+        .rrt
+        .as_ref()
+        .and_then(|s| s.cruise_altitude_m)
+        .map(|_| cfg.rrt.cruise_tube_m)
+        .filter(|&h| h > 0.0);
+    c.altitude_tube_m = tube;
+    let t = optimize_within(cfg, vehicle, wind, ws, start, goal, interior, tube);
     c.nlp_s = t1.elapsed().as_secs_f64();
     match t {
         Ok(t) => {

@@ -47,6 +47,9 @@ pub struct RrtSettings {
     pub spread_altitudes: bool,
     /// Climb and descent angle of those warm starts' ramps to and from their cruise level, deg.
     pub cruise_climb_deg: f64,
+    /// Those warm starts are optimized with each node's altitude held within ± this of the warm
+    /// start's altitude there (m; 0 = the whole flight band); see [`crate::planner::optimize_within`].
+    pub cruise_tube_m: f64,
 }
 
 /// A simple polygon in the horizontal plane (vertices in order, either orientation, not

@@ -188,6 +188,7 @@ fn fd_check(wind: &dyn WindField, endpoints: Endpoints) {
         energy_scale: 1e4,
         alphas: vec![0.25, 0.5, 0.75],
         half_planes: vec![([0.6, 0.8], 1e4), ([-1.0, 0.0], 0.0)],
+        z_bounds: vec![[cfg.z_min, cfg.z_max]; n],
         timing: CallbackTimes::default(),
     };
     hessian_check(&mut nlp, &z0);
@@ -344,6 +345,7 @@ fn default_config_parses_and_bad_values_are_rejected() {
     // The barrier strategy and the warm-start spreading are settings of the file.
     assert_eq!(c.ipopt.mu_strategy, MuStrategy::Monotone);
     assert!(c.rrt.spread_altitudes && c.rrt.cruise_climb_deg == 20.0);
+    assert_eq!(c.rrt.cruise_tube_m, 15.0);
     let c = PlannerConfig::from_toml_str(
         "[ipopt]\nmu_strategy = \"adaptive\"\n[rrt]\nspread_altitudes = false",
         Path::new("p.toml"),
@@ -356,6 +358,9 @@ fn default_config_parses_and_bad_values_are_rejected() {
     let e = PlannerConfig::from_toml_str("[ipopt]\nmu_strategy = \"probing\"", Path::new("p.toml"))
         .unwrap_err();
     assert!(e.to_string().contains("p.toml"), "{e}");
+    let e = PlannerConfig::from_toml_str("[rrt]\ncruise_tube_m = -5.0", Path::new("p.toml"))
+        .unwrap_err();
+    assert!(e.to_string().contains("cruise_tube_m"), "{e}");
 }
 
 /// The experiment behind docs/windfield.md: does the C1 interpolant help the optimizer?
