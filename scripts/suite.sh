@@ -6,6 +6,13 @@
 #
 #   bash scripts/suite.sh                      # everything (many hours of CFD on a laptop)
 #   SUITE_CASES="ci_4_270" MISSIONS=16 INITS=3 bash scripts/suite.sh   # a quick check
+#   SUITE_CASES="hs_4_270 hi_4_270" MISSIONS=128 CORRIDOR_CITY="" bash scripts/suite.sh
+#
+# Cities: the sample cities data/cities/{A..E,ci}.npy, and held-out 480 m cities h* that the
+# suite synthesizes itself into OUT/cities (`geowind city synth`, seeds 4001-4005, which neither
+# the training set (2101-2124, 2901-2903) nor the sample cities (1001-1006) use): hs suburban,
+# hi irregular, hx mixed, hm midrise-grid, hd dense-highrise. A 480 m city's CFD takes 10-20
+# min on 2 cores against hours for a 1.2 km one, so they give held-out verdicts on a laptop.
 #
 # Environment: SUITE_CASES (space-separated CITY_SPEED_DIR names, CITY one of data/cities/*),
 # MISSIONS (256), INITS (10), METHODS (gt,ours,profile,agnostic), CORRIDOR_CITY (A; "" skips the
@@ -20,24 +27,41 @@ OUT=${OUT:-results/suite}
 MISSIONS=${MISSIONS:-256}
 INITS=${INITS:-10}
 METHODS=${METHODS:-gt,ours,profile,agnostic}
-CASES=${SUITE_CASES:-"A_4_270 A_2_270 A_8_270 B_4_270 C_4_270 D_4_270 E_4_270 A_4_225"}
+CASES=${SUITE_CASES:-"hs_4_270 hi_4_270 hx_4_270 hs_8_270 hm_4_270 A_4_270 A_2_270 A_8_270 B_4_270 C_4_270 D_4_270 E_4_270 A_4_225"}
 CORRIDOR_CITY=${CORRIDOR_CITY-A}
 T=()
 [ -n "${THREADS:-}" ] && T=(--threads "$THREADS")
 G=${GEOWIND:-target/release/geowind}
 [ -n "${GEOWIND:-}" ] || cargo build --release --quiet
-mkdir -p "$OUT/cfd" "$OUT/eval" "$OUT/corridor" "$OUT/logs"
+mkdir -p "$OUT/cfd" "$OUT/eval" "$OUT/corridor" "$OUT/logs" "$OUT/cities"
 # shellcheck source=scripts/lib.sh
 . scripts/lib.sh
 echo "suite: start $(stamp)" | tee -a "$OUT/logs/suite.log"
 
+# The height map of suite city $1: a sample city, or a held-out 480 m city made on first use.
+city_npy() {
+  if [ -f "data/cities/$1.npy" ]; then echo "data/cities/$1.npy"; return; fi
+  local style seed
+  case $1 in
+    hs) style=suburban seed=4003 ;;
+    hi) style=irregular seed=4004 ;;
+    hx) style=mixed seed=4005 ;;
+    hm) style=midrise-grid seed=4001 ;;
+    hd) style=dense-highrise seed=4002 ;;
+    *) echo "suite: no city $1 (data/cities/$1.npy or one of hs hi hx hm hd)" >&2; return 1 ;;
+  esac
+  local f="$OUT/cities/$1.npy"
+  [ -f "$f" ] || "$G" city synth --style "$style" --size 480 --seed "$seed" --out "$f" >&2
+  echo "$f"
+}
+
 cfd() { # name city speed dir
-  cached_cfd "$OUT/cfd/$1.npy" "$2" "$3" "$4" "$OUT/logs/suite.log"
+  cached_cfd "$OUT/cfd/$1.npy" "$(city_npy "$2")" "$3" "$4" "$OUT/logs/suite.log"
 }
 
 evaluate() { # dir city name speed dir corridor
   echo "suite: eval $1 start $(stamp)" | tee -a "$OUT/logs/suite.log"
-  "$G" "${T[@]}" eval --city "data/cities/$2.npy" --cfd "$OUT/cfd/$3.npy" --wind "$4,$5" \
+  "$G" "${T[@]}" eval --city "$(city_npy "$2")" --cfd "$OUT/cfd/$3.npy" --wind "$4,$5" \
     --missions "$MISSIONS" --inits "$INITS" --methods "$METHODS" --corridor "$6" --out "$1" \
     > "$1.stdout.md"
   echo "suite: eval $1 end $(stamp)" | tee -a "$OUT/logs/suite.log"

@@ -8,6 +8,7 @@ its cities are not ours, so only the pattern is comparable), the corridor study,
 the versions and the runtimes.
 """
 import argparse
+import re
 import csv
 import datetime
 import json
@@ -129,6 +130,31 @@ def run(cmd):
         return "unknown"
 
 
+HELD_OUT = {"hs": ("suburban", 4003), "hi": ("irregular", 4004), "hx": ("mixed", 4005),
+            "hm": ("midrise-grid", 4001), "hd": ("dense-highrise", 4002)}
+
+
+def previous_sections(report: Path):
+    """The previous REPORT.md's sections by heading ("## ..."), and its runtime log lines, so a
+    case evaluated on another machine (whose results/ folder is not here) keeps its tables."""
+    if not report.is_file():
+        return {}, []
+    sections, name = {}, None
+    for line in report.read_text().splitlines():
+        # Case sections hold summary.md's own "## " tables: only these headings start one.
+        if line.startswith("## ") and (line.endswith("(city · m/s · direction)")
+                                       or line.startswith(("## Runtimes", "## Corridor study"))):
+            name = line
+            sections[name] = []
+        elif name is not None:
+            sections[name].append(line)
+    log = []
+    for line in sections.get("## Runtimes (UTC start/end of each step)", []):
+        if line and line != "```":
+            log.append(line)
+    return sections, log
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", type=Path, required=True)
@@ -136,7 +162,12 @@ def main():
     ap.add_argument("--corridor-case", default="")
     a = ap.parse_args()
     lines = ["# geowind benchmark suite report", ""]
-    done = [c for c in a.cases.split() if read_summary(a.out / "eval" / c) is not None]
+    old, old_log = previous_sections(a.out / "REPORT.md")
+    heading = lambda case: f"## {case.replace('_', ' · ')} (city · m/s · direction)"
+    carried = [c for c in a.cases.split() if read_summary(a.out / "eval" / c) is None
+               and old.get(heading(c), ["not run yet"]) and
+               "not run yet" not in "\n".join(old.get(heading(c), ["not run yet"]))]
+    done = [c for c in a.cases.split() if read_summary(a.out / "eval" / c) is not None] + carried
     lines += [f"- cases evaluated: {len(done)} of {len(a.cases.split())} ({', '.join(done) or 'none'});"
               " the others say \"not run yet\" below",
               f"- machine: {machine()}",
@@ -146,18 +177,42 @@ def main():
               f"eval folder's summary.md",
               "- planner: warm starts spread over the flight band since commit da84f47 (21 Dec "
               "2026, 22:15 UTC); evaluations started before then flew R copies of the RRT's "
-              "straight line (docs/planner.md)", ""]
+              "straight line (docs/planner.md)",
+              "- planner: those spread warm starts are optimized in an altitude tube of ±15 m "
+              "around themselves since commit b9a5e13 (23 Dec 2026); before, in the whole band "
+              "(docs/planner.md, \"Altitude tubes\")",
+              "- cities hs, hi, hx, hm, hd: held-out 480 m cities the suite synthesizes "
+              "(`geowind city synth --size 480`, seeds 4001-4005, used by neither the training "
+              "set nor the sample cities)", ""]
     log = a.out / "logs" / "suite.log"
-    if log.is_file():
-        lines += ["## Runtimes (UTC start/end of each step)", "", "```",
-                  *log.read_text().strip().splitlines()[-80:], "```", ""]
+    new_log = log.read_text().strip().splitlines() if log.is_file() else []
+    runtimes = [x for x in old_log if x not in new_log] + new_log
+    if runtimes:
+        lines += ["## Runtimes (UTC start/end of each step)", "", "```", *runtimes[-80:], "```",
+                  ""]
     for case in a.cases.split():
         d = a.out / "eval" / case
         s = read_summary(d)
-        lines += [f"## {case.replace('_', ' · ')} (city · m/s · direction)", ""]
+        lines += [heading(case), ""]
+        if case in carried:
+            body = old[heading(case)]
+            note = (f"(Carried over from the previous REPORT.md: results/suite/eval/{case} is "
+                    "not on the machine that wrote this one.)")
+            while body and body[0] == "":
+                body = body[1:]
+            lines += ([note, ""] if note not in body else []) + body
+            while lines and lines[-1] == "":
+                lines.pop()
+            lines.append("")
+            continue
         if s is None:
             lines += ["not run yet", ""]
             continue
+        city = case.split("_")[0]
+        if city in HELD_OUT:
+            style, seed = HELD_OUT[city]
+            lines += [f"Held-out 480 m × 480 m city: `geowind city synth --style {style} "
+                      f"--size 480 --seed {seed}`.", ""]
         side = read_cfd_side(a.out / "cfd" / f"{case}.json")
         if side:
             lines += [side, ""]
@@ -185,7 +240,18 @@ def main():
                 row += (" " + " / ".join(f"{v:.1f}" for v in p) + " |") if p else " – |"
             lines.append(row)
         lines += ["", *verdicts(s, case), "", (d / "summary.md").read_text().split("\n", 2)[2], ""]
-    if a.corridor_case:
+    corridor_heading = f"## Corridor study ({a.corridor_case}, all regimes)"
+    corridor_here = a.corridor_case and any(
+        (a.out / "corridor" / f"{a.corridor_case}_r{r}" / "summary.md").is_file()
+        for r in ["full", "0.5", "0.2", "0.1"])
+    if a.corridor_case and not corridor_here and corridor_heading in old:
+        note = ("(Carried over from the previous REPORT.md: results/suite/corridor is not on the "
+                "machine that wrote this one.)")
+        body = old[corridor_heading]
+        while body and body[0] == "":
+            body = body[1:]
+        lines += [corridor_heading, ""] + ([note, ""] if note not in body else []) + body
+    elif a.corridor_case:
         lines += [f"## Corridor study ({a.corridor_case}, all regimes)", "",
                   "| method | corridor | missions | Wh/km | failures | paper Wh/km |",
                   "|---|---|---:|---:|---:|---:|"]
@@ -234,6 +300,10 @@ def provenance(d: Path):
         spread = "spread_altitudes: true" in planner
         text += "; warm starts " + ("spread over the flight band" if spread
                                     else "all from the RRT path")
+        tube = re.search(r"cruise_tube_m: ([0-9.]+)", planner)
+        if spread:
+            text += (f", optimized in ±{float(tube.group(1)):g} m altitude tubes"
+                     if tube and float(tube.group(1)) > 0 else ", optimized in the whole band")
     return text + "."
 
 
