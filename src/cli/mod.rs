@@ -165,7 +165,10 @@ mod tests {
             (&["eval"], "The paper's decision-level evaluation"),
             (&["cfd"], "Simulate the wind through a city"),
             (&["predict"], "Predict the mean wind of a city"),
-            (&["features"], "Compute the neural operator's input features"),
+            (
+                &["features"],
+                "Compute the neural operator's input features",
+            ),
             (&["accuracy"], "Compare predicted wind with a CFD field"),
             (&["dataset", "build"], "Build the wind model's training set"),
             (&["city", "synth"], "Generate a synthetic city"),

@@ -8,6 +8,7 @@
 
 use crate::city::rotate::WindFrame;
 use crate::grid::Grid3;
+use rayon::prelude::*;
 
 /// Where the reference-frame field lives: a window of the reference grid.
 pub struct RefField<'a> {
@@ -49,36 +50,45 @@ pub fn to_city(
         field.grid.nz, nz,
         "reference and city grids share their layers"
     );
-    let mut out = vec![f32::NAN; 3 * city.len()];
     let g = field.grid;
+    let plane = ny * nx;
+    let mut out = vec![f32::NAN; 3 * city.len()];
+    // Layer by layer, in parallel: each layer reads one plane of the window and writes one of
+    // the city grid, both row by row (a column-by-column walk strides a whole plane per layer).
     match quarter_turns {
         Some(q) => {
             // rotate_quarter: reference (j2, i2) holds city (j, i) below.
             let [ny2, nx2] = ref_dims;
+            let mut map = Vec::with_capacity(g.ny * g.nx);
             for jw in 0..g.ny {
                 for iw in 0..g.nx {
                     let (j2, i2) = (jw + field.offset[0], iw + field.offset[1]);
+                    debug_assert!(j2 < ny2 && i2 < nx2);
                     let (j, i) = match q.rem_euclid(4) {
                         0 => (j2, i2),
                         1 => (ny - 1 - i2, j2),
                         2 => (ny - 1 - j2, nx - 1 - i2),
                         _ => (i2, nx - 1 - j2),
                     };
-                    debug_assert!(j2 < ny2 && i2 < nx2);
-                    for k in 0..nz {
-                        let s = 3 * g.idx(k, jw, iw);
-                        let (u, v) = quarter_back(q, field.data[s], field.data[s + 1]);
-                        let c = 3 * city.idx(k, j, i);
-                        out[c] = u * scale;
-                        out[c + 1] = v * scale;
-                        out[c + 2] = field.data[s + 2] * scale;
-                    }
+                    map.push(j * nx + i);
                 }
             }
+            out.par_chunks_mut(3 * plane)
+                .enumerate()
+                .for_each(|(k, layer)| {
+                    let src = &field.data[3 * k * g.ny * g.nx..3 * (k + 1) * g.ny * g.nx];
+                    for (w, &c) in map.iter().enumerate() {
+                        let s = &src[3 * w..3 * w + 3];
+                        let (u, v) = quarter_back(q, s[0], s[1]);
+                        layer[3 * c] = u * scale;
+                        layer[3 * c + 1] = v * scale;
+                        layer[3 * c + 2] = s[2] * scale;
+                    }
+                });
         }
         None => {
-            let (s, co) = frame.theta.sin_cos();
-            let (s, co) = (s as f32, co as f32);
+            // Per city column: the four bilinear taps (window column index, weight).
+            let mut taps = Vec::with_capacity(plane);
             for j in 0..ny {
                 for i in 0..nx {
                     let p = city.centre(0, j, i);
@@ -89,38 +99,48 @@ pub fn to_city(
                     let (i0, j0) = (fx.floor() as usize, fy.floor() as usize);
                     let (i1, j1) = ((i0 + 1).min(g.nx - 1), (j0 + 1).min(g.ny - 1));
                     let (tx, ty) = ((fx - i0 as f64) as f32, (fy - j0 as f64) as f32);
-                    let taps = [
-                        (j0, i0, (1.0 - tx) * (1.0 - ty)),
-                        (j0, i1, tx * (1.0 - ty)),
-                        (j1, i0, (1.0 - tx) * ty),
-                        (j1, i1, tx * ty),
-                    ];
-                    for k in 0..nz {
+                    taps.push([
+                        (j0 * g.nx + i0, (1.0 - tx) * (1.0 - ty)),
+                        (j0 * g.nx + i1, tx * (1.0 - ty)),
+                        (j1 * g.nx + i0, (1.0 - tx) * ty),
+                        (j1 * g.nx + i1, tx * ty),
+                    ]);
+                }
+            }
+            let (s, co) = frame.theta.sin_cos();
+            let (s, co) = (s as f32, co as f32);
+            out.par_chunks_mut(3 * plane)
+                .enumerate()
+                .for_each(|(k, layer)| {
+                    let src = &field.data[3 * k * g.ny * g.nx..3 * (k + 1) * g.ny * g.nx];
+                    for (c, column) in taps.iter().enumerate() {
                         let mut v = [0f32; 3];
-                        for &(jj, ii, w) in &taps {
+                        for &(w_idx, w) in column {
+                            // A zero weight skips its tap, so a NaN there does not spread.
                             if w == 0.0 {
                                 continue;
                             }
-                            let src = 3 * g.idx(k, jj, ii);
-                            for (vd, &fd) in v.iter_mut().zip(&field.data[src..src + 3]) {
+                            for (vd, &fd) in v.iter_mut().zip(&src[3 * w_idx..3 * w_idx + 3]) {
                                 *vd += w * fd;
                             }
                         }
                         // Q_θᵀ (u, v) = (c u + s v, −s u + c v).
-                        let c = 3 * city.idx(k, j, i);
-                        out[c] = (co * v[0] + s * v[1]) * scale;
-                        out[c + 1] = (-s * v[0] + co * v[1]) * scale;
-                        out[c + 2] = v[2] * scale;
+                        layer[3 * c] = (co * v[0] + s * v[1]) * scale;
+                        layer[3 * c + 1] = (-s * v[0] + co * v[1]) * scale;
+                        layer[3 * c + 2] = v[2] * scale;
                     }
+                });
+        }
+    }
+    out.par_chunks_mut(3 * plane)
+        .zip(solid.par_chunks(plane))
+        .for_each(|(layer, solid)| {
+            for (c, &sld) in solid.iter().enumerate() {
+                if sld != 0 {
+                    layer[3 * c..3 * c + 3].fill(0.0);
                 }
             }
-        }
-    }
-    for (c, &sld) in solid.iter().enumerate() {
-        if sld != 0 {
-            out[3 * c..3 * c + 3].fill(0.0);
-        }
-    }
+        });
     out
 }
 
