@@ -7,7 +7,6 @@
 //! cell and nothing depends on whether the weights sum to 1.
 
 use super::patches::{Patch, PatchGrid};
-use rayon::prelude::*;
 
 /// Which weights to blend with.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -50,51 +49,37 @@ impl Blender {
         let [_, ny, nx] = self.dims;
         let [k0, j0, i0] = patch.origin;
         let (jw, iw) = (j0 - self.offset[0], i0 - self.offset[1]);
-        let plane = ny * nx;
-        // The patch's layers in parallel: each writes its own plane of the sums, and every cell
-        // still adds the patches in the same order, so the result is the serial one.
-        self.acc
-            .par_chunks_mut(3 * plane)
-            .zip(self.wsum.par_chunks_mut(plane))
-            .skip(k0)
-            .take(pz)
-            .enumerate()
-            .for_each(|(k, (acc, wsum))| {
-                for j in 0..py {
-                    let wzy = w[0][k] * w[1][j];
-                    let row = (jw + j) * nx + iw;
-                    let src = (k * py + j) * px;
-                    for i in 0..px {
-                        let wt = wzy * w[2][i];
-                        let c = row + i;
-                        wsum[c] += wt;
-                        for d in 0..3 {
-                            acc[3 * c + d] += wt * values[3 * (src + i) + d];
-                        }
+        for k in 0..pz {
+            for j in 0..py {
+                let wzy = w[0][k] * w[1][j];
+                let row = ((k0 + k) * ny + jw + j) * nx + iw;
+                let src = (k * py + j) * px;
+                for i in 0..px {
+                    let wt = wzy * w[2][i];
+                    let c = row + i;
+                    self.wsum[c] += wt;
+                    for d in 0..3 {
+                        self.acc[3 * c + d] += wt * values[3 * (src + i) + d];
                     }
                 }
-            });
+            }
+        }
     }
 
     /// The blended field (nz, ny, nx, 3) on the window: NaN where no patch contributed, 0 in
     /// solid cells (`solid` on the window, (nz, ny, nx)).
     pub fn finish(self, solid: &[u8]) -> Vec<f32> {
         let mut out = self.acc;
-        let plane = self.dims[1] * self.dims[2];
-        out.par_chunks_mut(3 * plane)
-            .zip(self.wsum.par_chunks(plane))
-            .zip(solid.par_chunks(plane))
-            .for_each(|((out, wsum), solid)| {
-                for ((v, &w), &sld) in out.chunks_exact_mut(3).zip(wsum).zip(solid) {
-                    if sld != 0 {
-                        v.fill(0.0);
-                    } else if w > 0.0 {
-                        v.iter_mut().for_each(|x| *x /= w);
-                    } else {
-                        v.fill(f32::NAN);
-                    }
-                }
-            });
+        for (c, &w) in self.wsum.iter().enumerate() {
+            let v = &mut out[3 * c..3 * c + 3];
+            if solid[c] != 0 {
+                v.fill(0.0);
+            } else if w > 0.0 {
+                v.iter_mut().for_each(|x| *x /= w);
+            } else {
+                v.fill(f32::NAN);
+            }
+        }
         out
     }
 }
