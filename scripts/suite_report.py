@@ -81,6 +81,34 @@ def verdicts(s, case):
     return out
 
 
+def overview(lines):
+    """One row per evaluated case, read back from the verdict tables of the report's case
+    sections (fresh or carried over): whether ours < profile < agnostic held and ours' share of
+    the ground-truth saving, per regime, and ours' all-regime overhead."""
+    rows, case = [], None
+    for line in lines:
+        if line.startswith("## ") and line.endswith("(city · m/s · direction)"):
+            case = line[3:].split(" (")[0]
+            rows.append([case, {}])
+        elif case and line.startswith("| ") and rows and line.split(" | ")[0][2:] in REGIMES:
+            cells = [c.strip() for c in line.strip("|").split("|")]
+            if len(cells) == 4 and (cells[1].startswith(("yes", "no", "–"))):
+                rows[-1][1][cells[0]] = cells
+    rows = [r for r in rows if r[1]]
+    if not rows:
+        return []
+    out = ["## Overview", "",
+           "Per evaluated case: ours < profile < agnostic (yes/no) and ours' share of the "
+           "ground-truth saving, per regime; ours' overhead vs ground truth over all regimes.",
+           "", "| case | all | tail | head | cross | ours' overhead (all) |",
+           "|---|---|---|---|---|---:|"]
+    for case, v in rows:
+        cell = lambda g: (f"{v[g][1].split(' ')[0]}, {v[g][2].split(' ')[0]}" if g in v else "–")
+        over = v["all"][3] if "all" in v else "–"
+        out.append(f"| {case} | " + " | ".join(cell(g) for g in REGIMES) + f" | {over} |")
+    return out + [""]
+
+
 def inference_time(d: Path, r: str):
     """(seconds, patches) of ours' prediction at corridor width r from an eval folder's
     prediction.json: the full field for r = full, else the mean of its timed corridor
@@ -184,6 +212,7 @@ def main():
               "- cities hs, hi, hx, hm, hd: held-out 480 m cities the suite synthesizes "
               "(`geowind city synth --size 480`, seeds 4001-4005, used by neither the training "
               "set nor the sample cities)", ""]
+    header_end = len(lines)
     log = a.out / "logs" / "suite.log"
     new_log = log.read_text().strip().splitlines() if log.is_file() else []
     runtimes = [x for x in old_log if x not in new_log] + new_log
@@ -281,6 +310,7 @@ def main():
                       "the corridor prediction of the first five missions, mean; wall s on the "
                       "eval's threads):", "", "| corridor | s | patches |", "|---|---:|---:|",
                       *times, ""]
+    lines[header_end:header_end] = overview(lines)
     (a.out / "REPORT.md").write_text("\n".join(lines) + "\n")
     print(f"wrote {a.out / 'REPORT.md'}")
 
