@@ -56,12 +56,16 @@ city_npy() {
 }
 
 cfd() { # name city speed dir
-  cached_cfd "$OUT/cfd/$1.npy" "$(city_npy "$2")" "$3" "$4" "$OUT/logs/suite.log"
+  local city
+  city=$(city_npy "$2") || exit 1
+  cached_cfd "$OUT/cfd/$1.npy" "$city" "$3" "$4" "$OUT/logs/suite.log"
 }
 
 evaluate() { # dir city name speed dir corridor
   echo "suite: eval $1 start $(stamp)" | tee -a "$OUT/logs/suite.log"
-  "$G" "${T[@]}" eval --city "$(city_npy "$2")" --cfd "$OUT/cfd/$3.npy" --wind "$4,$5" \
+  local city
+  city=$(city_npy "$2") || exit 1
+  "$G" "${T[@]}" eval --city "$city" --cfd "$OUT/cfd/$3.npy" --wind "$4,$5" \
     --missions "$MISSIONS" --inits "$INITS" --methods "$METHODS" --corridor "$6" --out "$1" \
     > "$1.stdout.md"
   echo "suite: eval $1 end $(stamp)" | tee -a "$OUT/logs/suite.log"
