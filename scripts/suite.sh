@@ -14,7 +14,7 @@
 # hi irregular, hx mixed, hm midrise-grid, hd dense-highrise. A 480 m city's CFD takes 10-20
 # min on 2 cores against hours for a 1.2 km one, so they give held-out verdicts on a laptop.
 #
-# Environment: SUITE_CASES (space-separated CITY_SPEED_DIR names, CITY one of data/cities/*),
+# Environment: SUITE_CASES (space-separated CITY_SPEED_DIR names, CITY one of data/cities/* or h*),
 # MISSIONS (256), INITS (10), METHODS (gt,ours,profile,agnostic), CORRIDOR_CITY (A; "" skips the
 # corridor study), THREADS (all cores), OUT (results/suite), CFD_JOBS (1: the CFD fields one
 # at a time on THREADS threads; N > 1: all fields first, N at a time on THREADS / N threads

@@ -158,10 +158,6 @@ def run(cmd):
         return "unknown"
 
 
-HELD_OUT = {"hs": ("suburban", 4003), "hi": ("irregular", 4004), "hx": ("mixed", 4005),
-            "hm": ("midrise-grid", 4001), "hd": ("dense-highrise", 4002)}
-
-
 def previous_sections(report: Path):
     """The previous REPORT.md's sections by heading ("## ..."), and its runtime log lines, so a
     case evaluated on another machine (whose results/ folder is not here) keeps its tables."""
@@ -237,11 +233,12 @@ def main():
         if s is None:
             lines += ["not run yet", ""]
             continue
-        city = case.split("_")[0]
-        if city in HELD_OUT:
-            style, seed = HELD_OUT[city]
-            lines += [f"Held-out 480 m × 480 m city: `geowind city synth --style {style} "
-                      f"--size 480 --seed {seed}`.", ""]
+        # A held-out city synthesized by suite.sh: its sidecar says how it was made.
+        side_city = a.out / "cities" / f"{case.split('_')[0]}.json"
+        if side_city.is_file():
+            c = json.loads(side_city.read_text())
+            lines += [f"Held-out {c['size'][0]:g} m × {c['size'][1]:g} m city: `geowind city synth "
+                      f"--style {c['style']} --size {c['size'][0]:g} --seed {c['seed']}`.", ""]
         side = read_cfd_side(a.out / "cfd" / f"{case}.json")
         if side:
             lines += [side, ""]
