@@ -30,7 +30,8 @@ use std::time::Instant;
     long_about = "Plan a minimum-energy multirotor trajectory from --start to --goal through a city.\n\n\
 R warm starts (--inits) are each refined by a trapezoidal-collocation NLP (Ipopt): warm start 0 \
 is the RRT path through the flight band, the others fly its track at cruise levels spread over \
-the band (configs/planner.toml [rrt] spread_altitudes; docs/planner.md). The NLP minimizes the \
+the band, each kept within ±15 m of its level (configs/planner.toml [rrt] spread_altitudes, \
+cruise_tube_m; docs/planner.md). The NLP minimizes the \
 rotor energy under the planning wind; the lowest-energy candidate that \
 Ipopt solved and that passes a dense post-check (clearance, limits) is returned. Warm starts run \
 on --threads threads (worker processes with linear_solver = \"mumps\"); the result does not \
