@@ -212,3 +212,70 @@ fn bad_eval_arguments_are_clear() {
     assert_eq!(o.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&o.stderr).contains("nowhere.npy"));
 }
+
+/// A reference CFD field whose sidecar records another background wind than --wind: eval and
+/// accuracy refuse it (their scores would compare two different flows), plan --cfd notes it
+/// once, with or without --compare.
+#[test]
+fn a_cfd_field_of_another_wind_is_refused_or_noted() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let city = root.join("data/cities/ci.npy");
+    let cfd = root.join("data/cities/ci_cfd.npy"); // 4 m/s from 270°
+    let tmp = tempfile::tempdir().unwrap();
+    for wind in ["4,225", "2,270"] {
+        let o = geowind()
+            .args(["eval", "--missions", "1", "--wind", wind, "--city"])
+            .arg(&city)
+            .arg("--cfd")
+            .arg(&cfd)
+            .arg("--out")
+            .arg(tmp.path().join("e"))
+            .output()
+            .unwrap();
+        assert_eq!(o.status.code(), Some(1), "eval {wind}");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            err.contains("ci_cfd.npy")
+                && err.contains("computed for 4 m/s from 270")
+                && err.contains("fix:"),
+            "{err}"
+        );
+        assert!(!tmp.path().join("e/missions.jsonl").exists());
+        let o = geowind()
+            .args(["accuracy", "--model"])
+            .arg(fixture_model())
+            .args(["--wind", wind, "--city"])
+            .arg(&city)
+            .arg("--cfd")
+            .arg(&cfd)
+            .output()
+            .unwrap();
+        assert_eq!(o.status.code(), Some(1), "accuracy {wind}");
+        assert!(String::from_utf8_lossy(&o.stderr).contains("computed for 4 m/s from 270"));
+    }
+    for compare in [false, true] {
+        let mut c = geowind();
+        c.args([
+            "plan",
+            "--planning-wind",
+            "agnostic",
+            "--inits",
+            "1",
+            "--wind",
+            "4,225",
+        ])
+        .args(["--start", "20,100,75", "--goal", "220,140,75", "--city"])
+        .arg(&city)
+        .arg("--cfd")
+        .arg(&cfd);
+        if compare {
+            c.args(["--compare", "--model"]).arg(fixture_model());
+        }
+        let o = ok(&mut c);
+        let err = String::from_utf8_lossy(&o.stderr);
+        let notes = err
+            .matches("was computed for --wind 4,270 but the mission says 4,225")
+            .count();
+        assert_eq!(notes, 1, "compare {compare}: {err}");
+    }
+}

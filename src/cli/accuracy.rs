@@ -25,7 +25,8 @@ pub struct AccuracyArgs {
     /// City height map (.npy).
     #[arg(long, value_name = "F.npy")]
     pub city: PathBuf,
-    /// CFD field of the city at --wind (.npy (nz, ny, nx, 3) + sidecar).
+    /// CFD field of the city at --wind (.npy (nz, ny, nx, 3) + sidecar); a field whose sidecar
+    /// records another wind is refused.
     #[arg(long, value_name = "F_cfd.npy")]
     pub cfd: PathBuf,
     /// Background wind SPEED,DIR (m/s at 10 m, degrees the wind comes from).
@@ -71,6 +72,7 @@ pub fn run(a: AccuracyArgs) -> Result<()> {
     }
     let vox = city::to_voxels(&c, params.dz_m, params.top_m)?;
     let grid = vox.grid;
+    crate::io::sidecar::require_field_wind("--cfd", &a.cfd, &wind)?;
     let reference = crate::io::npy::read_vector_field(&a.cfd, "the CFD field")?;
     if reference.shape[..3] != [grid.nz, grid.ny, grid.nx] {
         return Err(Error::bad_file(

@@ -27,7 +27,8 @@ pub struct EvalArgs {
     /// City height map (.npy), as for `plan`.
     #[arg(long, value_name = "F.npy")]
     pub city: PathBuf,
-    /// CFD field of the city at --wind (.npy (nz, ny, nx, 3) + sidecar), the ground truth.
+    /// CFD field of the city at --wind (.npy (nz, ny, nx, 3) + sidecar), the ground truth; a
+    /// field whose sidecar records another wind is refused.
     #[arg(long, value_name = "F_cfd.npy")]
     pub cfd: PathBuf,
     /// Background wind SPEED,DIR (m/s at 10 m, degrees the wind comes from).
@@ -101,6 +102,7 @@ pub fn run(a: EvalArgs, threads: Option<usize>) -> Result<()> {
             "give at least 1",
         ));
     }
+    crate::io::sidecar::require_field_wind("--cfd", &a.cfd, &wind)?;
     let spec = EvalSpec {
         city: a.city,
         cfd: a.cfd,

@@ -362,20 +362,26 @@ impl Setup {
 /// another background wind than --wind.
 fn load_field(path: &Path, grid: &Grid3, wind: &Wind, notes: &mut Vec<String>) -> Result<GridWind> {
     let f = GridWind::from_npy(path, grid, Interpolation::CatmullRom)?;
-    if let Some(sc) = crate::io::sidecar::Sidecar::read_for(path)?
-        && let Some(w) = sc.wind
-        && ((w.speed - wind.speed).abs() > 1e-9 || (w.dir_deg - wind.dir_deg).abs() > 1e-9)
-    {
-        notes.push(format!(
-            "{} was computed for --wind {},{} but the mission says {},{}; it is used as is",
-            path.display(),
-            w.speed,
-            w.dir_deg,
-            wind.speed,
-            wind.dir_deg
-        ));
+    if let Some(note) = other_wind_note(path, wind)? {
+        notes.push(note);
     }
     Ok(f)
+}
+
+/// A note when the sidecar of the field `path` records another background wind than --wind.
+fn other_wind_note(path: &Path, wind: &Wind) -> Result<Option<String>> {
+    Ok(
+        crate::io::sidecar::recorded_wind_differs(path, wind)?.map(|w| {
+            format!(
+                "{} was computed for --wind {},{} but the mission says {},{}; it is used as is",
+                path.display(),
+                w.speed,
+                w.dir_deg,
+                wind.speed,
+                wind.dir_deg
+            )
+        }),
+    )
 }
 
 pub(crate) fn parse_point(flag: &str, text: &str) -> Result<[f64; 3]> {
@@ -618,6 +624,15 @@ pub fn run(a: PlanArgs, threads: Option<usize>) -> Result<()> {
         };
         vec![(p.method().to_string(), p)]
     };
+    // A --cfd field made for another wind: said once here, or by the run that plans in it.
+    if let Some(c) = &a.cfd
+        && !methods
+            .iter()
+            .any(|(_, p)| matches!(p, PlanningWind::Field(f) if f == c))
+        && let Some(note) = other_wind_note(c, &base.wind)?
+    {
+        eprintln!("note: {note}");
+    }
     let mut rows = Vec::new();
     let mut failure = None;
     for (label, planning) in methods.drain(..) {

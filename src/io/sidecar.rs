@@ -31,6 +31,39 @@ pub fn path_for(npy: &Path) -> PathBuf {
     npy.with_extension("json")
 }
 
+/// The background wind recorded in the sidecar of the field `npy` when it differs from `wind`
+/// (speed to 1e-6 m/s, direction to 1e-6° modulo 360); `None` when they agree or the field has
+/// no sidecar or records no wind (a field from another tool).
+pub fn recorded_wind_differs(npy: &Path, wind: &Wind) -> Result<Option<Wind>> {
+    let Some(w) = Sidecar::read_for(npy)?.and_then(|sc| sc.wind) else {
+        return Ok(None);
+    };
+    let turn = (w.dir_deg - wind.dir_deg).rem_euclid(360.0);
+    let same = (w.speed - wind.speed).abs() <= 1e-6 && turn.min(360.0 - turn) <= 1e-6;
+    Ok((!same).then_some(w))
+}
+
+/// An error for a reference field (`flag` names it) whose sidecar says it was computed for
+/// another background wind than `--wind`: scoring against it would compare two different
+/// flows.
+pub fn require_field_wind(flag: &str, npy: &Path, wind: &Wind) -> Result<()> {
+    match recorded_wind_differs(npy, wind)? {
+        None => Ok(()),
+        Some(w) => Err(Error::bad_file(
+            npy,
+            format!(
+                "was computed for {} m/s from {}° (its sidecar) but --wind is {},{}",
+                w.speed, w.dir_deg, wind.speed, wind.dir_deg
+            ),
+            format!(
+                "give {flag} a field computed at --wind {},{} (geowind cfd --city CITY --wind {},{}), \
+                 or set --wind {},{} to match this one",
+                wind.speed, wind.dir_deg, wind.speed, wind.dir_deg, w.speed, w.dir_deg
+            ),
+        )),
+    }
+}
+
 impl Sidecar {
     /// Read the sidecar of `npy` if it exists; `Ok(None)` when there is none.
     pub fn read_for(npy: &Path) -> Result<Option<Sidecar>> {
@@ -92,5 +125,62 @@ impl Sidecar {
         let p = path_for(npy);
         let text = serde_json::to_string_pretty(self).expect("sidecar serializes");
         std::fs::write(&p, text + "\n").map_err(|e| Error::io(&p, e))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn field_with_sidecar(dir: &Path, name: &str, sidecar: Option<&str>) -> PathBuf {
+        let npy = dir.join(name);
+        if let Some(text) = sidecar {
+            std::fs::write(path_for(&npy), text).unwrap();
+        }
+        npy
+    }
+
+    #[test]
+    fn recorded_wind_is_compared_modulo_a_full_turn() {
+        let tmp = tempfile::tempdir().unwrap();
+        let d = tmp.path();
+        let west = Wind::parse("--wind", "4,270").unwrap();
+        let north = Wind::parse("--wind", "4,0").unwrap();
+        let at = |s| field_with_sidecar(d, s, None);
+        let rec = |name, w: &str| {
+            field_with_sidecar(d, name, Some(&format!("{{\"dx\":4,\"wind\":{w}}}")))
+        };
+        // Agreeing winds, a direction a full turn away, and fields that record no wind.
+        assert!(
+            recorded_wind_differs(&rec("a.npy", r#"{"speed":4,"dir_deg":270}"#), &west)
+                .unwrap()
+                .is_none()
+        );
+        assert!(
+            recorded_wind_differs(&rec("b.npy", r#"{"speed":4,"dir_deg":360}"#), &north)
+                .unwrap()
+                .is_none()
+        );
+        assert!(
+            recorded_wind_differs(&at("none.npy"), &west)
+                .unwrap()
+                .is_none()
+        );
+        let plain = field_with_sidecar(d, "plain.npy", Some("{\"dx\":4}"));
+        assert!(recorded_wind_differs(&plain, &west).unwrap().is_none());
+        // Another direction or speed is reported, and refused where a reference is needed.
+        let other = rec("c.npy", r#"{"speed":4,"dir_deg":225}"#);
+        let w = recorded_wind_differs(&other, &west).unwrap().unwrap();
+        assert_eq!((w.speed, w.dir_deg), (4.0, 225.0));
+        let slow = rec("d.npy", r#"{"speed":2,"dir_deg":270}"#);
+        assert!(recorded_wind_differs(&slow, &west).unwrap().is_some());
+        let e = require_field_wind("--cfd", &other, &west)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("c.npy") && e.contains("225") && e.contains("fix:"),
+            "{e}"
+        );
+        assert!(require_field_wind("--cfd", &plain, &west).is_ok());
     }
 }
