@@ -65,6 +65,7 @@ pub struct AccuracyArgs {
 pub fn run(a: AccuracyArgs) -> Result<()> {
     let wind = Wind::parse("--wind", &a.wind)?;
     let band = super::parse_band("--band", &a.band)?;
+    crate::io::sidecar::require_field_wind("--cfd", &a.cfd, &wind)?;
     let params = FeatureParams::default();
     let (c, notes) = city::load(&a.city, None, params.dz_m)?;
     for n in notes {
@@ -72,7 +73,6 @@ pub fn run(a: AccuracyArgs) -> Result<()> {
     }
     let vox = city::to_voxels(&c, params.dz_m, params.top_m)?;
     let grid = vox.grid;
-    crate::io::sidecar::require_field_wind("--cfd", &a.cfd, &wind)?;
     let reference = crate::io::npy::read_vector_field(&a.cfd, "the CFD field")?;
     if reference.shape[..3] != [grid.nz, grid.ny, grid.nx] {
         return Err(Error::bad_file(
