@@ -71,6 +71,30 @@ fn scores_ours_profile_and_zero_on_the_same_cells() {
     let prof = m[1]["error"]["rel_l2_velocity"].as_f64().unwrap();
     assert!(prof < 0.5, "profile rel-L2 {prof}");
 
+    // The by-height table: 15 m slices of 30–120 m, each method's slices hold every scored cell
+    // and the CFD's mean speed is the same for both methods.
+    assert!(out.contains("| 30–45 |"), "{out}");
+    assert_eq!(doc["slice_m"].as_f64(), Some(15.0));
+    let by_height = doc["by_height"].as_array().unwrap();
+    assert_eq!(by_height.len(), 2);
+    for method in by_height {
+        let slices = method["slices"].as_array().unwrap();
+        assert_eq!(slices.len(), 6, "{method}");
+        let n: u64 = slices
+            .iter()
+            .map(|s| s["error"]["cells"].as_u64().unwrap())
+            .sum();
+        assert_eq!(n, cells[0]);
+        assert_eq!(slices[0]["lo_m"].as_f64(), Some(30.0));
+        assert_eq!(slices[5]["hi_m"].as_f64(), Some(120.0));
+    }
+    let reference_speed = |m: usize, s: usize| {
+        by_height[m]["slices"][s]["error"]["mean_reference_speed"]
+            .as_f64()
+            .unwrap()
+    };
+    assert_eq!(reference_speed(0, 2), reference_speed(1, 2));
+
     // A corridor scores fewer cells.
     let o = run(geowind()
         .args([
@@ -109,6 +133,17 @@ fn scores_ours_profile_and_zero_on_the_same_cells() {
         .unwrap();
     assert_eq!(o.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&o.stderr).contains("--band"));
+    let o = geowind()
+        .args(["accuracy", "--wind", "4,270", "--slice", "0", "--city"])
+        .arg(&city)
+        .arg("--cfd")
+        .arg(&cfd)
+        .arg("--model")
+        .arg(&model)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--slice"));
     let o = geowind()
         .args(["accuracy", "--wind", "4,270", "--cfd"])
         .arg(&city)

@@ -15,6 +15,11 @@ pub struct FieldError {
     pub rel_l2_speed: f64,
     /// Root-mean-square vector error, m/s (in the units of the fields).
     pub rmse: f64,
+    /// Mean predicted wind speed |p| over the compared cells, m/s.
+    pub mean_speed: f64,
+    /// Mean reference wind speed |r| over the same cells, m/s: mean_speed / this − 1 is the
+    /// prediction's speed bias.
+    pub mean_reference_speed: f64,
 }
 
 /// Which cells count: fluid in the reference (a nonzero vector; the CFD writes exact zeros in
@@ -28,15 +33,105 @@ pub struct Selection<'a> {
 }
 
 pub fn field_error(pred: &[f32], reference: &[f32], sel: &Selection) -> FieldError {
+    layer_sums(pred, reference, sel)
+        .into_iter()
+        .fold(Sums::default(), |a, (_, s)| a.merge(s))
+        .error()
+}
+
+/// The errors of one height slice of the band: cells with centre height in `[lo, hi)` (the
+/// last slice also takes its upper edge).
+#[derive(Debug, Clone, Copy, Serialize, PartialEq)]
+pub struct SliceError {
+    pub lo_m: f64,
+    pub hi_m: f64,
+    pub error: FieldError,
+}
+
+/// [`field_error`] per height slice of `slice_m` metres from the band's bottom up, so a reader
+/// sees where in the band a prediction is too fast or too slow (the vertical contrast decides
+/// a head-wind planner's altitude). Slices without a compared cell are left out.
+pub fn field_error_by_height(
+    pred: &[f32],
+    reference: &[f32],
+    sel: &Selection,
+    slice_m: f64,
+) -> Vec<SliceError> {
+    assert!(slice_m > 0.0, "slice height must be positive");
+    let [lo, hi] = sel.band;
+    let slices = (((hi - lo) / slice_m).ceil() as usize).max(1);
+    let mut sums = vec![Sums::default(); slices];
+    for (z, s) in layer_sums(pred, reference, sel) {
+        let b = (((z - lo) / slice_m).floor().max(0.0) as usize).min(slices - 1);
+        sums[b] = sums[b].merge(s);
+    }
+    sums.into_iter()
+        .enumerate()
+        .filter(|(_, s)| s.n > 0)
+        .map(|(b, s)| SliceError {
+            lo_m: lo + b as f64 * slice_m,
+            hi_m: (lo + (b + 1) as f64 * slice_m).min(hi),
+            error: s.error(),
+        })
+        .collect()
+}
+
+/// Sums over compared cells from which every figure of [`FieldError`] follows.
+#[derive(Debug, Clone, Copy, Default)]
+struct Sums {
+    /// Σ|p − r|², Σ|r|², Σ(|p| − |r|)², Σ|p|, Σ|r|, cells.
+    e2: f64,
+    r2: f64,
+    s_e2: f64,
+    sp: f64,
+    sr: f64,
+    n: usize,
+}
+
+impl Sums {
+    fn merge(self, o: Sums) -> Sums {
+        Sums {
+            e2: self.e2 + o.e2,
+            r2: self.r2 + o.r2,
+            s_e2: self.s_e2 + o.s_e2,
+            sp: self.sp + o.sp,
+            sr: self.sr + o.sr,
+            n: self.n + o.n,
+        }
+    }
+
+    fn error(self) -> FieldError {
+        let ratio = |a: f64, b: f64| if b > 0.0 { (a / b).sqrt() } else { f64::NAN };
+        let mean = |a: f64| {
+            if self.n > 0 {
+                a / self.n as f64
+            } else {
+                f64::NAN
+            }
+        };
+        FieldError {
+            cells: self.n,
+            rel_l2_velocity: ratio(self.e2, self.r2),
+            rel_l2_speed: ratio(self.s_e2, self.r2),
+            rmse: mean(self.e2).sqrt(),
+            mean_speed: mean(self.sp),
+            mean_reference_speed: mean(self.sr),
+        }
+    }
+}
+
+/// Per band layer (centre height, m): the sums over its compared cells.
+fn layer_sums(pred: &[f32], reference: &[f32], sel: &Selection) -> Vec<(f64, Sums)> {
     let [nz, ny, nx] = sel.dims;
     assert_eq!(pred.len(), 3 * nz * ny * nx, "prediction size");
     assert_eq!(reference.len(), pred.len(), "reference size");
-    let (mut e2, mut r2, mut s_e2, mut s_r2, mut n) = (0.0f64, 0.0f64, 0.0f64, 0.0f64, 0usize);
+    let mut layers = Vec::new();
     for k in 0..nz {
         let z = (k as f64 + 0.5) * sel.dz;
         if z < sel.band[0] || z > sel.band[1] {
             continue;
         }
+        let mut s = Sums::default();
         for j in 0..ny {
             for i in 0..nx {
                 if let Some(m) = sel.columns
@@ -51,27 +146,19 @@ pub fn field_error(pred: &[f32], reference: &[f32], sel: &Selection) -> FieldErr
                     continue;
                 }
                 let d2: f64 = (0..3).map(|a| (p[a] - r[a]).powi(2)).sum();
-                let rn = r.iter().map(|v| v * v).sum::<f64>();
-                let pn = p.iter().map(|v| v * v).sum::<f64>();
-                e2 += d2;
-                r2 += rn;
-                s_e2 += (pn.sqrt() - rn.sqrt()).powi(2);
-                s_r2 += rn;
-                n += 1;
+                let rn = r.iter().map(|v| v * v).sum::<f64>().sqrt();
+                let pn = p.iter().map(|v| v * v).sum::<f64>().sqrt();
+                s.e2 += d2;
+                s.r2 += rn * rn;
+                s.s_e2 += (pn - rn).powi(2);
+                s.sp += pn;
+                s.sr += rn;
+                s.n += 1;
             }
         }
+        layers.push((z, s));
     }
-    let ratio = |a: f64, b: f64| if b > 0.0 { (a / b).sqrt() } else { f64::NAN };
-    FieldError {
-        cells: n,
-        rel_l2_velocity: ratio(e2, r2),
-        rel_l2_speed: ratio(s_e2, s_r2),
-        rmse: if n > 0 {
-            (e2 / n as f64).sqrt()
-        } else {
-            f64::NAN
-        },
-    }
+    layers
 }
 
 #[cfg(test)]
@@ -99,6 +186,57 @@ mod tests {
         // speed errors 0.5 and 0 → 0.25 / 26.
         approx::assert_relative_eq!(e.rel_l2_speed, (0.25f64 / 26.0).sqrt(), epsilon = 1e-6);
         approx::assert_relative_eq!(e.rmse, (4.25f64 / 2.0).sqrt(), epsilon = 1e-6);
+        // speeds |p| = 5.5 and 1, |r| = 5 and 1.
+        approx::assert_relative_eq!(e.mean_speed, 3.25, epsilon = 1e-6);
+        approx::assert_relative_eq!(e.mean_reference_speed, 3.0, epsilon = 1e-12);
+    }
+
+    #[test]
+    fn height_slices_split_the_band_and_add_up_to_the_whole() {
+        // nz = 5 layers of 1 m (centres 0.5 … 4.5), one column; reference speed k + 1 along x,
+        // prediction 2 (k + 1) in layers 0–1 and exact above.
+        let nz = 5;
+        let mut r = vec![0f32; 3 * nz];
+        let mut p = vec![0f32; 3 * nz];
+        for k in 0..nz {
+            r[3 * k] = (k + 1) as f32;
+            p[3 * k] = if k < 2 {
+                2.0 * (k + 1) as f32
+            } else {
+                (k + 1) as f32
+            };
+        }
+        let mut s = sel([nz, 1, 1]);
+        s.band = [0.0, 5.0];
+        let slices = field_error_by_height(&p, &r, &s, 2.0);
+        // Slices [0, 2), [2, 4), [4, 5]: layers {0, 1}, {2, 3}, {4}.
+        let bounds: Vec<_> = slices
+            .iter()
+            .map(|x| (x.lo_m, x.hi_m, x.error.cells))
+            .collect();
+        assert_eq!(bounds, vec![(0.0, 2.0, 2), (2.0, 4.0, 2), (4.0, 5.0, 1)]);
+        let low = slices[0].error;
+        approx::assert_relative_eq!(low.mean_speed, 3.0, epsilon = 1e-12);
+        approx::assert_relative_eq!(low.mean_reference_speed, 1.5, epsilon = 1e-12);
+        approx::assert_relative_eq!(low.rel_l2_velocity, 1.0, epsilon = 1e-12);
+        assert_eq!(slices[1].error.rel_l2_velocity, 0.0);
+        assert_eq!(slices[2].error.rel_l2_velocity, 0.0);
+        // The whole band: Σ|e|² = 1 + 4, Σ|r|² = 1 + 4 + 9 + 16 + 25.
+        let all = field_error(&p, &r, &s);
+        assert_eq!(all.cells, 5);
+        approx::assert_relative_eq!(all.rel_l2_velocity, (5.0f64 / 55.0).sqrt(), epsilon = 1e-12);
+        let n: usize = slices.iter().map(|x| x.error.cells).sum();
+        assert_eq!(n, all.cells);
+        // A slice taller than the band is the whole band; an empty slice is left out.
+        let one = field_error_by_height(&p, &r, &s, 10.0);
+        assert_eq!(one.len(), 1);
+        assert_eq!(one[0].error, all);
+        s.band = [0.0, 1.0];
+        assert_eq!(
+            field_error_by_height(&p, &r, &s, 0.5).len(),
+            1,
+            "[0, 0.5) holds no cell centre"
+        );
     }
 
     #[test]

@@ -2,7 +2,7 @@
 //! docs/accuracy.md): ours (the FNO pipeline), the height-only profile and zero wind, by the
 //! relative L2 error of velocity and of wind speed over the CFD's fluid cells of the flight band.
 
-use crate::accuracy::{FieldError, Selection, field_error};
+use crate::accuracy::{FieldError, Selection, field_error, field_error_by_height};
 use crate::city;
 use crate::error::{Error, Result};
 use crate::features::FeatureParams;
@@ -19,7 +19,8 @@ Methods: ours (the neural-operator pipeline of `geowind predict`), profile (the 
 height-only profile.json along the wind, else the power law) and zero. Cells: fluid in the CFD, \
 centre in the band (default the flight band 30–120 m), and, with --start/--goal, inside the \
 corridor's columns and predicted by ours; every method is scored on the same cells. Prints a \
-table; --json writes it."
+table, then the mean wind speed, bias and error of ours and the profile per height slice \
+(--slice) of the band; --json writes both."
 )]
 pub struct AccuracyArgs {
     /// City height map (.npy).
@@ -57,6 +58,10 @@ pub struct AccuracyArgs {
     /// Height band of the scored cells, LO,HI in metres.
     #[arg(long, value_name = "LO,HI", default_value = "30,120")]
     pub band: String,
+    /// Height of the slices of the by-height table (m): mean speed and error per slice, to show
+    /// where in the band a prediction is too fast or too slow.
+    #[arg(long, value_name = "M", default_value_t = 15.0)]
+    pub slice: f64,
     /// Write the results as JSON here.
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
@@ -65,6 +70,13 @@ pub struct AccuracyArgs {
 pub fn run(a: AccuracyArgs) -> Result<()> {
     let wind = Wind::parse("--wind", &a.wind)?;
     let band = super::parse_band("--band", &a.band)?;
+    if !(a.slice.is_finite() && a.slice > 0.0) {
+        return Err(Error::bad_arg(
+            "--slice",
+            format!("{} is not a positive height", a.slice),
+            "give the slice height in metres, e.g. --slice 15",
+        ));
+    }
     crate::io::sidecar::require_field_wind("--cfd", &a.cfd, &wind)?;
     let params = FeatureParams::default();
     let (c, notes) = city::load(&a.city, None, params.dz_m)?;
@@ -171,6 +183,32 @@ pub fn run(a: AccuracyArgs) -> Result<()> {
             e.rel_l2_velocity, e.rel_l2_speed, e.rmse
         );
     }
+    let by_height: Vec<_> = [("ours", &ours.data), ("profile", &prof)]
+        .into_iter()
+        .map(|(m, f)| (m, field_error_by_height(f, &scored_ref, &sel, a.slice)))
+        .collect();
+    println!();
+    println!("by height (mean wind speed, m/s; bias = mean speed / CFD's − 1):");
+    println!(
+        "| height (m) | cells | CFD | ours | ours' bias | ours' rel. L2 | profile | profile's bias | profile's rel. L2 |"
+    );
+    println!("|---|---:|---:|---:|---:|---:|---:|---:|---:|");
+    for (o, p) in by_height[0].1.iter().zip(&by_height[1].1) {
+        let bias = |e: &FieldError| 100.0 * (e.mean_speed / e.mean_reference_speed - 1.0);
+        println!(
+            "| {:.0}–{:.0} | {} | {:.2} | {:.2} | {:+.1} % | {:.3} | {:.2} | {:+.1} % | {:.3} |",
+            o.lo_m,
+            o.hi_m,
+            o.error.cells,
+            o.error.mean_reference_speed,
+            o.error.mean_speed,
+            bias(&o.error),
+            o.error.rel_l2_velocity,
+            p.error.mean_speed,
+            bias(&p.error),
+            p.error.rel_l2_velocity
+        );
+    }
     eprintln!("predicted {} patches in {predict_s:.2} s", ours.patches_run);
     if let Some(p) = &a.json {
         let doc = serde_json::json!({
@@ -178,6 +216,8 @@ pub fn run(a: AccuracyArgs) -> Result<()> {
             "corridor": a.start.as_ref().map(|_| a.corridor),
             "profile": profile_desc, "predict_s": predict_s, "patches": ours.patches_run,
             "methods": rows.iter().map(|(m, e)| serde_json::json!({"method": m, "error": e})).collect::<Vec<_>>(),
+            "slice_m": a.slice,
+            "by_height": by_height.iter().map(|(m, s)| serde_json::json!({"method": m, "slices": s})).collect::<Vec<_>>(),
         });
         crate::io::write_atomic(
             p,
