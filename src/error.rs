@@ -67,3 +67,27 @@ impl Error {
         }
     }
 }
+
+/// A number as a message shows it: plain in the everyday range, in exponent form when tiny or
+/// huge (Rust's `{}` writes 1e-300 with three hundred zeros).
+pub fn show_number(v: f64) -> String {
+    let a = v.abs();
+    if v.is_finite() && a != 0.0 && !(1e-4..1e9).contains(&a) {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn numbers_read_plainly_or_in_exponent_form() {
+        assert_eq!(super::show_number(0.0), "0");
+        assert_eq!(super::show_number(-4.0), "-4");
+        assert_eq!(super::show_number(1520.5), "1520.5");
+        assert_eq!(super::show_number(1e-300), "1e-300");
+        assert_eq!(super::show_number(1e30), "1e30");
+        assert_eq!(super::show_number(f64::NAN), "NaN");
+    }
+}

@@ -11,6 +11,9 @@ pub const DIR_REF: f64 = 270.0;
 pub const Z_REF: f64 = 10.0;
 /// Power-law exponent of the inflow profile U(z) = U (z/z_ref)^α.
 pub const PROFILE_ALPHA: f64 = 0.15;
+/// Fastest background wind accepted (m/s at 10 m): above the strongest gust on record
+/// (113 m/s, Barrow Island 1996), so a larger value is a unit mix-up or a typo.
+pub const MAX_SPEED: f64 = 100.0;
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Wind {
@@ -48,6 +51,26 @@ impl Wind {
                 flag,
                 format!("speed {speed} m/s is negative"),
                 "give a speed ≥ 0; to reverse the wind add 180 to DIR instead",
+            ));
+        }
+        if speed > MAX_SPEED {
+            return Err(Error::bad_arg(
+                flag,
+                format!(
+                    "speed {} m/s is above {MAX_SPEED} m/s, faster than any wind on record",
+                    crate::error::show_number(speed)
+                ),
+                "give the speed at 10 m in m/s (1 knot = 0.514 m/s, 1 km/h = 0.278 m/s)",
+            ));
+        }
+        if dir.abs() > 360.0 {
+            return Err(Error::bad_arg(
+                flag,
+                format!(
+                    "direction {}° is not within −360…360°",
+                    crate::error::show_number(dir)
+                ),
+                "give the direction the wind comes from in degrees clockwise from north, e.g. 270 for a westerly",
             ));
         }
         Ok(Wind {
@@ -170,9 +193,23 @@ mod tests {
 
     #[test]
     fn bad_wind_is_an_error() {
-        for bad in ["4", "4,x", "nan,270", "-1,270", "4,270,3", ""] {
+        for bad in [
+            "4",
+            "4,x",
+            "nan,270",
+            "-1,270",
+            "4,270,3",
+            "",
+            "1e300,270",
+            "101,270",
+            "4,1e300",
+            "4,-361",
+        ] {
             let e = Wind::parse("--wind", bad).unwrap_err().to_string();
             assert!(e.contains("--wind"), "{e}");
         }
+        // The edges of the ranges are accepted; −90 is 270.
+        assert_eq!(Wind::parse("--wind", "100,-90").unwrap().dir_deg, 270.0);
+        assert_eq!(Wind::parse("--wind", "0,360").unwrap().dir_deg, 0.0);
     }
 }

@@ -111,6 +111,15 @@ fn bad_inputs_are_clear_errors() {
         ("sidecar_missing.npy", "has no \"dx\""),
         ("sidecar_zero.npy", "spacing \"dx\" is 0"),
         ("sidecar_broken.npy", "is not a valid sidecar"),
+        (
+            "sidecar_tiny.npy",
+            "spacing \"dx\" is 1e-300; it must be a cell size in metres between 0.001 and 10000",
+        ),
+        ("sidecar_vast.npy", "spacing \"dx\" is 1e300"),
+        (
+            "bad_tall.npy",
+            "1 above 1000 m height value(s), first 1520 at row 2, column 1",
+        ),
     ];
     for (name, want) in cases {
         let err = info_fails(name);
@@ -139,7 +148,7 @@ fn missing_file_and_bad_flags() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success());
     assert!(
-        err.contains("--cell") && err.contains("not a positive cell size"),
+        err.contains("--cell") && err.contains("-4 is not a cell size between 0.001 and 10000 m"),
         "{err}"
     );
 }

@@ -181,9 +181,11 @@ fn bad_eval_arguments_are_clear() {
         .arg(&city));
     for (args, needle) in [
         (vec!["--corridor", "wide"], "--corridor"),
+        (vec!["--corridor", "11"], "between 0.001 and 10"),
         (vec!["--methods", "gt,magic"], "--methods"),
         (vec!["--missions", "0"], "--missions"),
         (vec!["--wind", "4"], "--wind"),
+        (vec!["--wind", "400,270"], "faster than any wind on record"),
     ] {
         let mut c = geowind();
         c.args(["eval", "--cfd", "nowhere.npy", "--out"])

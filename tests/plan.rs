@@ -896,8 +896,13 @@ fn cli_bad_endpoints_are_clear_errors() {
     assert!(e.contains("--planning-wind"), "{e}");
     let e = plan_fails(&city, &["--inits", "0"], ok, "1100,600,75");
     assert!(e.contains("--inits"), "{e}");
-    let e = plan_fails(&city, &["--corridor", "-1"], ok, "1100,600,75");
-    assert!(e.contains("--corridor"), "{e}");
+    for r in ["-1", "1e-300", "11"] {
+        let e = plan_fails(&city, &["--corridor", r], ok, "1100,600,75");
+        assert!(
+            e.contains("--corridor") && e.contains("between 0.001 and 10"),
+            "{r}: {e}"
+        );
+    }
     let e = plan_fails(&city, &["--save-wind", "w.txt"], ok, "1100,600,75");
     assert!(e.contains("--save-wind") && e.contains(".npy"), "{e}");
     let args = ["--planning-wind", "agnostic", "--save-wind", "w.npy"];

@@ -87,11 +87,16 @@ pub type LoadNotes = Vec<String>;
 pub fn load(path: &Path, cell: Option<f64>, dz: f64) -> Result<(City, LoadNotes)> {
     let mut notes = Vec::new();
     if let Some(c) = cell
-        && !(c.is_finite() && c > 0.0)
+        && !crate::io::sidecar::plausible_cell_m(c)
     {
         return Err(Error::bad_arg(
             "--cell",
-            format!("{c} is not a positive cell size"),
+            format!(
+                "{} is not a cell size between {} and {} m",
+                crate::error::show_number(c),
+                crate::io::sidecar::MIN_CELL_M,
+                crate::io::sidecar::MAX_CELL_M
+            ),
             "give the horizontal cell size in metres, e.g. --cell 4",
         ));
     }
@@ -179,10 +184,15 @@ pub fn load(path: &Path, cell: Option<f64>, dz: f64) -> Result<(City, LoadNotes)
     }
 }
 
+/// Tallest height accepted (m): above every building on Earth (828 m). Taller values are
+/// elevations above sea level or another unit, and would make every cell solid.
+pub const MAX_HEIGHT_M: f64 = 1000.0;
+
 fn validate_heights(path: &Path, arr: &npy::Array<f64>) -> Result<()> {
     let nx = arr.shape[1];
     let mut bad_nonfinite = 0usize;
     let mut bad_negative = 0usize;
+    let mut bad_tall = 0usize;
     let mut first: Option<(usize, f64)> = None;
     for (n, &v) in arr.data.iter().enumerate() {
         let bad = if !v.is_finite() {
@@ -190,6 +200,9 @@ fn validate_heights(path: &Path, arr: &npy::Array<f64>) -> Result<()> {
             true
         } else if v < 0.0 {
             bad_negative += 1;
+            true
+        } else if v > MAX_HEIGHT_M {
+            bad_tall += 1;
             true
         } else {
             false
@@ -207,13 +220,22 @@ fn validate_heights(path: &Path, arr: &npy::Array<f64>) -> Result<()> {
         if bad_negative > 0 {
             what.push(format!("{bad_negative} negative"));
         }
+        if bad_tall > 0 {
+            what.push(format!("{bad_tall} above {MAX_HEIGHT_M} m"));
+        }
+        let fix = if bad_nonfinite + bad_negative > 0 {
+            "replace missing heights with 0 (open ground), e.g. numpy.nan_to_num(h, nan=0).clip(0)"
+        } else {
+            "give building heights above ground in metres: subtract the terrain elevation, convert feet or centimetres"
+        };
         return Err(Error::bad_file(
             path,
             format!(
-                "has {} height value(s), first {v} at row {j}, column {i}; heights are metres above ground",
-                what.join(" and ")
+                "has {} height value(s), first {} at row {j}, column {i}; heights are metres above ground",
+                what.join(" and "),
+                crate::error::show_number(v)
             ),
-            "replace missing heights with 0 (open ground), e.g. numpy.nan_to_num(h, nan=0).clip(0)",
+            fix,
         ));
     }
     Ok(())

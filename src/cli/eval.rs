@@ -77,18 +77,14 @@ pub fn run(a: EvalArgs, threads: Option<usize>) -> Result<()> {
     let corridor = match a.corridor.as_str() {
         "full" | "none" => None,
         s => {
-            let r: f64 = s
-                .parse()
-                .ok()
-                .filter(|r: &f64| r.is_finite() && *r > 0.0)
-                .ok_or_else(|| {
-                    Error::bad_arg(
-                        "--corridor",
-                        format!("'{s}' is neither a positive width ratio nor \"full\""),
-                        "give e.g. --corridor 0.2, or --corridor full for the whole domain",
-                    )
-                })?;
-            Some(r)
+            let r: f64 = s.parse().map_err(|_| {
+                Error::bad_arg(
+                    "--corridor",
+                    format!("'{s}' is neither a width ratio nor \"full\""),
+                    "give e.g. --corridor 0.2, or --corridor full for the whole domain",
+                )
+            })?;
+            Some(crate::predict::corridor::check_ratio(r)?)
         }
     };
     if a.missions == 0 || a.inits == 0 {

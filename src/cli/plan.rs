@@ -498,14 +498,8 @@ pub fn run(a: PlanArgs, threads: Option<usize>) -> Result<()> {
             ));
         }
     }
-    if let Some(r) = a.corridor
-        && !(r.is_finite() && r > 0.0)
-    {
-        return Err(Error::bad_arg(
-            "--corridor",
-            format!("{r} is not a positive width ratio"),
-            "give the corridor width as a fraction of the start–goal distance, e.g. --corridor 0.2",
-        ));
+    if let Some(r) = a.corridor {
+        crate::predict::corridor::check_ratio(r)?;
     }
     if a.inits == Some(0) {
         return Err(Error::bad_arg(

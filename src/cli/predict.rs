@@ -2,6 +2,7 @@
 //! the whole domain, from the trained neural operator (docs/predict.md).
 
 use crate::city;
+use crate::error::show_number;
 use crate::error::{Error, Result};
 use crate::features::FeatureParams;
 use crate::grid::Grid3;
@@ -72,9 +73,9 @@ pub(crate) fn check_inside(flag: &str, p: [f64; 3], g: &Grid3) -> Result<()> {
             flag,
             format!(
                 "({}, {}, {}) m lies outside the city grid x {}..{} m, y {}..{} m, z {}..{} m",
-                p[0],
-                p[1],
-                p[2],
+                show_number(p[0]),
+                show_number(p[1]),
+                show_number(p[2]),
                 lo[0],
                 lo[0] + e[0],
                 lo[1],

@@ -64,6 +64,17 @@ pub fn require_field_wind(flag: &str, npy: &Path, wind: &Wind) -> Result<()> {
     }
 }
 
+/// The range of cell sizes accepted anywhere (metres): a millimetre (finer than any wind-tunnel
+/// grid at model scale) to ten kilometres. Outside it a spacing is a unit mix-up (degrees,
+/// kilometres) or garbage, and cell counts derived from it overflow.
+pub const MIN_CELL_M: f64 = 1e-3;
+pub const MAX_CELL_M: f64 = 1e4;
+
+/// Whether `v` is a cell size in [`MIN_CELL_M`, `MAX_CELL_M`] metres.
+pub fn plausible_cell_m(v: f64) -> bool {
+    v.is_finite() && (MIN_CELL_M..=MAX_CELL_M).contains(&v)
+}
+
 impl Sidecar {
     /// Read the sidecar of `npy` if it exists; `Ok(None)` when there is none.
     pub fn read_for(npy: &Path) -> Result<Option<Sidecar>> {
@@ -86,11 +97,14 @@ impl Sidecar {
     fn validate(&self, p: &Path) -> Result<()> {
         for (name, v) in [("dx", self.dx), ("dy", self.dy), ("dz", self.dz)] {
             if let Some(v) = v
-                && !(v.is_finite() && v > 0.0)
+                && !plausible_cell_m(v)
             {
                 return Err(Error::bad_file(
                     p,
-                    format!("spacing \"{name}\" is {v}; it must be a positive number of metres"),
+                    format!(
+                        "spacing \"{name}\" is {}; it must be a cell size in metres between {MIN_CELL_M} and {MAX_CELL_M}",
+                        crate::error::show_number(v)
+                    ),
                     format!("set \"{name}\" to the cell size in metres, e.g. 4"),
                 ));
             }

@@ -24,17 +24,32 @@ pub struct Corridor {
     pub polygon: Polygon,
 }
 
+/// Accepted corridor width ratios r: narrower than a thousandth of the mission leaves the
+/// planner a line to fly on; ten times the mission's length is wider than any city (use --full).
+pub const MIN_RATIO: f64 = 1e-3;
+pub const MAX_RATIO: f64 = 10.0;
+
+/// `r` if it is a width ratio in [`MIN_RATIO`, `MAX_RATIO`], else the `--corridor` error that
+/// plan, predict, accuracy and eval all give.
+pub fn check_ratio(r: f64) -> Result<f64> {
+    if r.is_finite() && (MIN_RATIO..=MAX_RATIO).contains(&r) {
+        return Ok(r);
+    }
+    Err(Error::bad_arg(
+        "--corridor",
+        format!(
+            "{} is not a width ratio between {MIN_RATIO} and {MAX_RATIO}",
+            crate::error::show_number(r)
+        ),
+        "give the corridor's total width as a fraction of the start–goal distance, e.g. --corridor 0.2",
+    ))
+}
+
 impl Corridor {
-    /// Ω_task(r) for a mission; errors name `--corridor` (r ≤ 0 or not finite) or
+    /// Ω_task(r) for a mission; errors name `--corridor` (r outside [`MIN_RATIO`, `MAX_RATIO`]) or
     /// `--start`/`--goal` (coinciding horizontally).
     pub fn new(start: [f64; 3], goal: [f64; 3], r: f64, band: [f64; 2]) -> Result<Corridor> {
-        if !(r.is_finite() && r > 0.0) {
-            return Err(Error::bad_arg(
-                "--corridor",
-                format!("{r} is not a positive width fraction"),
-                "give the corridor's total width as a fraction of the start–goal distance, e.g. --corridor 0.2",
-            ));
-        }
+        check_ratio(r)?;
         let polygon = Polygon::corridor(start, goal, r).ok_or_else(|| {
             Error::bad_arg(
                 "--goal",
