@@ -213,6 +213,36 @@ fn bad_eval_arguments_are_clear() {
         .unwrap();
     assert_eq!(o.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&o.stderr).contains("nowhere.npy"));
+    assert!(
+        !tmp.path().join("o2").exists(),
+        "a refused eval wrote its folder"
+    );
+    // A file that is not a wind field (the height map itself) is refused before anything is
+    // written.
+    let o = geowind()
+        .args([
+            "eval",
+            "--wind",
+            "4,270",
+            "--missions",
+            "2",
+            "--inits",
+            "1",
+            "--cfd",
+        ])
+        .arg(&city)
+        .arg("--out")
+        .arg(tmp.path().join("o3"))
+        .arg("--city")
+        .arg(&city)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("c.npy"));
+    assert!(
+        !tmp.path().join("o3").exists(),
+        "a refused eval wrote its folder"
+    );
 }
 
 /// A reference CFD field whose sidecar records another background wind than --wind: eval and

@@ -74,10 +74,10 @@ fn read_rows(path: &Path) -> Result<Vec<Row>> {
 
 /// Run (or continue) an evaluation; returns all rows, in mission order.
 pub fn evaluate(spec: &EvalSpec, opts: &EvalOptions) -> Result<(Vec<Mission>, Vec<Row>)> {
-    std::fs::create_dir_all(&opts.out).map_err(|e| Error::io(&opts.out, e))?;
     let id_path = opts.out.join("run.json");
     let id = run_identity(spec, opts)?;
-    if id_path.exists() {
+    let resuming = id_path.exists();
+    if resuming {
         let old: serde_json::Value = std::fs::read_to_string(&id_path)
             .ok()
             .and_then(|t| serde_json::from_str(&t).ok())
@@ -89,15 +89,18 @@ pub fn evaluate(spec: &EvalSpec, opts: &EvalOptions) -> Result<(Vec<Mission>, Ve
                 "use a new --out folder, or delete this one to start over",
             ));
         }
-    } else {
-        let text = serde_json::to_string_pretty(&id).expect("identity serializes");
-        crate::io::write_atomic(&id_path, text.as_bytes())?;
     }
-    // Loading here checks every input before any worker starts.
+    // Loading here checks every input before any worker starts, and before anything is
+    // written: a refused evaluation leaves no --out folder behind.
     let setup = Setup::prepare(&EvalSpec {
         ours_field: None,
         ..spec.clone()
     })?;
+    if !resuming {
+        std::fs::create_dir_all(&opts.out).map_err(|e| Error::io(&opts.out, e))?;
+        let text = serde_json::to_string_pretty(&id).expect("identity serializes");
+        crate::io::write_atomic(&id_path, text.as_bytes())?;
+    }
     let (xr, yr) = setup.ranges();
     let missions = missions::sample(
         opts.missions,
