@@ -66,7 +66,7 @@ fn rows(dir: &Path) -> Vec<Value> {
 fn eval_plans_every_method_resumes_and_is_deterministic() {
     let tmp = tempfile::tempdir().unwrap();
     let (city, cfd) = city_and_cfd(tmp.path());
-    let eval = |out: &Path| {
+    let eval_n = |out: &Path, missions: &str| {
         let mut c = geowind();
         c.args([
             "--threads",
@@ -75,7 +75,7 @@ fn eval_plans_every_method_resumes_and_is_deterministic() {
             "--wind",
             "4,270",
             "--missions",
-            "3",
+            missions,
             "--inits",
             "2",
             "--quiet",
@@ -90,6 +90,7 @@ fn eval_plans_every_method_resumes_and_is_deterministic() {
         .arg(out);
         c
     };
+    let eval = |out: &Path| eval_n(out, "3");
     let a = tmp.path().join("a");
     let o = ok(&mut eval(&a));
     let md = String::from_utf8_lossy(&o.stdout);
@@ -150,6 +151,18 @@ fn eval_plans_every_method_resumes_and_is_deterministic() {
     std::fs::write(b.join("missions.jsonl"), torn).unwrap();
     ok(&mut eval(&b));
     assert_eq!(rows(&b), ra);
+
+    // Grown in place: 2 missions, then 3 into the same folder, plans only the third and gives
+    // the rows of a 3-mission run; then 1 summarizes the first mission and keeps the others.
+    let g = tmp.path().join("g");
+    ok(&mut eval_n(&g, "2"));
+    assert_eq!(rows(&g).len(), 8);
+    ok(&mut eval_n(&g, "3"));
+    assert_eq!(rows(&g), ra);
+    let o = ok(&mut eval_n(&g, "1"));
+    let md = String::from_utf8_lossy(&o.stdout);
+    assert!(md.contains("\n1 missions; "), "{md}");
+    assert_eq!(rows(&g), ra, "rows beyond --missions are kept");
 
     // Another seed into the same folder is refused.
     let o = eval(&b).args(["--seed", "9"]).output().unwrap();

@@ -38,6 +38,15 @@ fn run_identity(spec: &EvalSpec, opts: &EvalOptions) -> Result<serde_json::Value
     }))
 }
 
+/// A run identity without its mission count (see `evaluate`).
+fn without_mission_count(id: &serde_json::Value) -> serde_json::Value {
+    let mut id = id.clone();
+    if let Some(o) = id.as_object_mut() {
+        o.remove("missions");
+    }
+    id
+}
+
 /// Rows already in missions.jsonl. A torn last line (an interrupted write) is dropped and
 /// the file cut back to the last complete line.
 fn read_rows(path: &Path) -> Result<Vec<Row>> {
@@ -77,18 +86,23 @@ pub fn evaluate(spec: &EvalSpec, opts: &EvalOptions) -> Result<(Vec<Mission>, Ve
     let id_path = opts.out.join("run.json");
     let id = run_identity(spec, opts)?;
     let resuming = id_path.exists();
+    let mut old_id = serde_json::Value::Null;
     if resuming {
         let old: serde_json::Value = std::fs::read_to_string(&id_path)
             .ok()
             .and_then(|t| serde_json::from_str(&t).ok())
             .unwrap_or(serde_json::Value::Null);
-        if old != id {
+        // The mission count may change: the sampler draws missions one after another from
+        // the seed, so the first n of a larger run are the n of a smaller one, and a rerun
+        // with another --missions grows (or summarizes a prefix of) the same evaluation.
+        if without_mission_count(&old) != without_mission_count(&id) {
             return Err(Error::bad_file(
                 &id_path,
                 "belongs to an evaluation with other inputs or settings",
                 "use a new --out folder, or delete this one to start over",
             ));
         }
+        old_id = old;
     }
     // Loading here checks every input before any worker starts, and before anything is
     // written: a refused evaluation leaves no --out folder behind.
@@ -98,6 +112,9 @@ pub fn evaluate(spec: &EvalSpec, opts: &EvalOptions) -> Result<(Vec<Mission>, Ve
     })?;
     if !resuming {
         std::fs::create_dir_all(&opts.out).map_err(|e| Error::io(&opts.out, e))?;
+    }
+    // Written when new or when the mission count changed (its time stamps the run's start).
+    if old_id != id {
         let text = serde_json::to_string_pretty(&id).expect("identity serializes");
         crate::io::write_atomic(&id_path, text.as_bytes())?;
     }
@@ -122,6 +139,28 @@ pub fn evaluate(spec: &EvalSpec, opts: &EvalOptions) -> Result<(Vec<Mission>, Ve
     }
     let rows_path = opts.out.join("missions.jsonl");
     let mut rows = read_rows(&rows_path)?;
+    // Rows of missions beyond this run's count stay in the file but not in this summary.
+    let mut beyond = Vec::new();
+    rows.retain(|r| {
+        let keep = r.mission < missions.len();
+        if !keep {
+            beyond.push(r.clone());
+        }
+        keep
+    });
+    for r in &rows {
+        let m = &missions[r.mission];
+        if r.start != m.start || r.goal != m.goal {
+            return Err(Error::bad_file(
+                &rows_path,
+                format!(
+                    "mission {} runs {:?} → {:?} but this evaluation samples {:?} → {:?} for it",
+                    r.mission, r.start, r.goal, m.start, m.goal
+                ),
+                "use a new --out folder, or delete this one to start over",
+            ));
+        }
+    }
     let n_methods = spec.methods.len();
     let mut have: BTreeMap<usize, usize> = BTreeMap::new();
     for r in &rows {
@@ -143,9 +182,10 @@ pub fn evaluate(spec: &EvalSpec, opts: &EvalOptions) -> Result<(Vec<Mission>, Ve
         rows.extend(done);
     }
     rows.sort_by_key(|r| (r.mission, r.method));
+    beyond.sort_by_key(|r| (r.mission, r.method));
     // Rewrite in mission order (resumed runs append out of order otherwise).
     let mut text = String::new();
-    for r in &rows {
+    for r in rows.iter().chain(&beyond) {
         text.push_str(&serde_json::to_string(r).expect("rows serialize"));
         text.push('\n');
     }
