@@ -720,7 +720,16 @@ fn plan_uses_the_prediction_and_compares_methods() {
         if m == "profile" {
             assert_eq!(doc["profile"]["source"], "power-law");
         }
+        // Every trajectory is also flown through ours' predicted wind, the comparison's
+        // yardstick without --cfd; ours' own is its planning energy.
+        let in_ours = doc["ours_wind_wh_per_km"].as_f64().unwrap();
+        assert!(in_ours.is_finite() && in_ours > 0.0, "{m}: {in_ours}");
+        if m == "ours" {
+            let own = doc["wh_per_km"].as_f64().unwrap();
+            assert!((in_ours - own).abs() <= 1e-6 * own, "{in_ours} vs {own}");
+        }
     }
+    assert!(stdout.contains("in ours'"), "{stdout}");
     // A model folder with profile.json: `profile` plans with that table (speed U·u_over_uref).
     let m2 = dir.path().join("model");
     std::fs::create_dir(&m2).unwrap();

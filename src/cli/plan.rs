@@ -764,45 +764,54 @@ fn method_path(out: &Path, method: &str) -> PathBuf {
 }
 
 fn print_compare(rows: &[(String, Option<serde_json::Value>, String)], cfd: bool) {
-    println!(
-        "{:<9} {:>8} {:>13} {:>10} {:>10} {:>10} {:>11}",
-        "method",
-        "feasible",
-        "planning",
-        if cfd { "CFD" } else { "" },
-        "length",
-        "duration",
-        "mean alt."
-    );
-    println!(
-        "{:<9} {:>8} {:>13} {:>10} {:>10} {:>10} {:>11}",
-        "",
-        "",
-        "Wh/km",
-        if cfd { "Wh/km" } else { "" },
-        "m",
-        "s",
-        "m"
-    );
+    // "in ours'": every trajectory flown through ours' prediction (present when ours ran).
+    let in_ours = rows.iter().any(|(_, d, _)| {
+        d.as_ref()
+            .is_some_and(|d| d["ours_wind_wh_per_km"].is_number())
+    });
+    // (heading, unit, plan.json key, decimals); the optional energies only when present.
+    let mut cols = vec![("planning", "Wh/km", "wh_per_km", 3)];
+    if in_ours {
+        cols.push(("in ours'", "Wh/km", "ours_wind_wh_per_km", 3));
+    }
+    if cfd {
+        cols.push(("in CFD", "Wh/km", "cfd_wh_per_km", 3));
+    }
+    cols.extend([
+        ("length", "m", "length_m", 1),
+        ("duration", "s", "duration_s", 1),
+        ("mean alt.", "m", "mean_altitude_m", 1),
+    ]);
+    let headings: String = cols.iter().map(|c| format!(" {:>10}", c.0)).collect();
+    let units: String = cols.iter().map(|c| format!(" {:>10}", c.1)).collect();
+    println!("{:<9} {:>8}{headings}", "method", "feasible");
+    println!("{:<9} {:>8}{units}", "", "");
     for (label, doc, err) in rows {
         let Some(d) = doc else {
             println!("{label:<9} failed: {err}");
             continue;
         };
-        let f = |k: &str| d[k].as_f64().unwrap_or(f64::NAN);
-        let cfd_col = if cfd {
-            format!("{:>10.3}", f("cfd_wh_per_km"))
-        } else {
-            format!("{:>10}", "")
-        };
+        let values: String = cols
+            .iter()
+            .map(|&(_, _, key, prec)| format!(" {:>10.prec$}", d[key].as_f64().unwrap_or(f64::NAN)))
+            .collect();
+        let feasible = if d["feasible"] == true { "yes" } else { "no" };
+        println!("{label:<9} {feasible:>8}{values}");
+    }
+    println!("Wh per km of the straight start–goal distance:");
+    println!("  planning  each method's trajectory in the wind it was planned with");
+    if in_ours {
         println!(
-            "{label:<9} {:>8} {:>13.3} {cfd_col} {:>10.1} {:>10.1} {:>11.1}",
-            if d["feasible"] == true { "yes" } else { "no" },
-            f("wh_per_km"),
-            f("length_m"),
-            f("duration_s"),
-            f("mean_altitude_m"),
+            "  in ours'  every trajectory flown through ours' predicted wind{}",
+            if cfd {
+                ""
+            } else {
+                " (the common yardstick without --cfd)"
+            }
         );
+    }
+    if cfd {
+        println!("  in CFD    every trajectory flown through --cfd");
     }
 }
 
@@ -924,7 +933,13 @@ fn execute(
         workers,
         in_process,
     };
-    let doc = plan_json(&spec, &setup, &candidates, k, cfd.as_ref(), &times);
+    // A comparison without --cfd still needs one yardstick: every method's trajectory flown
+    // through ours' predicted wind, the best estimate of the real one at hand.
+    let in_ours = match (a.compare, &shared.ours) {
+        (true, Some(w)) => Some(traj.energy_under(&setup.vehicle, w.as_ref())),
+        _ => None,
+    };
+    let doc = plan_json(&spec, &setup, &candidates, k, cfd.as_ref(), in_ours, &times);
     let feasible = cand.feasible();
     let why = (!feasible).then(|| {
         format!(
@@ -1077,6 +1092,7 @@ fn plan_json(
     cands: &[Candidate],
     k: usize,
     cfd: Option<&(PathBuf, f64)>,
+    in_ours: Option<f64>,
     times: &Times,
 ) -> serde_json::Value {
     let c = &cands[k];
@@ -1147,6 +1163,10 @@ fn plan_json(
         doc["cfd"] = json!(path);
         doc["cfd_energy_wh"] = json!(e / 3600.0);
         doc["cfd_wh_per_km"] = json!(wh_per_km(*e));
+    }
+    if let Some(e) = in_ours {
+        doc["ours_wind_energy_wh"] = json!(e / 3600.0);
+        doc["ours_wind_wh_per_km"] = json!(wh_per_km(e));
     }
     doc
 }
