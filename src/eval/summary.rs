@@ -30,6 +30,9 @@ pub struct Stat {
     pub altitude: f64,
     pub ground_speed: f64,
     pub drag: f64,
+    /// How well the planning energy predicted the energy flown in the CFD, over the missions:
+    /// (mean, mean absolute, largest absolute) of (planning − CFD) / CFD, percent.
+    pub estimate_pct: (f64, f64, f64),
 }
 
 /// Everything the report shows.
@@ -96,6 +99,7 @@ pub fn summarize(rows: &[Row], methods: &[Method]) -> Summary {
                     altitude: avg(col(|r| r.mean_altitude_m)),
                     ground_speed: avg(col(|r| r.mean_ground_speed_ms)),
                     drag: avg(col(|r| r.mean_drag_n)),
+                    estimate_pct: estimate_errors(&rs),
                 },
             );
         }
@@ -108,6 +112,27 @@ pub fn summarize(rows: &[Row], methods: &[Method]) -> Summary {
         stats,
         regime_counts,
     }
+}
+
+/// (mean, mean absolute, largest absolute) relative error of the planning energy against the
+/// CFD energy, percent; NaN without rows.
+fn estimate_errors(rs: &[&Row]) -> (f64, f64, f64) {
+    let rel: Vec<f64> = rs
+        .iter()
+        .filter_map(|r| match (r.planning_energy_wh, r.cfd_energy_wh) {
+            (Some(p), Some(c)) if c > 0.0 => Some(100.0 * (p - c) / c),
+            _ => None,
+        })
+        .collect();
+    if rel.is_empty() {
+        return (f64::NAN, f64::NAN, f64::NAN);
+    }
+    let n = rel.len() as f64;
+    (
+        rel.iter().sum::<f64>() / n,
+        rel.iter().map(|e| e.abs()).sum::<f64>() / n,
+        rel.iter().fold(0.0f64, |a, e| a.max(e.abs())),
+    )
 }
 
 fn regime_name(r: Option<Regime>) -> &'static str {
@@ -221,6 +246,33 @@ impl Summary {
         }
         let _ = writeln!(
             s,
+            "\n## Energy estimate: planned against flown (planning energy vs CFD energy)\n"
+        );
+        let _ = writeln!(
+            s,
+            "What a method's plan promised against what the trajectory used in the CFD wind, \
+             (planning − CFD) / CFD over the compared missions: a battery reserve has to \
+             cover the spread.\n"
+        );
+        let _ = writeln!(
+            s,
+            "| regime | method | mean (%) | mean abs. (%) | largest abs. (%) |\n|---|---|---:|---:|---:|"
+        );
+        for r in REGIMES {
+            for &m in &self.methods {
+                let (b, mae, max) = self.stats[&(r, m)].estimate_pct;
+                // A mean that rounds to zero prints as +0.0, not −0.0.
+                let b = if b.abs() < 0.05 { 0.0 } else { b };
+                let _ = writeln!(
+                    s,
+                    "| {} | {} | {b:+.1} | {mae:.1} | {max:.1} |",
+                    regime_name(r),
+                    m.name()
+                );
+            }
+        }
+        let _ = writeln!(
+            s,
             "\n## Failures (no feasible trajectory from any warm start)\n"
         );
         let _ = writeln!(s, "| method | failed missions | of |\n|---|---:|---:|");
@@ -238,7 +290,7 @@ impl Summary {
 
     pub fn csv(&self) -> String {
         let mut s = String::from(
-            "regime,method,missions,wh_per_km_mean,wh_per_km_std,overhead_vs_gt_pct,saving_vs_agnostic_pct,share_of_gt_saving,mean_altitude_m,mean_ground_speed_ms,mean_drag_n,failures\n",
+            "regime,method,missions,wh_per_km_mean,wh_per_km_std,overhead_vs_gt_pct,saving_vs_agnostic_pct,share_of_gt_saving,mean_altitude_m,mean_ground_speed_ms,mean_drag_n,failures,estimate_mean_pct,estimate_mean_abs_pct,estimate_max_abs_pct\n",
         );
         let f = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:.6}"));
         for r in REGIMES {
@@ -247,7 +299,7 @@ impl Summary {
                 let (o, sv, sh) = self.ratios(r, m);
                 let _ = writeln!(
                     s,
-                    "{},{},{},{:.6},{:.6},{},{},{},{:.4},{:.4},{:.5},{}",
+                    "{},{},{},{:.6},{:.6},{},{},{},{:.4},{:.4},{:.5},{},{:.4},{:.4},{:.4}",
                     regime_name(r),
                     m.name(),
                     st.n,
@@ -259,7 +311,10 @@ impl Summary {
                     st.altitude,
                     st.ground_speed,
                     st.drag,
-                    self.failures[&m]
+                    self.failures[&m],
+                    st.estimate_pct.0,
+                    st.estimate_pct.1,
+                    st.estimate_pct.2
                 );
             }
         }
@@ -334,10 +389,27 @@ mod tests {
         let st = s.stats[&(None, Gt)];
         assert!((st.wh_per_km.0 - 10.0).abs() < 1e-9);
         assert!((st.wh_per_km.1 - 8f64.sqrt()).abs() < 1e-9);
+        // Every plan here promised what it flew: no estimate error.
+        assert_eq!(st.estimate_pct, (0.0, 0.0, 0.0));
         let md = s.markdown("t");
         assert!(md.contains("3 missions; 2 solved by every method"));
+        assert!(md.contains("| all | gt | +0.0 | 0.0 | 0.0 |"), "{md}");
         assert!(md.contains("| profile | 1 | 3 |"));
         let csv = s.csv();
         assert_eq!(csv.lines().count(), 1 + 4 * 3);
+    }
+
+    #[test]
+    fn energy_estimate_errors_are_hand_computed() {
+        // Planned 9 and 12 Wh, flown 10 and 10: errors −10 % and +20 %.
+        let mut a = row(0, Method::Ours, Regime::Tail, Some(10.0));
+        let mut b = row(1, Method::Ours, Regime::Tail, Some(10.0));
+        a.planning_energy_wh = Some(9.0);
+        b.planning_energy_wh = Some(12.0);
+        let (mean, mae, max) = estimate_errors(&[&a, &b]);
+        assert!((mean - 5.0).abs() < 1e-9);
+        assert!((mae - 15.0).abs() < 1e-9);
+        assert!((max - 20.0).abs() < 1e-9);
+        assert!(estimate_errors(&[]).0.is_nan());
     }
 }
