@@ -122,28 +122,19 @@ fn scores_ours_profile_and_zero_on_the_same_cells() {
     assert!(n < cells[0], "{n} vs {}", cells[0]);
 
     // Bad input.
-    let o = geowind()
-        .args(["accuracy", "--wind", "4,270", "--band", "120,30", "--city"])
-        .arg(&city)
-        .arg("--cfd")
-        .arg(&cfd)
-        .arg("--model")
-        .arg(&model)
-        .output()
-        .unwrap();
-    assert_eq!(o.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("--band"));
-    let o = geowind()
-        .args(["accuracy", "--wind", "4,270", "--slice", "0", "--city"])
-        .arg(&city)
-        .arg("--cfd")
-        .arg(&cfd)
-        .arg("--model")
-        .arg(&model)
-        .output()
-        .unwrap();
-    assert_eq!(o.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("--slice"));
+    for (flag, value) in [("--band", "120,30"), ("--slice", "0")] {
+        let o = geowind()
+            .args(["accuracy", "--wind", "4,270", flag, value, "--city"])
+            .arg(&city)
+            .arg("--cfd")
+            .arg(&cfd)
+            .arg("--model")
+            .arg(&model)
+            .output()
+            .unwrap();
+        assert_eq!(o.status.code(), Some(1), "{flag} {value}");
+        assert!(String::from_utf8_lossy(&o.stderr).contains(flag));
+    }
     let o = geowind()
         .args(["accuracy", "--wind", "4,270", "--cfd"])
         .arg(&city)

@@ -216,46 +216,28 @@ fn bad_eval_arguments_are_clear() {
             "{args:?}: {err}"
         );
     }
-    // A CFD file that does not exist is named.
-    let o = geowind()
-        .args(["eval", "--wind", "4,270", "--cfd", "nowhere.npy", "--out"])
-        .arg(tmp.path().join("o2"))
-        .arg("--city")
-        .arg(&city)
-        .output()
-        .unwrap();
-    assert_eq!(o.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("nowhere.npy"));
-    assert!(
-        !tmp.path().join("o2").exists(),
-        "a refused eval wrote its folder"
-    );
-    // A file that is not a wind field (the height map itself) is refused before anything is
-    // written.
-    let o = geowind()
-        .args([
-            "eval",
-            "--wind",
-            "4,270",
-            "--missions",
-            "2",
-            "--inits",
-            "1",
-            "--cfd",
-        ])
-        .arg(&city)
-        .arg("--out")
-        .arg(tmp.path().join("o3"))
-        .arg("--city")
-        .arg(&city)
-        .output()
-        .unwrap();
-    assert_eq!(o.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("c.npy"));
-    assert!(
-        !tmp.path().join("o3").exists(),
-        "a refused eval wrote its folder"
-    );
+    // A CFD file that does not exist, or one that is not a wind field (the height map itself),
+    // is named and refused before anything is written.
+    for (k, bad) in [PathBuf::from("nowhere.npy"), city.clone()]
+        .iter()
+        .enumerate()
+    {
+        let out = tmp.path().join(format!("o{k}"));
+        let o = geowind()
+            .args(["eval", "--wind", "4,270", "--missions", "2", "--inits", "1"])
+            .arg("--cfd")
+            .arg(bad)
+            .arg("--out")
+            .arg(&out)
+            .arg("--city")
+            .arg(&city)
+            .output()
+            .unwrap();
+        assert_eq!(o.status.code(), Some(1), "{bad:?}");
+        let name = bad.file_name().unwrap().to_string_lossy();
+        assert!(String::from_utf8_lossy(&o.stderr).contains(&*name));
+        assert!(!out.exists(), "a refused eval wrote its folder");
+    }
 }
 
 /// A reference CFD field whose sidecar records another background wind than --wind: eval and
