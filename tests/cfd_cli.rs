@@ -133,6 +133,14 @@ fn bad_inputs_are_clear_errors() {
         "--out",
         &nowhere,
     );
+    // A CFL number far beyond the validated 1.5 would "converge" in a few giant steps.
+    for cfl in ["6", "1e300"] {
+        assert_fails(
+            &["--city", c, "--wind", "4,270", "--out", o, "--cfl", cfl],
+            "--cfl",
+            &out,
+        );
+    }
     // 0.1 mm layers: far beyond any machine's memory, refused before allocating.
     assert_fails(
         &["--city", c, "--wind", "4,270", "--out", o, "--dz", "0.0001"],

@@ -100,6 +100,10 @@ pub struct CfdArgs {
     pub quiet: bool,
 }
 
+/// Largest `--cfl` accepted (docs/cfd.md, "Equations and time step": 3 was measured and not
+/// kept; the default is 1.5).
+const MAX_CFL: f64 = 5.0;
+
 fn positive(flag: &str, v: f64, fix: &str) -> Result<f64> {
     if v.is_finite() && v > 0.0 {
         Ok(v)
@@ -135,6 +139,18 @@ pub fn run(a: CfdArgs) -> Result<()> {
         "give the vertical cell size in metres, e.g. --dz 1.5",
     )?;
     positive("--cfl", a.cfl, "give a CFL number such as 1.5")?;
+    if a.cfl > MAX_CFL {
+        // Semi-Lagrangian advection stays stable at any CFL, so nothing else would stop a
+        // run whose spin-up and averaging windows are a handful of steps from "converging".
+        return Err(Error::bad_arg(
+            "--cfl",
+            format!(
+                "{} is above {MAX_CFL}: each step would carry the flow across more than {MAX_CFL} cells, and the averaging windows would hold a few steps each",
+                crate::error::show_number(a.cfl)
+            ),
+            "give a CFL number up to 5; the solver is validated at the default 1.5 (docs/cfd.md)",
+        ));
+    }
     positive("--mean-tol", a.mean_tol, "give a fraction such as 0.01")?;
     positive("--div-tol", a.div_tol, "give a tolerance such as 1e-4")?;
     for (flag, v) in [
