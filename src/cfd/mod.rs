@@ -30,6 +30,12 @@ pub const SOLVER_VERSION: u32 = 5;
 /// that moves fields by more.
 pub const LABEL_VERSION: u32 = 4;
 
+/// Largest CFL number accepted from the command line or a dataset config (docs/cfd.md,
+/// "Equations and time step": the default is 1.5, 3 was measured and not kept).
+/// Semi-Lagrangian advection stays stable at any CFL, so nothing else would stop a run whose
+/// spin-up and averaging windows are a handful of giant steps from "converging".
+pub const MAX_CFL: f64 = 5.0;
+
 pub mod advection;
 pub mod averaging;
 pub mod boundary;

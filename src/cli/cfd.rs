@@ -1,5 +1,6 @@
 //! `geowind cfd`: the time-averaged building-resolved wind of a city.
 
+use crate::cfd::MAX_CFL;
 use crate::cfd::defaults::defaults;
 use crate::cfd::run::{self, Domain, RunConfig, Schedule};
 use crate::cfd::solver::SolverSettings;
@@ -100,10 +101,6 @@ pub struct CfdArgs {
     pub quiet: bool,
 }
 
-/// Largest `--cfl` accepted (docs/cfd.md, "Equations and time step": 3 was measured and not
-/// kept; the default is 1.5).
-const MAX_CFL: f64 = 5.0;
-
 fn positive(flag: &str, v: f64, fix: &str) -> Result<f64> {
     if v.is_finite() && v > 0.0 {
         Ok(v)
@@ -140,8 +137,6 @@ pub fn run(a: CfdArgs) -> Result<()> {
     )?;
     positive("--cfl", a.cfl, "give a CFL number such as 1.5")?;
     if a.cfl > MAX_CFL {
-        // Semi-Lagrangian advection stays stable at any CFL, so nothing else would stop a
-        // run whose spin-up and averaging windows are a handful of steps from "converging".
         return Err(Error::bad_arg(
             "--cfl",
             format!(

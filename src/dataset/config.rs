@@ -115,6 +115,16 @@ impl DatasetConfig {
                 );
             }
         }
+        if self.cfl > crate::cfd::MAX_CFL {
+            return bad(
+                format!(
+                    "[dataset] cfl = {} is above {}",
+                    self.cfl,
+                    crate::cfd::MAX_CFL
+                ),
+                "give a CFL number up to 5; the labels are validated at 1.5 (docs/cfd.md)",
+            );
+        }
         if !(0.0..0.5).contains(&self.interior_edge_fraction) {
             return bad(
                 format!(
@@ -201,6 +211,16 @@ mod tests {
         .unwrap();
         assert_eq!(c.cities[0].name(3), "train_03_suburban_s7");
         assert_eq!(c.cities[0].size_arg(), "480");
+    }
+
+    #[test]
+    fn a_cfl_beyond_the_validated_range_is_refused() {
+        let text = cfg(r#"{ split = "train", style = "suburban", size_m = [480], seed = 7 }"#)
+            .replace("cfl = 1.5", "cfl = 50");
+        let e = DatasetConfig::from_toml_str(&text, Path::new("t.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("cfl = 50 is above 5"), "{e}");
     }
 
     #[test]
