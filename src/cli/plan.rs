@@ -43,7 +43,9 @@ table when it has one, else the power-law inflow profile of --wind, along its di
 agnostic (no wind), or a gridded field FILE.npy (nz, ny, nx, 3) on the city grid (e.g. CFD). \
 --cfd re-evaluates the chosen trajectory's energy under a reference field (same nodes and time \
 step). --compare plans the mission with ours, profile, agnostic (and the --cfd field) on the \
-same warm starts and corridor and prints one table.\n\n\
+same warm starts and corridor and prints one table: each trajectory's energy in its own \
+planning wind, flown through ours' predicted wind (the common yardstick) and, with --cfd, \
+through the CFD.\n\n\
 Output: a summary on stdout (or JSON with --json); --out writes plan.json (docs/plan-format.md). \
 Exit status 1 when no feasible trajectory is found."
 )]
