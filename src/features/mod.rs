@@ -44,6 +44,8 @@ pub const CHANNELS: [&str; 17] = [
 pub const N_CHANNELS: usize = CHANNELS.len();
 /// Channels per compressed MDDF group: mode 0 plus (cos, sin) of modes 1..=3.
 const MDDF_GROUP: usize = 7;
+// The vertical MDDF's channels end the list (`vertical_mddf` writes them in place).
+const _: () = assert!(3 + 2 * MDDF_GROUP == N_CHANNELS);
 const DEFAULT_PARAMS: &str = include_str!("../../configs/features.toml");
 
 /// Settings of the feature computation (configs/features.toml).
@@ -233,9 +235,9 @@ impl std::fmt::Display for Timings {
     }
 }
 
-/// Bytes the feature computation holds at its peak, per cell: output, the vertical MDDF lanes
-/// before assembly, the SDF and its two squared-distance passes, and the voxels.
-const BYTES_PER_CELL: u64 = (N_CHANNELS as u64 + LANES as u64 + 3) * 4 + 1;
+/// Bytes the feature computation holds at its peak, per cell: output, the SDF and its two
+/// squared-distance passes, and the voxels (the vertical MDDF's lanes are per-thread scratch).
+const BYTES_PER_CELL: u64 = (N_CHANNELS as u64 + 3) * 4 + 1;
 
 /// Features for a city under a background wind: rotate into the reference frame, voxelize,
 /// compute. DIR 270 takes the unrotated path exactly.
@@ -561,7 +563,11 @@ fn compute_anchored(
     let sdf = sdf::signed_distance_at(vox, needed.map(|n| &n.rows[..]));
     tm.sdf = t.elapsed().as_secs_f64();
     let t = Instant::now();
-    let ver = vertical_mddf(vox, params, anchor[0], needed, (k_lo, k_hi));
+    // The vertical MDDF writes its channels straight into the output (not into a
+    // [ny][nz][nx][LANES] buffer assembled later): half a gigabyte less memory to fault in
+    // for a 1.2 km window (docs/benchmarks.md, "Fresh memory").
+    let mut data = vec![0f32; g.len() * N_CHANNELS];
+    vertical_mddf(vox, params, anchor[0], needed, (k_lo, k_hi), &mut data);
     let reach = needed.map(|n| horizontal_reach(&g, n, params));
     // Needed cells of one layer as ranges of the plane index j·nx + i, none across rows.
     let cells: Vec<(usize, usize)> = match needed {
@@ -581,7 +587,6 @@ fn compute_anchored(
     let sdf_scale = params.sdf_scale_m as f32;
     let hdirs = mddf::fan_dirs(params.horizontal_rays);
     let hweights = lane_weights(params.horizontal_rays, params.angular_modes, cap);
-    let mut data = vec![0f32; g.len() * N_CHANNELS];
     let t = Instant::now();
     let assemble_ns = std::sync::atomic::AtomicU64::new(0);
     // A layer's horizontal MDDF depends only on its solid pattern, and consecutive layers
@@ -610,8 +615,11 @@ fn compute_anchored(
         }
     }
     groups.into_par_iter().for_each_init(
-        || (vec![0 as LaneMask; layer], SweepScratch::default()),
-        |(mask, scratch), group| {
+        || {
+            let accs: Vec<Vec<f32>> = Vec::new();
+            (vec![0 as LaneMask; layer], SweepScratch::default(), accs)
+        },
+        |(mask, scratch, accs), group| {
             for (c, m) in mask.iter_mut().enumerate() {
                 *m = group.iter().enumerate().fold(0, |m, (l, (k0, _))| {
                     m | (LaneMask::from(vox.solid[k0 * layer + c]) << l)
@@ -628,7 +636,15 @@ fn compute_anchored(
                 anchor,
                 reach: reach.as_ref(),
             };
-            let mut accs: Vec<Vec<f32>> = group.iter().map(|_| vec![0f32; layer * LANES]).collect();
+            // This thread's accumulators (reused from group to group: fresh memory is slow to
+            // fault in), zeroed at the cells they sum.
+            accs.resize_with(group.len(), Vec::new);
+            for acc in accs.iter_mut() {
+                acc.resize(layer * LANES, 0.0);
+                for &(c0, c1) in &cells {
+                    acc[c0 * LANES..c1 * LANES].fill(0.0);
+                }
+            }
             let mut acc_refs: Vec<&mut [f32]> = accs.iter_mut().map(|a| &mut a[..]).collect();
             let lane_cells = vec![&cells[..]; group.len()];
             fan_into_lanes(
@@ -643,18 +659,14 @@ fn compute_anchored(
             );
             group
                 .into_par_iter()
-                .zip(accs)
+                .zip(accs.par_iter())
                 .for_each(|((k0, outs), acc)| {
                     outs.into_par_iter().enumerate().for_each(|(dk, out)| {
                         let k = k0 + dk;
                         let ta = Instant::now();
                         let height = ((k as f64 + 0.5) * g.dz / params.height_scale_m) as f32;
                         for &(c0, c1) in &cells {
-                            let j = c0 / g.nx;
-                            let vrow = &ver[((j * g.nz + k) * g.nx) * LANES
-                                ..((j * g.nz + k + 1) * g.nx) * LANES];
                             for cell in c0..c1 {
-                                let i = cell - j * g.nx;
                                 let n = k * layer + cell;
                                 let o = &mut out[cell * N_CHANNELS..(cell + 1) * N_CHANNELS];
                                 o[0] = f32::from(vox.solid[n]);
@@ -662,8 +674,6 @@ fn compute_anchored(
                                 o[2] = height;
                                 o[3..3 + MDDF_GROUP]
                                     .copy_from_slice(&acc[cell * LANES..cell * LANES + MDDF_GROUP]);
-                                o[3 + MDDF_GROUP..]
-                                    .copy_from_slice(&vrow[i * LANES..i * LANES + MDDF_GROUP]);
                             }
                         }
                         assemble_ns.fetch_add(
@@ -763,7 +773,8 @@ fn fan_into_lanes(
     scratch.dist_back_lanes = bwd;
 }
 
-/// Vertical MDDF in the x–z plane of the wind, `[ny][nz][nx][LANES]`: the ground and the
+/// Vertical MDDF in the x–z plane of the wind, written into channels 3 + MDDF_GROUP.. of
+/// `data` (`[nz][ny][nx][N_CHANNELS]`, the other channels untouched): the ground and the
 /// lateral edges stop rays, the sky above the top does not. The planes of [`RAY_LANES`]
 /// neighbouring rows share their geometry and are swept together in vector lanes
 /// ([`mddf::sweep_pair_lanes`]), the same numbers as one sweep per row. With `needed`, a group
@@ -776,85 +787,128 @@ fn vertical_mddf(
     anchor_x: f64,
     needed: Option<&Needed>,
     layers: (usize, usize),
-) -> Vec<f32> {
+    data: &mut [f32],
+) {
     let g = vox.grid;
     let layer = g.nx * g.ny;
+    assert_eq!(data.len(), g.len() * N_CHANNELS);
     let dirs = mddf::fan_dirs(params.vertical_rays);
     let cap = params.distance_cap_m as f32;
     let weights = lane_weights(params.vertical_rays, params.angular_modes, cap);
     let slice = g.nz * g.nx;
     let (mx, _) = reach_margins(&g, params);
-    let mut out = vec![0f32; g.ny * slice * LANES];
-    out.par_chunks_mut(RAY_LANES * slice * LANES)
-        .enumerate()
-        .for_each_init(
-            || (vec![0 as LaneMask; slice], SweepScratch::default()),
-            |(mask, scratch), (group, acc)| {
-                let j0 = group * RAY_LANES;
-                let rows = acc.len() / (slice * LANES);
-                // Each row's needed cells of the plane (k·nx + i ranges) and the group's reach.
-                let mut cells: Vec<Vec<(usize, usize)>> = vec![Vec::new(); rows];
-                let (mut xa, mut xb) = (i64::MAX, i64::MIN);
-                for (l, cl) in cells.iter_mut().enumerate() {
-                    match needed {
-                        Some(n) => {
-                            let r = &n.rows[j0 + l];
-                            let (Some(first), Some(last)) = (r.first(), r.last()) else {
-                                continue;
-                            };
-                            xa = xa.min(first.0 as i64 - mx);
-                            xb = xb.max(last.1 as i64 + mx);
-                            *cl = (layers.0..layers.1)
-                                .flat_map(|k| {
-                                    r.iter().map(move |&(a, b)| (k * g.nx + a, k * g.nx + b))
-                                })
-                                .collect();
+    let out = DisjointRows(data.as_mut_ptr());
+    (0..g.ny.div_ceil(RAY_LANES)).into_par_iter().for_each_init(
+        || {
+            (
+                vec![0 as LaneMask; slice],
+                SweepScratch::default(),
+                Vec::new(),
+            )
+        },
+        |(mask, scratch, acc), group| {
+            let j0 = group * RAY_LANES;
+            let rows = RAY_LANES.min(g.ny - j0);
+            // Each row's needed cells of the plane (k·nx + i ranges) and the group's reach.
+            let mut cells: Vec<Vec<(usize, usize)>> = vec![Vec::new(); rows];
+            let (mut xa, mut xb) = (i64::MAX, i64::MIN);
+            for (l, cl) in cells.iter_mut().enumerate() {
+                match needed {
+                    Some(n) => {
+                        let r = &n.rows[j0 + l];
+                        let (Some(first), Some(last)) = (r.first(), r.last()) else {
+                            continue;
+                        };
+                        xa = xa.min(first.0 as i64 - mx);
+                        xb = xb.max(last.1 as i64 + mx);
+                        *cl = (layers.0..layers.1)
+                            .flat_map(|k| r.iter().map(move |&(a, b)| (k * g.nx + a, k * g.nx + b)))
+                            .collect();
+                    }
+                    None => *cl = vec![(0, slice)],
+                }
+            }
+            if cells.iter().all(|c| c.is_empty()) {
+                return;
+            }
+            let reach = needed.map(|_| Reach {
+                a_cols: (0..g.nx as i64)
+                    .map(|x| {
+                        if x >= xa && x < xb {
+                            (0, g.nz as i64)
+                        } else {
+                            (0, 0)
                         }
-                        None => *cl = vec![(0, slice)],
+                    })
+                    .collect(),
+                b_rows: vec![(xa, xb); g.nz],
+            });
+            // Bit l of a cell: solid in row j0 + l (rows past the grid's end stay free).
+            for k in 0..g.nz {
+                for (i, m) in mask[k * g.nx..(k + 1) * g.nx].iter_mut().enumerate() {
+                    *m = (0..rows).fold(0, |m, l| {
+                        m | (LaneMask::from(vox.solid[k * layer + (j0 + l) * g.nx + i]) << l)
+                    });
+                }
+            }
+            let plane = Plane {
+                solid: &[], // the lane sweep reads `mask`
+                na: g.nx,
+                nb: g.nz,
+                sa: g.dx,
+                sb: g.dz,
+                sides: [Side::Stop, Side::Stop, Side::Stop, Side::Open],
+                sublines: params.ray_sublines,
+                anchor: [anchor_x, 0.0],
+                reach: reach.as_ref(),
+            };
+            // This thread's accumulators, one plane per row, zeroed where they will sum.
+            acc.resize(rows * slice * LANES, 0f32);
+            let mut accs: Vec<&mut [f32]> = acc.chunks_mut(slice * LANES).collect();
+            for (a, cl) in accs.iter_mut().zip(&cells) {
+                for &(c0, c1) in cl {
+                    a[c0 * LANES..c1 * LANES].fill(0.0);
+                }
+            }
+            let cell_refs: Vec<&[(usize, usize)]> = cells.iter().map(|c| &c[..]).collect();
+            fan_into_lanes(
+                &plane, mask, &dirs, &weights, cap, &mut accs, &cell_refs, scratch,
+            );
+            for (l, (a, cl)) in accs.iter().zip(&cells).enumerate() {
+                let j = j0 + l;
+                for &(c0, c1) in cl {
+                    // A range may span layers (the whole plane when nothing is needed).
+                    for cell in c0..c1 {
+                        let (k, i) = (cell / g.nx, cell % g.nx);
+                        let o = ((k * g.ny + j) * g.nx + i) * N_CHANNELS + 3 + MDDF_GROUP;
+                        // SAFETY: o + MDDF_GROUP ≤ data.len() (k < nz, j < ny, i < nx, and
+                        // 3 + 2·MDDF_GROUP = N_CHANNELS), and only this task writes row j
+                        // (the groups' rows are disjoint); nothing reads `data` meanwhile.
+                        unsafe { out.write(o, &a[cell * LANES..cell * LANES + MDDF_GROUP]) };
                     }
                 }
-                if cells.iter().all(|c| c.is_empty()) {
-                    return;
-                }
-                let reach = needed.map(|_| Reach {
-                    a_cols: (0..g.nx as i64)
-                        .map(|x| {
-                            if x >= xa && x < xb {
-                                (0, g.nz as i64)
-                            } else {
-                                (0, 0)
-                            }
-                        })
-                        .collect(),
-                    b_rows: vec![(xa, xb); g.nz],
-                });
-                // Bit l of a cell: solid in row j0 + l (rows past the grid's end stay free).
-                for k in 0..g.nz {
-                    for (i, m) in mask[k * g.nx..(k + 1) * g.nx].iter_mut().enumerate() {
-                        *m = (0..rows).fold(0, |m, l| {
-                            m | (LaneMask::from(vox.solid[k * layer + (j0 + l) * g.nx + i]) << l)
-                        });
-                    }
-                }
-                let plane = Plane {
-                    solid: &[], // the lane sweep reads `mask`
-                    na: g.nx,
-                    nb: g.nz,
-                    sa: g.dx,
-                    sb: g.dz,
-                    sides: [Side::Stop, Side::Stop, Side::Stop, Side::Open],
-                    sublines: params.ray_sublines,
-                    anchor: [anchor_x, 0.0],
-                    reach: reach.as_ref(),
-                };
-                let cells: Vec<&[(usize, usize)]> = cells.iter().map(|c| &c[..]).collect();
-                let mut accs: Vec<&mut [f32]> = acc.chunks_mut(slice * LANES).collect();
-                fan_into_lanes(
-                    &plane, mask, &dirs, &weights, cap, &mut accs, &cells, scratch,
-                );
-            },
-        );
-    out
+            }
+        },
+    );
+}
+
+/// The output of [`vertical_mddf`], shared by its tasks, each of which writes the cells of its
+/// own rows j only.
+struct DisjointRows(*mut f32);
+
+// SAFETY: tasks write disjoint cells (see `vertical_mddf`), and the buffer outlives them.
+unsafe impl Send for DisjointRows {}
+unsafe impl Sync for DisjointRows {}
+
+impl DisjointRows {
+    /// Copy `values` to offset `at`.
+    ///
+    /// # Safety
+    /// `at + values.len()` must lie within the buffer, and no other thread may access those
+    /// values meanwhile.
+    unsafe fn write(&self, at: usize, values: &[f32]) {
+        unsafe { std::ptr::copy_nonoverlapping(values.as_ptr(), self.0.add(at), values.len()) };
+    }
 }
 
 #[cfg(test)]

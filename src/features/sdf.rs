@@ -160,37 +160,43 @@ fn squared_box_distance_at(
             }
         },
     );
-    // z pass: gather one (k, i) slab per row j so the column reads stay in cache.
+    // z pass: gather one (k, i) slab per row j so the column reads stay in cache. Rows go in
+    // batches, each written back before the next, so the slabs never hold a second copy of
+    // the whole grid (fresh memory is slow to fault in; docs/benchmarks.md, "Fresh memory").
     let all = [(0, nx)];
-    let slabs: Vec<(usize, Vec<f32>)> = (0..ny)
-        .into_par_iter()
-        .filter(|&j| columns.is_none_or(|c| !c[j].is_empty()))
-        .map_init(
-            || Scratch::new(nz),
-            |s, j| {
-                let mut slab = vec![0f32; nz * nx];
-                for k in 0..nz {
-                    slab[k * nx..(k + 1) * nx]
-                        .copy_from_slice(&d[k * layer + j * nx..k * layer + (j + 1) * nx]);
-                }
-                let ranges = columns.map_or(&all[..], |c| &c[j][..]);
-                for i in ranges.iter().flat_map(|&(a, b)| a..b) {
+    let batch = (4 * rayon::current_num_threads()).max(1);
+    for rows in (0..ny).collect::<Vec<_>>().chunks(batch) {
+        let slabs: Vec<(usize, Vec<f32>)> = rows
+            .par_iter()
+            .copied()
+            .filter(|&j| columns.is_none_or(|c| !c[j].is_empty()))
+            .map_init(
+                || Scratch::new(nz),
+                |s, j| {
+                    let mut slab = vec![0f32; nz * nx];
                     for k in 0..nz {
-                        s.line[k] = slab[k * nx + i] as f64;
+                        slab[k * nx..(k + 1) * nx]
+                            .copy_from_slice(&d[k * layer + j * nx..k * layer + (j + 1) * nx]);
                     }
-                    s.run(nz, wz);
-                    for k in 0..nz {
-                        slab[k * nx + i] = s.line[k] as f32;
+                    let ranges = columns.map_or(&all[..], |c| &c[j][..]);
+                    for i in ranges.iter().flat_map(|&(a, b)| a..b) {
+                        for k in 0..nz {
+                            s.line[k] = slab[k * nx + i] as f64;
+                        }
+                        s.run(nz, wz);
+                        for k in 0..nz {
+                            slab[k * nx + i] = s.line[k] as f32;
+                        }
                     }
-                }
-                (j, slab)
-            },
-        )
-        .collect();
-    for (j, slab) in slabs {
-        for k in 0..nz {
-            d[k * layer + j * nx..k * layer + (j + 1) * nx]
-                .copy_from_slice(&slab[k * nx..(k + 1) * nx]);
+                    (j, slab)
+                },
+            )
+            .collect();
+        for (j, slab) in slabs {
+            for k in 0..nz {
+                d[k * layer + j * nx..k * layer + (j + 1) * nx]
+                    .copy_from_slice(&slab[k * nx..(k + 1) * nx]);
+            }
         }
     }
     d
@@ -205,15 +211,16 @@ pub fn signed_distance(vox: &Voxels) -> Vec<f32> {
 /// [`signed_distance`], exact at the columns `columns` (per row j, sorted column ranges
 /// [i0, i1); all when None) and only there.
 pub fn signed_distance_at(vox: &Voxels, columns: Option<&[Vec<(usize, usize)>]>) -> Vec<f32> {
-    let (outside, inside) = rayon::join(
+    let (mut outside, inside) = rayon::join(
         || squared_box_distance_at(vox, true, columns),
         || squared_box_distance_at(vox, false, columns),
     );
-    vox.solid
-        .par_iter()
-        .zip(outside.par_iter().zip(inside.par_iter()))
-        .map(|(&s, (&o, &i))| if s != 0 { -i.sqrt() } else { o.sqrt() })
-        .collect()
+    // In place: one grid less of fresh memory.
+    outside
+        .par_iter_mut()
+        .zip(vox.solid.par_iter().zip(inside.par_iter()))
+        .for_each(|(o, (&s, &i))| *o = if s != 0 { -i.sqrt() } else { o.sqrt() });
+    outside
 }
 
 #[cfg(test)]
