@@ -587,17 +587,19 @@ pub fn run(a: PlanArgs, threads: Option<usize>) -> Result<()> {
         }
         // The same field the file holds (f32 both ways; NaN outside the prediction read as
         // 0 m/s, as GridWind::from_npy reads a marked field), for this process's methods.
+        // Converted in place, not copied: fresh memory is slow (docs/benchmarks.md).
+        let (timings, patches_run) = (p.timings.clone(), p.patches_run);
         let data = p
             .data
-            .iter()
-            .map(|&v| if v.is_nan() { 0.0 } else { v })
+            .into_iter()
+            .map(|v| if v.is_nan() { 0.0 } else { v })
             .collect();
         shared.ours = Some(Arc::new(GridWind::new(
             p.grid,
             data,
             Interpolation::CatmullRom,
         )?));
-        predict_s = Some((t.elapsed().as_secs_f64(), p.timings.clone(), p.patches_run));
+        predict_s = Some((t.elapsed().as_secs_f64(), timings, patches_run));
         Some(path)
     } else {
         None
