@@ -636,14 +636,11 @@ fn compute_anchored(
                 anchor,
                 reach: reach.as_ref(),
             };
-            // This thread's accumulators (reused from group to group: fresh memory is slow to
-            // fault in), zeroed at the cells they sum.
+            // This thread's accumulators, reused from group to group (fresh memory is slow to
+            // fault in; `fan_into_lanes` zeroes the cells it sums).
             accs.resize_with(group.len(), Vec::new);
             for acc in accs.iter_mut() {
                 acc.resize(layer * LANES, 0.0);
-                for &(c0, c1) in &cells {
-                    acc[c0 * LANES..c1 * LANES].fill(0.0);
-                }
             }
             let mut acc_refs: Vec<&mut [f32]> = accs.iter_mut().map(|a| &mut a[..]).collect();
             let lane_cells = vec![&cells[..]; group.len()];
@@ -709,9 +706,9 @@ fn lane_weights(count: usize, modes: usize, cap: f32) -> Vec<[f32; LANES]> {
 
 /// Sweep every direction of a fan over [`RAY_LANES`] planes of one shape at once (`mask`: bit
 /// l = solid in plane l, [`mddf::sweep_pair_lanes`]), accumulating plane l's compressed
-/// channels into `accs[l]` (`[cell][LANES]`) at the cells of the ranges `cells[l]`. It adds to
-/// what `accs` holds, so callers pass zeroed buffers. Each sum is formed in ray order, as a
-/// sweep of each plane alone would.
+/// channels into `accs[l]` (`[cell][LANES]`) at the cells of the ranges `cells[l]`, which it
+/// zeroes first (so callers may reuse their buffers; other cells are left as they are). Each
+/// sum is formed in ray order, as a sweep of each plane alone would.
 #[allow(clippy::too_many_arguments)]
 fn fan_into_lanes(
     plane: &Plane,
@@ -723,6 +720,11 @@ fn fan_into_lanes(
     cells: &[&[(usize, usize)]],
     scratch: &mut SweepScratch,
 ) {
+    for (acc, cl) in accs.iter_mut().zip(cells) {
+        for &(c0, c1) in cl.iter() {
+            acc[c0 * LANES..c1 * LANES].fill(0.0);
+        }
+    }
     let n = plane.na * plane.nb;
     let mut fwd = std::mem::take(&mut scratch.dist_lanes);
     let mut bwd = std::mem::take(&mut scratch.dist_back_lanes);
@@ -862,14 +864,10 @@ fn vertical_mddf(
                 anchor: [anchor_x, 0.0],
                 reach: reach.as_ref(),
             };
-            // This thread's accumulators, one plane per row, zeroed where they will sum.
+            // This thread's accumulators, one plane per row (`fan_into_lanes` zeroes the cells
+            // it sums).
             acc.resize(rows * slice * LANES, 0f32);
             let mut accs: Vec<&mut [f32]> = acc.chunks_mut(slice * LANES).collect();
-            for (a, cl) in accs.iter_mut().zip(&cells) {
-                for &(c0, c1) in cl {
-                    a[c0 * LANES..c1 * LANES].fill(0.0);
-                }
-            }
             let cell_refs: Vec<&[(usize, usize)]> = cells.iter().map(|c| &c[..]).collect();
             fan_into_lanes(
                 &plane, mask, &dirs, &weights, cap, &mut accs, &cell_refs, scratch,

@@ -165,10 +165,9 @@ fn squared_box_distance_at(
     // the whole grid (fresh memory is slow to fault in; docs/benchmarks.md, "Fresh memory").
     let all = [(0, nx)];
     let batch = (4 * rayon::current_num_threads()).max(1);
-    for rows in (0..ny).collect::<Vec<_>>().chunks(batch) {
-        let slabs: Vec<(usize, Vec<f32>)> = rows
-            .par_iter()
-            .copied()
+    for j0 in (0..ny).step_by(batch) {
+        let slabs: Vec<(usize, Vec<f32>)> = (j0..(j0 + batch).min(ny))
+            .into_par_iter()
             .filter(|&j| columns.is_none_or(|c| !c[j].is_empty()))
             .map_init(
                 || Scratch::new(nz),
