@@ -730,6 +730,22 @@ fn plan_uses_the_prediction_and_compares_methods() {
         }
     }
     assert!(stdout.contains("in ours'"), "{stdout}");
+    // Without --save-wind (and no --png backdrop) the prediction stays in memory: the plan is
+    // the same, and its document names no file (a temporary one would be gone by then).
+    let lone = dir.path().join("lone.json");
+    let o = Command::new(env!("CARGO_BIN_EXE_geowind"))
+        .args(["plan", "--city", city.to_str().unwrap(), "--wind", "4,250"])
+        .args(["--start", "20,120,60", "--goal", "260,120,60"])
+        .args(["--inits", "2", "--model", MODEL])
+        .args(["--out", lone.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let lone: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&lone).unwrap()).unwrap();
+    assert_eq!(lone["planning_wind"]["kind"], "ours");
+    assert!(lone["planning_wind"]["file"].is_null(), "{lone}");
+    assert_eq!(lone["energy_wh"], ours["energy_wh"]);
     // A model folder with profile.json: `profile` plans with that table (speed U·u_over_uref).
     let m2 = dir.path().join("model");
     std::fs::create_dir(&m2).unwrap();

@@ -256,18 +256,19 @@ impl Setup {
                 Box::new(w)
             }
             PlanningWind::Field(p) => Box::new(load_field(p, &grid, &spec.wind, &mut notes)?),
-            PlanningWind::Ours(Some(p)) => match &shared.ours {
-                Some(f) => {
-                    check_same_grid(f.grid(), &grid, &p.display().to_string())?;
+            PlanningWind::Ours(file) => match (&shared.ours, file) {
+                (Some(f), _) => {
+                    check_same_grid(f.grid(), &grid, "the predicted wind")?;
                     Box::new(f.clone())
                 }
-                None => Box::new(load_field(p, &grid, &spec.wind, &mut notes)?),
+                (None, Some(p)) => Box::new(load_field(p, &grid, &spec.wind, &mut notes)?),
+                (None, None) => {
+                    return Err(Error::Numerical(
+                        "internal: the predicted field was neither kept nor written before planning"
+                            .into(),
+                    ));
+                }
             },
-            PlanningWind::Ours(None) => {
-                return Err(Error::Numerical(
-                    "internal: the predicted field was not written before planning".into(),
-                ));
-            }
         };
         let planning_wind_s = t.elapsed().as_secs_f64();
         let e = grid.extent();
@@ -547,7 +548,9 @@ pub fn run(a: PlanArgs, threads: Option<usize>) -> Result<()> {
     // setup to repeat); MUMPS's may not (docs/ipopt.md).
     let in_process = cfg.ipopt.linear_solver == crate::ipopt::LinearSolver::GeowindLdl;
 
-    // Predict once here; worker processes (MUMPS) load the file.
+    // Predict once here; this process's solves use the field in memory, worker processes
+    // (MUMPS) load it from a file. The file is written only when something reads it (workers,
+    // --save-wind, the --png backdrop): 108 MB for city A is ~0.2 s of fresh page cache.
     let tmp = TempDir::new()?;
     let mut shared = Shared::default();
     let mut predict_s = None;
@@ -577,13 +580,17 @@ pub fn run(a: PlanArgs, threads: Option<usize>) -> Result<()> {
             &fp,
             &crate::predict::Options::new(region.clone()),
         )?;
+        let backdrop = a.png.is_some() && a.cfd.is_none();
         let path = match &a.save_wind {
-            Some(w) => w.clone(),
-            None => tmp.path().join("ours.npy"),
+            Some(w) => Some(w.clone()),
+            None if !in_process || backdrop => Some(tmp.path().join("ours.npy")),
+            None => None,
         };
-        super::predict::save(&path, &p, &wind, &a.model, &region)?;
-        if a.save_wind.is_some() {
-            eprintln!("plan: predicted wind → {}", path.display());
+        if let Some(path) = &path {
+            super::predict::save(path, &p, &wind, &a.model, &region)?;
+        }
+        if let Some(w) = &a.save_wind {
+            eprintln!("plan: predicted wind → {}", w.display());
         }
         // The same field the file holds (f32 both ways; NaN outside the prediction read as
         // 0 m/s, as GridWind::from_npy reads a marked field), for this process's methods.
@@ -600,11 +607,17 @@ pub fn run(a: PlanArgs, threads: Option<usize>) -> Result<()> {
             Interpolation::CatmullRom,
         )?));
         predict_s = Some((t.elapsed().as_secs_f64(), timings, patches_run));
-        Some(path)
+        path
     } else {
         None
     };
-    let ours = PlanningWind::Ours(predicted.clone());
+    // The plan records the field's file only where it outlives the run (--save-wind) or a
+    // worker reads it; in-process solves use `shared.ours`.
+    let ours = PlanningWind::Ours(if in_process {
+        a.save_wind.clone()
+    } else {
+        predicted.clone()
+    });
     let mut methods: Vec<(String, PlanningWind)> = if a.compare {
         let mut m = vec![
             ("ours".to_string(), ours.clone()),
