@@ -94,6 +94,12 @@ fn tiny_run_writes_field_sidecar_and_log() {
         "checkpoint left after success"
     );
     assert!(!dir.path().join("f.partial.npy").exists());
+    // The default lid: nothing leaves through the top, and the sidecar says which top it was.
+    assert_eq!(sc["cfd"]["top_boundary"]["kind"], "free-slip");
+    assert_eq!(
+        sc["cfd"]["convergence"]["top_outflow_over_inflow_final"],
+        0.0
+    );
 }
 
 fn assert_fails(args: &[&str], needle: &str, out: &Path) {
@@ -138,6 +144,37 @@ fn bad_inputs_are_clear_errors() {
         assert_fails(
             &["--city", c, "--wind", "4,270", "--out", o, "--cfl", cfl],
             "--cfl",
+            &out,
+        );
+    }
+    // A top boundary that does not exist, and a lid on (or below) the roofs.
+    assert_fails(
+        &[
+            "--city",
+            c,
+            "--wind",
+            "4,270",
+            "--out",
+            o,
+            "--top-boundary",
+            "lid",
+        ],
+        "free-slip or open",
+        &out,
+    );
+    for f in ["1", "0.5", "nan"] {
+        assert_fails(
+            &[
+                "--city",
+                c,
+                "--wind",
+                "4,270",
+                "--out",
+                o,
+                "--top-over-hmax",
+                f,
+            ],
+            "--top-over-hmax",
             &out,
         );
     }

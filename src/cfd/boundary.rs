@@ -3,9 +3,10 @@
 //! Each lateral side is classified by the sign of d·n_in (n_in its inward normal): the wind
 //! enters (inflow: power-law profile imposed), leaves (outflow: convective value plus a global
 //! mass correction), or runs parallel to it (symmetry: no normal flow, zero normal gradient).
-//! Ground and top have no normal flow; the top is free slip, the ground gets a log-law wall
-//! stress (see `les`). Inflow faces carry small seeded AR(1) perturbations so the flow behind
-//! buildings is not artificially steady.
+//! The ground has no normal flow and gets a log-law wall stress (see `les`). The top is a
+//! free-slip lid by default, or open ([`TopBoundary::Open`]: zero normal gradient, so air the
+//! buildings lift can leave instead of speeding up under the lid). Inflow faces carry small
+//! seeded AR(1) perturbations so the flow behind buildings is not artificially steady.
 
 use super::mac::{Comp, EAST, MacGrid, NORTH, Role, SOUTH, Velocity, WEST};
 use super::profile::InflowProfile;
@@ -18,6 +19,78 @@ pub enum SideKind {
     Inflow,
     Outflow,
     Symmetry,
+}
+
+/// The condition at the domain top (docs/cfd.md, "Grid and domain").
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TopBoundary {
+    /// No normal flow, zero shear stress: the mass flux through the domain is fixed by the
+    /// inflow, so the city's blockage speeds the flow up beneath the lid.
+    #[default]
+    FreeSlip,
+    /// Zero normal gradient: each top face takes the vertical velocity of the face below, of
+    /// either sign; the tangential components stay free slip (zero gradient). The outflow
+    /// sides' mass correction balances the inflow against the outflow plus the net top flux,
+    /// so blockage can lift air out of the domain instead of accelerating it. (Cutting the
+    /// inflowing faces to 0, as the sides' backflow prevention does, rectifies the turbulent
+    /// w into a spurious net outflow: measured in docs/cfd.md, "Grid and domain".)
+    Open,
+}
+
+impl TopBoundary {
+    pub fn is_default(&self) -> bool {
+        *self == TopBoundary::default()
+    }
+
+    pub fn parse(flag: &str, s: &str) -> crate::error::Result<Self> {
+        match s {
+            "free-slip" => Ok(TopBoundary::FreeSlip),
+            "open" => Ok(TopBoundary::Open),
+            other => Err(crate::error::Error::bad_arg(
+                flag,
+                format!("{other:?} is not a top boundary"),
+                "give free-slip or open",
+            )),
+        }
+    }
+
+    /// For sidecars.
+    pub fn describe(&self) -> &'static str {
+        match self {
+            TopBoundary::FreeSlip => "free-slip lid (w = 0, zero shear)",
+            TopBoundary::Open => {
+                "open: zero normal gradient of w (either sign), zero shear, net flux in the outflow mass balance"
+            }
+        }
+    }
+}
+
+/// Open top: every top face over a fluid cell takes the w of the face below it. The faces stay
+/// `Role::Fixed` for the pressure (a prescribed flux, like an inflow face), so they are set
+/// again after each phase that rewrites fixed faces. Returns the net outward flux, m³/s.
+pub fn impose_open_top(g: &MacGrid, vel: &mut Velocity) -> f64 {
+    let (nx, ny, nz) = (g.nx, g.ny, g.nz);
+    let mut flux = 0.0;
+    for j in 0..ny {
+        for i in 0..nx {
+            let top = g.idx(Comp::W, nz, j, i);
+            let value = if g.fluid[g.cell(nz - 1, j, i)] {
+                vel.w[g.idx(Comp::W, nz - 1, j, i)]
+            } else {
+                0.0
+            };
+            vel.w[top] = value;
+            flux += value;
+        }
+    }
+    flux * g.dx * g.dy
+}
+
+/// Volume flux out through the top, m³/s (0 under a free-slip lid, whose faces are zero).
+pub fn top_outflow(g: &MacGrid, vel: &Velocity) -> f64 {
+    let first = g.idx(Comp::W, g.nz, 0, 0);
+    vel.w[first..first + g.nx * g.ny].iter().sum::<f64>() * g.dx * g.dy
 }
 
 /// Inward unit normals of the west, east, south and north sides.
@@ -341,6 +414,8 @@ pub struct Fluxes {
     pub outflow: f64,
     /// Total outflow face area, m².
     pub outflow_area: f64,
+    /// Net flux out of the domain through the top (an open top; 0 under the lid).
+    pub top: f64,
 }
 
 /// Visit every boundary face on the lateral sides with its outward sign, role and area.
@@ -375,6 +450,7 @@ pub fn fluxes(g: &MacGrid, vel: &Velocity) -> Fluxes {
             _ => {}
         }
     });
+    fl.top = top_outflow(g, vel);
     fl
 }
 
@@ -396,15 +472,16 @@ pub fn prevent_backflow(g: &MacGrid, vel: &mut Velocity) -> usize {
     inward.len()
 }
 
-/// Shift every outflow face's outward velocity by one constant so the net outflow equals the
-/// inflow (an additive correction stays well defined where the outflow has backflow or is
-/// near zero, unlike rescaling). Returns the correction, m/s.
+/// Shift every outflow face's outward velocity by one constant so the net outflow (with what
+/// leaves through an open top) equals the inflow (an additive correction stays well defined
+/// where the outflow has backflow or is near zero, unlike rescaling). Returns the correction,
+/// m/s.
 pub fn correct_outflow_mass(g: &MacGrid, vel: &mut Velocity) -> f64 {
     let fl = fluxes(g, vel);
     if fl.outflow_area == 0.0 {
         return 0.0;
     }
-    let delta = (fl.inflow - fl.outflow) / fl.outflow_area;
+    let delta = (fl.inflow - fl.outflow - fl.top) / fl.outflow_area;
     let mut faces = Vec::new();
     for_each_lateral_face(g, |c, n, sign, role, _| {
         if role == Role::Outflow {
@@ -431,6 +508,36 @@ mod tests {
             }
             .toward(),
         )
+    }
+
+    #[test]
+    fn open_top_copies_the_vertical_velocity_from_below() {
+        let (nx, ny, nz) = (3, 2, 4);
+        let mut solid = vec![0u8; nx * ny * nz];
+        // A column solid to the top: its top face stays closed.
+        for k in 0..nz {
+            solid[(k * ny + 1) * nx + 2] = 1;
+        }
+        let g = MacGrid::new(nx, ny, nz, 4.0, 4.0, 1.5, &solid, sides(270.0));
+        let mut vel = Velocity::zeros(&g);
+        for j in 0..ny {
+            for i in 0..nx {
+                vel.w[g.idx(Comp::W, nz - 1, j, i)] = if i == 0 { -0.1 } else { 0.2 };
+                vel.w[g.idx(Comp::W, nz, j, i)] = 9.0;
+            }
+        }
+        let flux = impose_open_top(&g, &mut vel);
+        let top = |j: usize, i: usize| vel.w[g.idx(Comp::W, nz, j, i)];
+        assert_eq!([top(0, 0), top(0, 1), top(0, 2)], [-0.1, 0.2, 0.2]);
+        assert_eq!([top(1, 0), top(1, 1), top(1, 2)], [-0.1, 0.2, 0.0]);
+        assert!((flux - (3.0 * 0.2 - 2.0 * 0.1) * 16.0).abs() < 1e-12);
+        assert!((top_outflow(&g, &vel) - flux).abs() < 1e-12);
+        assert_eq!(
+            TopBoundary::parse("--top-boundary", "open").unwrap(),
+            TopBoundary::Open
+        );
+        let e = TopBoundary::parse("--top-boundary", "lid").unwrap_err();
+        assert!(e.to_string().contains("free-slip or open"), "{e}");
     }
 
     #[test]

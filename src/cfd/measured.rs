@@ -328,6 +328,7 @@ impl CaseSettings {
             divergence_tol: 1e-6,
             seed: self.seed,
             interpolant: self.interpolant,
+            top: Default::default(),
         }
     }
 

@@ -56,11 +56,13 @@ pub struct Domain {
 }
 
 impl Domain {
-    /// Extend the city's voxels with air up to the domain top: max(`top`, 4·H_max), where `top`
-    /// (≥ 150 m is not required) is the height the delivered field reaches, and with
-    /// `margin_m` of open ground on every horizontal side (rounded up to whole cells).
-    pub fn from_voxels(v: &Voxels, top: f64, margin_m: f64) -> Result<Domain> {
+    /// Extend the city's voxels with air up to the domain top: max(`top`, `top_over_hmax`·H_max)
+    /// (4 by default, [`top_over_hmax`]), where `top` (≥ 150 m is not required) is the height
+    /// the delivered field reaches, and with `margin_m` of open ground on every horizontal side
+    /// (rounded up to whole cells).
+    pub fn from_voxels(v: &Voxels, top: f64, margin_m: f64, top_over_hmax: f64) -> Result<Domain> {
         let g = v.grid;
+        check_top_over_hmax(top_over_hmax)?;
         if !(margin_m.is_finite() && margin_m >= 0.0) {
             return Err(Error::bad_arg(
                 "--margin",
@@ -84,14 +86,12 @@ impl Domain {
                     "the tallest building reaches {h_max:.1} m, at or above the domain top {top:.1} m"
                 ),
                 format!(
-                    "give --top above {:.0} m (the solver adds clearance to {}×H_max itself)",
-                    h_max,
-                    top_over_hmax()
+                    "give --top above {h_max:.0} m (the solver adds clearance to {top_over_hmax}×H_max itself)"
                 ),
             ));
         }
         let delivered_nz = crate::city::voxel::layers_for(top, g.dz);
-        let nz = domain_layers(top, h_max, g.dz).max(g.nz.min(delivered_nz));
+        let nz = domain_layers(top, h_max, g.dz, top_over_hmax).max(g.nz.min(delivered_nz));
         let (nx, ny) = (g.nx + 2 * margin[0], g.ny + 2 * margin[1]);
         ensure_fits(nx, ny, nz)?;
         let mut solid = vec![0u8; nx * ny * nz];
@@ -155,9 +155,29 @@ pub fn margin_cells(margin_m: f64, spacing: [f64; 2]) -> [usize; 2] {
     spacing.map(|d| ((margin_m / d) - 1e-9).ceil().max(0.0) as usize)
 }
 
-/// Layers of the simulated domain for a city of tallest building `h_max` and delivered `top`.
-pub fn domain_layers(top: f64, h_max: f64, dz: f64) -> usize {
-    crate::city::voxel::layers_for(top.max(top_over_hmax() * h_max), dz)
+/// Layers of the simulated domain for a city of tallest building `h_max` and delivered `top`,
+/// with the top at least `top_over_hmax`·H_max.
+pub fn domain_layers(top: f64, h_max: f64, dz: f64, top_over_hmax: f64) -> usize {
+    crate::city::voxel::layers_for(top.max(top_over_hmax * h_max), dz)
+}
+
+/// The domain top must clear the tallest building: a factor of 1 or less would put the lid
+/// on the roofs.
+pub fn check_top_over_hmax(f: f64) -> Result<()> {
+    if f.is_finite() && f > 1.0 && f <= 20.0 {
+        return Ok(());
+    }
+    Err(Error::bad_arg(
+        "--top-over-hmax",
+        format!(
+            "{} is not a factor between 1 and 20 of the tallest building",
+            crate::error::show_number(f)
+        ),
+        format!(
+            "give the domain top as a multiple of the tallest building, e.g. --top-over-hmax {} (the default)",
+            top_over_hmax()
+        ),
+    ))
 }
 
 /// Working memory of the solver per cell: velocity, scratch and mean (about 12 f64), pressure,
@@ -481,6 +501,7 @@ pub fn execute_with_profile(
         "advection": cfg.solver.interpolant.describe(),
         "turbulence": {"model": "Smagorinsky", "C_s": cfg.solver.smagorinsky, "wall_damping": "mixing length min(C_s Δ, κ d_wall), κ = 0.41"},
         "walls": {"ground_and_roofs": "log-law stress", "z0_m": cfg.solver.z0, "lateral": "no-slip"},
+        "top_boundary": {"kind": cfg.solver.top, "description": cfg.solver.top.describe()},
         "pressure": {"solver": "multigrid-preconditioned CG", "tolerance_max_div_dx_over_U": cfg.solver.divergence_tol},
         "inflow": {"profile": inflow_profile, "perturbation": cfg.solver.perturbation, "perturbation_correlation_s": sim.inflow.correlation_s, "sides_wesn": sim.grid.sides},
         "cfl": cfg.solver.cfl,
@@ -497,7 +518,8 @@ pub fn execute_with_profile(
             "poisson_levels": sim.projection.poisson.n_levels(),
             "max_div_dx_over_U_final": final_div_rel,
             "max_div_dx_over_U_run": ctr.max_divergence_rel,
-            "outflow_over_inflow_final": fl.outflow / fl.inflow,
+            "outflow_over_inflow_final": (fl.outflow + fl.top) / fl.inflow,
+            "top_outflow_over_inflow_final": fl.top / fl.inflow,
             "outflow_correction_max_m_s": ctr.outflow_correction_max,
             "viscosity_capped_cells_max": ctr.viscosity_capped_max,
         },

@@ -3,7 +3,7 @@
 //! The time step is fixed from a CFL number on the fastest expected speed.
 
 use super::advection::advect;
-use super::boundary::{self, Inflow};
+use super::boundary::{self, Inflow, TopBoundary};
 use super::les::{self, LesParams, LesState};
 use super::mac::{Comp, MacGrid, Role, Velocity};
 use super::poisson::SolveStats;
@@ -33,6 +33,10 @@ pub struct SolverSettings {
     /// choose the monotone cubic of solver version 3 for comparison.
     #[serde(default, skip_serializing_if = "Interpolant::is_default")]
     pub interpolant: Interpolant,
+    /// The top boundary; left out of the serialized settings when it is the default free-slip
+    /// lid, so the settings (and checkpoint fingerprints) of earlier runs read the same.
+    #[serde(default, skip_serializing_if = "TopBoundary::is_default")]
+    pub top: TopBoundary,
 }
 
 impl Default for SolverSettings {
@@ -48,6 +52,11 @@ impl Default for SolverSettings {
             divergence_tol: d.divergence_tol,
             seed: 0,
             interpolant: Interpolant::default(),
+            top: TopBoundary::parse(
+                "top_boundary",
+                &super::defaults::defaults().domain.top_boundary,
+            )
+            .expect("the built-in configs/cfd.toml has a valid top_boundary"),
         }
     }
 }
@@ -217,6 +226,9 @@ impl Simulation {
             }
         }
         inflow.apply(&grid, &mut vel);
+        if settings.top == TopBoundary::Open {
+            boundary::impose_open_top(&grid, &mut vel);
+        }
         boundary::correct_outflow_mass(&grid, &mut vel);
         let mut projection = Projection::new(&grid);
         let scratch = vel.clone();
@@ -255,6 +267,11 @@ impl Simulation {
         let t0 = Instant::now();
         self.inflow.advance(self.step, self.dt);
         self.inflow.apply(g, &mut self.vel);
+        let open_top = self.settings.top == TopBoundary::Open;
+        if open_top {
+            // `apply` zeroed the fixed top faces; the back-traces see the open top's flux.
+            boundary::impose_open_top(g, &mut self.vel);
+        }
         advect(
             g,
             &self.vel,
@@ -274,6 +291,9 @@ impl Simulation {
             self.dt,
             &mut self.vel,
         );
+        if open_top {
+            boundary::impose_open_top(g, &mut self.vel);
+        }
         boundary::prevent_backflow(g, &mut self.vel);
         let outflow_correction = boundary::correct_outflow_mass(g, &mut self.vel);
         let t2 = Instant::now();

@@ -62,6 +62,44 @@ fn projection_is_divergence_free_and_mass_conserving() {
     }
 }
 
+/// An open top lets the air the buildings lift leave upward: the net flux through it is
+/// positive, the outflow sides balance inflow against outflow plus top, and the field stays
+/// divergence-free. Under the default lid nothing crosses the top.
+#[test]
+fn open_top_passes_the_lifted_air_and_keeps_the_mass_balance() {
+    use super::boundary::TopBoundary;
+    let (dims, spacing, solid) = small_city();
+    // A low lid (36 m over a 28 m tower) makes the blockage large.
+    let nz = 18;
+    let solid = solid[..dims[0] * dims[1] * nz].to_vec();
+    let dims = [dims[0], dims[1], nz];
+    for dir in [270.0, 225.0] {
+        let wind = Wind {
+            speed: 4.0,
+            dir_deg: dir,
+        };
+        let run = |top: TopBoundary| {
+            let s = SolverSettings { top, ..settings(1) };
+            let mut sim = Simulation::new(dims, spacing, &solid, wind, s).unwrap();
+            for _ in 0..6 {
+                sim.step().unwrap();
+            }
+            sim
+        };
+        let open = run(TopBoundary::Open);
+        let div_rel = open.max_divergence() * spacing[0] / wind.speed;
+        assert!(div_rel < 1e-5, "dir {dir}: max |div| dx/U = {div_rel:e}");
+        let fl = boundary::fluxes(&open.grid, &open.vel);
+        assert!(fl.top > 1e-3 * fl.inflow, "dir {dir}: top flux {}", fl.top);
+        let imbalance = (fl.outflow + fl.top - fl.inflow).abs() / fl.inflow;
+        assert!(imbalance < 1e-3, "dir {dir}: {fl:?}");
+        let lid = run(TopBoundary::FreeSlip);
+        let fl = boundary::fluxes(&lid.grid, &lid.vel);
+        assert_eq!(fl.top, 0.0);
+        assert!((fl.outflow - fl.inflow).abs() < 1e-3 * fl.inflow, "{fl:?}");
+    }
+}
+
 #[test]
 fn same_seed_gives_bit_identical_fields() {
     let (dims, spacing, solid) = small_city();
@@ -237,7 +275,7 @@ fn wake_behind_a_tower_fluctuates() {
 /// city's grid and origin.
 #[test]
 fn fetch_margin_removes_the_inflow_jet_of_an_edge_building() {
-    use super::run::{Domain, default_margin_m};
+    use super::run::{Domain, default_margin_m, top_over_hmax};
     let mut city = crate::city::HeightMap::new(16, 16, 4.0, 4.0);
     for j in 2..14 {
         for i in 0..6 {
@@ -253,7 +291,7 @@ fn fetch_margin_removes_the_inflow_jet_of_an_edge_building() {
         dir_deg: 270.0,
     };
     let max_speed = |margin_m: f64| {
-        let d = Domain::from_voxels(&vox, 60.0, margin_m).unwrap();
+        let d = Domain::from_voxels(&vox, 60.0, margin_m, top_over_hmax()).unwrap();
         let mut sim = Simulation::new(d.dims, d.spacing, &d.solid, wind, settings(3)).unwrap();
         (0..20)
             .map(|_| sim.step().unwrap().max_speed)
@@ -267,7 +305,15 @@ fn fetch_margin_removes_the_inflow_jet_of_an_edge_building() {
     );
     assert!(with < 2.0 * top_speed, "jet with a margin: {with:.1} m/s");
 
-    let d = Domain::from_voxels(&vox, 60.0, default_margin_m()).unwrap();
+    let d = Domain::from_voxels(&vox, 60.0, default_margin_m(), top_over_hmax()).unwrap();
+    // The 30 m city's top is max(60 m, 4 × 30 m) = 120 m: 80 layers; 3 H is 90 m.
+    assert_eq!(d.dims[2], 80);
+    let low = Domain::from_voxels(&vox, 60.0, default_margin_m(), 3.0).unwrap();
+    assert_eq!(low.dims[2], 60);
+    for bad in [1.0, 0.5, f64::NAN, 50.0] {
+        let e = Domain::from_voxels(&vox, 60.0, default_margin_m(), bad).unwrap_err();
+        assert!(e.to_string().contains("--top-over-hmax"), "{e}");
+    }
     assert_eq!(d.margin, [10, 10]);
     assert_eq!(d.city_dims(), [16, 16]);
     assert_eq!(&d.origin[..2], &[-40.0, -40.0]);

@@ -1,6 +1,7 @@
 //! `geowind cfd`: the time-averaged building-resolved wind of a city.
 
 use crate::cfd::MAX_CFL;
+use crate::cfd::boundary::TopBoundary;
 use crate::cfd::defaults::defaults;
 use crate::cfd::run::{self, Domain, RunConfig, Schedule};
 use crate::cfd::solver::SolverSettings;
@@ -15,7 +16,7 @@ use std::path::PathBuf;
     long_about = "Simulate the wind through a city with a large-eddy simulation and write \
 its time mean.\n\n\
 The city is voxelized (dz = 1.5 m by default) and simulated on its own grid up to \
-max(--top, 4 × the tallest building), with --margin of open ground around it. The wind enters through every side it blows into with the \
+max(--top, --top-over-hmax × the tallest building), with --margin of open ground around it. The wind enters through every side it blows into with the \
 profile U(z) = SPEED·(z/10 m)^0.15 and leaves through the others. After a spin-up the velocity \
 is averaged until its running mean changes by less than --mean-tol between windows.\n\n\
 Output: OUT.npy float32 (nz, ny, nx, 3) with (u east, v north, w up) in m/s at cell centres up \
@@ -93,6 +94,14 @@ pub struct CfdArgs {
     /// city's grid.
     #[arg(long, value_name = "METRES", default_value_t = defaults().domain.margin_m, allow_hyphen_values = true)]
     pub margin: f64,
+    /// The domain top is at least this many times the tallest building (above --top when
+    /// that is higher): the clearance that keeps the lid's blockage small (docs/cfd.md).
+    #[arg(long, value_name = "FACTOR", default_value_t = defaults().domain.top_over_hmax, allow_hyphen_values = true)]
+    pub top_over_hmax: f64,
+    /// Condition at the domain top: free-slip (a lid: no flow through it) or open (zero
+    /// normal gradient, so air the buildings lift can leave; docs/cfd.md).
+    #[arg(long, value_name = "KIND", default_value_t = defaults().domain.top_boundary.clone())]
+    pub top_boundary: String,
     /// Continue an interrupted run from OUT.ckpt.
     #[arg(long)]
     pub resume: bool,
@@ -157,6 +166,8 @@ pub fn run(a: CfdArgs) -> Result<()> {
             positive(flag, v, "give a time in simulated seconds")?;
         }
     }
+    let top_boundary = TopBoundary::parse("--top-boundary", &a.top_boundary)?;
+    run::check_top_over_hmax(a.top_over_hmax)?;
     run::check_writable(&a.out)?;
     let (c, notes) = city::load(&a.city, a.cell, a.dz)?;
     for n in notes {
@@ -164,12 +175,12 @@ pub fn run(a: CfdArgs) -> Result<()> {
     }
     if let city::City::Heights(h) = &c {
         // Check the whole solver's memory before voxelizing, which allocates a grid itself.
-        let nz = run::domain_layers(a.top, h.max_height() as f64, a.dz);
+        let nz = run::domain_layers(a.top, h.max_height() as f64, a.dz, a.top_over_hmax);
         let [mx, my] = run::margin_cells(a.margin.max(0.0), [h.dx, h.dy]);
         run::ensure_fits(h.nx + 2 * mx, h.ny + 2 * my, nz)?;
     }
     let vox = city::to_voxels(&c, a.dz, a.top)?;
-    let domain = Domain::from_voxels(&vox, a.top, a.margin)?;
+    let domain = Domain::from_voxels(&vox, a.top, a.margin, a.top_over_hmax)?;
     let mut schedule = Schedule::defaults(&domain, &wind);
     if let Some(s) = a.spinup {
         schedule.spinup_s = s;
@@ -186,6 +197,7 @@ pub fn run(a: CfdArgs) -> Result<()> {
         cfl: a.cfl,
         divergence_tol: a.div_tol,
         seed: a.seed,
+        top: top_boundary,
         ..SolverSettings::default()
     };
     let [nx, ny, nz] = domain.dims;

@@ -139,7 +139,12 @@ fn cfd_setup(
     params: &FeatureParams,
 ) -> Result<(Domain, Schedule, SolverSettings)> {
     let vox = city::to_voxels(&city::City::Heights(hm.clone()), params.dz_m, params.top_m)?;
-    let domain = Domain::from_voxels(&vox, params.top_m, cfg.margin_m)?;
+    let domain = Domain::from_voxels(
+        &vox,
+        params.top_m,
+        cfg.margin_m,
+        crate::cfd::run::top_over_hmax(),
+    )?;
     let wind = reference_wind();
     let t = domain.flow_through_s(&wind);
     let mut schedule = Schedule::defaults(&domain, &wind);
