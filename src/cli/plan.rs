@@ -549,8 +549,8 @@ pub fn run(a: PlanArgs, threads: Option<usize>) -> Result<()> {
     let in_process = cfg.ipopt.linear_solver == crate::ipopt::LinearSolver::GeowindLdl;
 
     // Predict once here; this process's solves use the field in memory, worker processes
-    // (MUMPS) load it from a file. The file is written only when something reads it (workers,
-    // --save-wind, the --png backdrop): 108 MB for city A is ~0.2 s of fresh page cache.
+    // (MUMPS) load it from a file. The file (108 MB for city A) is written only when something
+    // reads it: workers, --save-wind, the --png backdrop.
     let tmp = TempDir::new()?;
     let mut shared = Shared::default();
     let mut predict_s = None;
