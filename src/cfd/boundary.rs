@@ -43,13 +43,23 @@ impl TopBoundary {
         *self == TopBoundary::default()
     }
 
+    /// Its name in configs/cfd.toml and on the command line (the serde name).
+    pub fn name(&self) -> &'static str {
+        match self {
+            TopBoundary::FreeSlip => "free-slip",
+            TopBoundary::Open => "open",
+        }
+    }
+
     pub fn parse(flag: &str, s: &str) -> crate::error::Result<Self> {
-        match s {
-            "free-slip" => Ok(TopBoundary::FreeSlip),
-            "open" => Ok(TopBoundary::Open),
-            other => Err(crate::error::Error::bad_arg(
+        match [TopBoundary::FreeSlip, TopBoundary::Open]
+            .into_iter()
+            .find(|t| t.name() == s)
+        {
+            Some(t) => Ok(t),
+            None => Err(crate::error::Error::bad_arg(
                 flag,
-                format!("{other:?} is not a top boundary"),
+                format!("{s:?} is not a top boundary"),
                 "give free-slip or open",
             )),
         }
@@ -68,10 +78,9 @@ impl TopBoundary {
 
 /// Open top: every top face over a fluid cell takes the w of the face below it. The faces stay
 /// `Role::Fixed` for the pressure (a prescribed flux, like an inflow face), so they are set
-/// again after each phase that rewrites fixed faces. Returns the net outward flux, m³/s.
-pub fn impose_open_top(g: &MacGrid, vel: &mut Velocity) -> f64 {
+/// again after each phase that rewrites fixed faces ([`top_outflow`] gives their flux).
+pub fn impose_open_top(g: &MacGrid, vel: &mut Velocity) {
     let (nx, ny, nz) = (g.nx, g.ny, g.nz);
-    let mut flux = 0.0;
     for j in 0..ny {
         for i in 0..nx {
             let top = g.idx(Comp::W, nz, j, i);
@@ -81,10 +90,8 @@ pub fn impose_open_top(g: &MacGrid, vel: &mut Velocity) -> f64 {
                 0.0
             };
             vel.w[top] = value;
-            flux += value;
         }
     }
-    flux * g.dx * g.dy
 }
 
 /// Volume flux out through the top, m³/s (0 under a free-slip lid, whose faces are zero).
@@ -526,16 +533,16 @@ mod tests {
                 vel.w[g.idx(Comp::W, nz, j, i)] = 9.0;
             }
         }
-        let flux = impose_open_top(&g, &mut vel);
+        impose_open_top(&g, &mut vel);
         let top = |j: usize, i: usize| vel.w[g.idx(Comp::W, nz, j, i)];
         assert_eq!([top(0, 0), top(0, 1), top(0, 2)], [-0.1, 0.2, 0.2]);
         assert_eq!([top(1, 0), top(1, 1), top(1, 2)], [-0.1, 0.2, 0.0]);
-        assert!((flux - (3.0 * 0.2 - 2.0 * 0.1) * 16.0).abs() < 1e-12);
-        assert!((top_outflow(&g, &vel) - flux).abs() < 1e-12);
-        assert_eq!(
-            TopBoundary::parse("--top-boundary", "open").unwrap(),
-            TopBoundary::Open
-        );
+        assert!((top_outflow(&g, &vel) - (3.0 * 0.2 - 2.0 * 0.1) * 16.0).abs() < 1e-12);
+        for t in [TopBoundary::FreeSlip, TopBoundary::Open] {
+            assert_eq!(TopBoundary::parse("--top-boundary", t.name()).unwrap(), t);
+            // The names are the serde names configs/cfd.toml and the sidecars use.
+            assert_eq!(serde_json::to_value(t).unwrap(), t.name());
+        }
         let e = TopBoundary::parse("--top-boundary", "lid").unwrap_err();
         assert!(e.to_string().contains("free-slip or open"), "{e}");
     }

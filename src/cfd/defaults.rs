@@ -42,8 +42,7 @@ pub struct ScheduleDefaults {
 pub struct DomainDefaults {
     pub margin_m: f64,
     pub top_over_hmax: f64,
-    /// "free-slip" or "open": see `boundary::TopBoundary`.
-    pub top_boundary: String,
+    pub top_boundary: super::boundary::TopBoundary,
 }
 
 /// The built-in defaults (parsed once).
@@ -75,7 +74,6 @@ mod tests {
             assert!(v.is_finite() && v > 0.0, "{v}");
         }
         assert!(d.domain.margin_m >= 0.0);
-        crate::cfd::boundary::TopBoundary::parse("top_boundary", &d.domain.top_boundary).unwrap();
         crate::cfd::run::check_top_over_hmax(d.domain.top_over_hmax).unwrap();
         assert!(d.schedule.max_average_flow_throughs >= d.schedule.average_flow_throughs);
         assert!(d.schedule.window_flow_throughs <= d.schedule.average_flow_throughs);

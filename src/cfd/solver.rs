@@ -52,11 +52,7 @@ impl Default for SolverSettings {
             divergence_tol: d.divergence_tol,
             seed: 0,
             interpolant: Interpolant::default(),
-            top: TopBoundary::parse(
-                "top_boundary",
-                &super::defaults::defaults().domain.top_boundary,
-            )
-            .expect("the built-in configs/cfd.toml has a valid top_boundary"),
+            top: super::defaults::defaults().domain.top_boundary,
         }
     }
 }

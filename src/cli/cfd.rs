@@ -100,7 +100,7 @@ pub struct CfdArgs {
     pub top_over_hmax: f64,
     /// Condition at the domain top: free-slip (a lid: no flow through it) or open (zero
     /// normal gradient, so air the buildings lift can leave; docs/cfd.md).
-    #[arg(long, value_name = "KIND", default_value_t = defaults().domain.top_boundary.clone())]
+    #[arg(long, value_name = "KIND", default_value_t = defaults().domain.top_boundary.name().to_string())]
     pub top_boundary: String,
     /// Continue an interrupted run from OUT.ckpt.
     #[arg(long)]
