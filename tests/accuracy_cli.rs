@@ -95,6 +95,17 @@ fn scores_ours_profile_and_zero_on_the_same_cells() {
     };
     assert_eq!(reference_speed(0, 2), reference_speed(1, 2));
 
+    // The by-fetch table: 200 m strips across the westerly, by distance downwind of the
+    // city's west edge; a 160 m city is one strip, holding every scored cell.
+    assert!(out.contains("by fetch"), "{out}");
+    assert_eq!(doc["strip_m"].as_f64(), Some(200.0));
+    for method in doc["by_fetch"].as_array().unwrap() {
+        let strips = method["strips"].as_array().unwrap();
+        assert_eq!(strips.len(), 1, "{method}");
+        assert_eq!(strips[0]["error"]["cells"].as_u64(), Some(cells[0]));
+        assert_eq!(strips[0]["lo_m"].as_f64(), Some(0.0));
+    }
+
     // A corridor scores fewer cells.
     let o = run(geowind()
         .args([
@@ -122,7 +133,7 @@ fn scores_ours_profile_and_zero_on_the_same_cells() {
     assert!(n < cells[0], "{n} vs {}", cells[0]);
 
     // Bad input.
-    for (flag, value) in [("--band", "120,30"), ("--slice", "0")] {
+    for (flag, value) in [("--band", "120,30"), ("--slice", "0"), ("--strip", "nan")] {
         let o = geowind()
             .args(["accuracy", "--wind", "4,270", flag, value, "--city"])
             .arg(&city)

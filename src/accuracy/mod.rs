@@ -33,10 +33,7 @@ pub struct Selection<'a> {
 }
 
 pub fn field_error(pred: &[f32], reference: &[f32], sel: &Selection) -> FieldError {
-    layer_sums(pred, reference, sel)
-        .into_iter()
-        .fold(Sums::default(), |a, (_, s)| a.merge(s))
-        .error()
+    grouped_sums(pred, reference, sel, 1, |_, _, _| 0)[0].error()
 }
 
 /// The errors of one height slice of the band: cells with centre height in `[lo, hi)` (the
@@ -60,17 +57,67 @@ pub fn field_error_by_height(
     assert!(slice_m > 0.0, "slice height must be positive");
     let [lo, hi] = sel.band;
     let slices = (((hi - lo) / slice_m).ceil() as usize).max(1);
-    let mut sums = vec![Sums::default(); slices];
-    for (z, s) in layer_sums(pred, reference, sel) {
-        let b = (((z - lo) / slice_m).floor().max(0.0) as usize).min(slices - 1);
-        sums[b] = sums[b].merge(s);
-    }
+    let sums = grouped_sums(pred, reference, sel, slices, |k, _, _| {
+        let z = (k as f64 + 0.5) * sel.dz;
+        (((z - lo) / slice_m).floor().max(0.0) as usize).min(slices - 1)
+    });
     sums.into_iter()
         .enumerate()
         .filter(|(_, s)| s.n > 0)
         .map(|(b, s)| SliceError {
             lo_m: lo + b as f64 * slice_m,
             hi_m: (lo + (b + 1) as f64 * slice_m).min(hi),
+            error: s.error(),
+        })
+        .collect()
+}
+
+/// The errors of one strip across the wind: cells whose centre lies `[lo, hi)` metres
+/// downwind of the grid's upwind edge.
+#[derive(Debug, Clone, Copy, Serialize, PartialEq)]
+pub struct StripError {
+    pub lo_m: f64,
+    pub hi_m: f64,
+    pub error: FieldError,
+}
+
+/// [`field_error`] per strip of `strip_m` metres across the wind, by the distance of a cell
+/// centre downwind of the grid's most upwind corner, measured along `toward` (the horizontal
+/// unit vector the wind blows toward) with cells of `dx` × `dy` metres. A model whose error
+/// grows downwind has not learned how the urban boundary layer deepens with fetch (the
+/// training cities are smaller than the evaluation cities, MODEL_CARD.md). Strips without a
+/// compared cell are left out.
+pub fn field_error_by_fetch(
+    pred: &[f32],
+    reference: &[f32],
+    sel: &Selection,
+    cell: [f64; 2],
+    toward: [f64; 2],
+    strip_m: f64,
+) -> Vec<StripError> {
+    assert!(strip_m > 0.0, "strip width must be positive");
+    let [_, ny, nx] = sel.dims;
+    let along = |x: f64, y: f64| x * toward[0] + y * toward[1];
+    let (wx, wy) = (nx as f64 * cell[0], ny as f64 * cell[1]);
+    let corners = [
+        along(0.0, 0.0),
+        along(wx, 0.0),
+        along(0.0, wy),
+        along(wx, wy),
+    ];
+    let upwind = corners.iter().copied().fold(f64::INFINITY, f64::min);
+    let length = corners.iter().copied().fold(f64::NEG_INFINITY, f64::max) - upwind;
+    let strips = ((length / strip_m).ceil() as usize).max(1);
+    let sums = grouped_sums(pred, reference, sel, strips, |_, j, i| {
+        let s = along((i as f64 + 0.5) * cell[0], (j as f64 + 0.5) * cell[1]) - upwind;
+        ((s / strip_m).floor().max(0.0) as usize).min(strips - 1)
+    });
+    sums.into_iter()
+        .enumerate()
+        .filter(|(_, s)| s.n > 0)
+        .map(|(b, s)| StripError {
+            lo_m: b as f64 * strip_m,
+            hi_m: ((b + 1) as f64 * strip_m).min(length),
             error: s.error(),
         })
         .collect()
@@ -89,17 +136,6 @@ struct Sums {
 }
 
 impl Sums {
-    fn merge(self, o: Sums) -> Sums {
-        Sums {
-            e2: self.e2 + o.e2,
-            r2: self.r2 + o.r2,
-            s_e2: self.s_e2 + o.s_e2,
-            sp: self.sp + o.sp,
-            sr: self.sr + o.sr,
-            n: self.n + o.n,
-        }
-    }
-
     fn error(self) -> FieldError {
         let ratio = |a: f64, b: f64| if b > 0.0 { (a / b).sqrt() } else { f64::NAN };
         let mean = |a: f64| {
@@ -120,18 +156,24 @@ impl Sums {
     }
 }
 
-/// Per band layer (centre height, m): the sums over its compared cells.
-fn layer_sums(pred: &[f32], reference: &[f32], sel: &Selection) -> Vec<(f64, Sums)> {
+/// The sums over compared cells, added up per group: `group(k, j, i)` (< `groups`) names the
+/// group of cell (k, j, i).
+fn grouped_sums(
+    pred: &[f32],
+    reference: &[f32],
+    sel: &Selection,
+    groups: usize,
+    group: impl Fn(usize, usize, usize) -> usize,
+) -> Vec<Sums> {
     let [nz, ny, nx] = sel.dims;
     assert_eq!(pred.len(), 3 * nz * ny * nx, "prediction size");
     assert_eq!(reference.len(), pred.len(), "reference size");
-    let mut layers = Vec::new();
+    let mut sums = vec![Sums::default(); groups];
     for k in 0..nz {
         let z = (k as f64 + 0.5) * sel.dz;
         if z < sel.band[0] || z > sel.band[1] {
             continue;
         }
-        let mut s = Sums::default();
         for j in 0..ny {
             for i in 0..nx {
                 if let Some(m) = sel.columns
@@ -148,6 +190,7 @@ fn layer_sums(pred: &[f32], reference: &[f32], sel: &Selection) -> Vec<(f64, Sum
                 let d2: f64 = (0..3).map(|a| (p[a] - r[a]).powi(2)).sum();
                 let rn = r.iter().map(|v| v * v).sum::<f64>().sqrt();
                 let pn = p.iter().map(|v| v * v).sum::<f64>().sqrt();
+                let s = &mut sums[group(k, j, i)];
                 s.e2 += d2;
                 s.r2 += rn * rn;
                 s.s_e2 += (pn - rn).powi(2);
@@ -156,9 +199,8 @@ fn layer_sums(pred: &[f32], reference: &[f32], sel: &Selection) -> Vec<(f64, Sum
                 s.n += 1;
             }
         }
-        layers.push((z, s));
     }
-    layers
+    sums
 }
 
 #[cfg(test)]
@@ -237,6 +279,47 @@ mod tests {
             1,
             "[0, 0.5) holds no cell centre"
         );
+    }
+
+    #[test]
+    fn fetch_strips_follow_the_wind_and_add_up_to_the_whole() {
+        // One layer, 1 × 4 columns of 10 m along x; reference speed 1 everywhere, prediction
+        // 1 + i (error i in column i).
+        let nx = 4;
+        let r: Vec<f32> = (0..nx).flat_map(|_| [1.0, 0.0, 0.0]).collect();
+        let p: Vec<f32> = (0..nx).flat_map(|i| [1.0 + i as f32, 0.0, 0.0]).collect();
+        let s = sel([1, 1, nx]);
+        let all = field_error(&p, &r, &s);
+        // Westerly (toward +x), strips of 20 m: columns {0, 1} and {2, 3}.
+        let east = field_error_by_fetch(&p, &r, &s, [10.0, 10.0], [1.0, 0.0], 20.0);
+        let b: Vec<_> = east
+            .iter()
+            .map(|x| (x.lo_m, x.hi_m, x.error.cells))
+            .collect();
+        assert_eq!(b, vec![(0.0, 20.0, 2), (20.0, 40.0, 2)]);
+        approx::assert_relative_eq!(east[0].error.mean_speed, 1.5, epsilon = 1e-12);
+        approx::assert_relative_eq!(east[1].error.mean_speed, 3.5, epsilon = 1e-12);
+        // Easterly (toward −x): the upwind edge is x = 40 m, so the strips swap.
+        let west = field_error_by_fetch(&p, &r, &s, [10.0, 10.0], [-1.0, 0.0], 20.0);
+        assert_eq!(west[0].error, east[1].error);
+        assert_eq!(west[1].error, east[0].error);
+        // A wind along y crosses every column at the same fetch: one strip, the whole.
+        let north = field_error_by_fetch(&p, &r, &s, [10.0, 10.0], [0.0, 1.0], 20.0);
+        assert_eq!(north.len(), 1);
+        assert_eq!(north[0].error, all);
+        assert_eq!((north[0].lo_m, north[0].hi_m), (0.0, 10.0));
+        // A diagonal wind over the 40 m × 10 m grid: centres lie 7.1, 14.1, 21.2 and 28.3 m
+        // downwind of the corner (0, 0); the grid is 50/√2 = 35.4 m long along the wind, and
+        // the last strip ends there.
+        let d = std::f64::consts::FRAC_1_SQRT_2;
+        let diag = field_error_by_fetch(&p, &r, &s, [10.0, 10.0], [d, d], 20.0);
+        let b: Vec<_> = diag.iter().map(|x| (x.lo_m, x.error.cells)).collect();
+        assert_eq!(b, vec![(0.0, 2), (20.0, 2)]);
+        approx::assert_relative_eq!(diag[1].hi_m, 50.0 * d, epsilon = 1e-9);
+        // An empty strip (15 m wide: 30–35.4 m holds no centre) is left out.
+        let narrow = field_error_by_fetch(&p, &r, &s, [10.0, 10.0], [d, d], 15.0);
+        assert_eq!(narrow.len(), 2);
+        assert_eq!(narrow.iter().map(|x| x.error.cells).sum::<usize>(), nx);
     }
 
     #[test]

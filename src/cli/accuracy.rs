@@ -2,7 +2,9 @@
 //! docs/accuracy.md): ours (the FNO pipeline), the height-only profile and zero wind, by the
 //! relative L2 error of velocity and of wind speed over the CFD's fluid cells of the flight band.
 
-use crate::accuracy::{FieldError, Selection, field_error, field_error_by_height};
+use crate::accuracy::{
+    FieldError, Selection, field_error, field_error_by_fetch, field_error_by_height,
+};
 use crate::city;
 use crate::error::{Error, Result};
 use crate::features::FeatureParams;
@@ -20,7 +22,8 @@ height-only profile.json along the wind, else the power law) and zero. Cells: fl
 centre in the band (default the flight band 30–120 m), and, with --start/--goal, inside the \
 corridor's columns and predicted by ours; every method is scored on the same cells. Prints a \
 table, then the mean wind speed, bias and error of ours and the profile per height slice \
-(--slice) of the band; --json writes both."
+(--slice) of the band and per strip across the wind by distance downwind of the city's upwind \
+edge (--strip), which shows an error that grows with fetch; --json writes all three."
 )]
 pub struct AccuracyArgs {
     /// City height map (.npy).
@@ -62,6 +65,10 @@ pub struct AccuracyArgs {
     /// where in the band a prediction is too fast or too slow.
     #[arg(long, value_name = "M", default_value_t = 15.0)]
     pub slice: f64,
+    /// Width of the strips of the by-fetch table (m): mean speed and error per strip across
+    /// the wind, by distance downwind of the city grid's upwind edge.
+    #[arg(long, value_name = "M", default_value_t = 200.0)]
+    pub strip: f64,
     /// Write the results as JSON here.
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
@@ -75,6 +82,13 @@ pub fn run(a: AccuracyArgs) -> Result<()> {
             "--slice",
             format!("{} is not a positive height", a.slice),
             "give the slice height in metres, e.g. --slice 15",
+        ));
+    }
+    if !(a.strip.is_finite() && a.strip > 0.0) {
+        return Err(Error::bad_arg(
+            "--strip",
+            format!("{} is not a positive width", a.strip),
+            "give the strip width in metres, e.g. --strip 200",
         ));
     }
     crate::io::sidecar::require_field_wind("--cfd", &a.cfd, &wind)?;
@@ -187,27 +201,55 @@ pub fn run(a: AccuracyArgs) -> Result<()> {
         .into_iter()
         .map(|(m, f)| (m, field_error_by_height(f, &scored_ref, &sel, a.slice)))
         .collect();
+    let toward = wind.toward();
+    let by_fetch: Vec<_> = [("ours", &ours.data), ("profile", &prof)]
+        .into_iter()
+        .map(|(m, f)| {
+            let strips = field_error_by_fetch(
+                f,
+                &scored_ref,
+                &sel,
+                [grid.dx, grid.dy],
+                [toward[0], toward[1]],
+                a.strip,
+            );
+            (m, strips)
+        })
+        .collect();
+    let bias = |e: &FieldError| 100.0 * (e.mean_speed / e.mean_reference_speed - 1.0);
+    let row = |label: String, o: &FieldError, p: &FieldError| {
+        println!(
+            "| {label} | {} | {:.2} | {:.2} | {:+.1} % | {:.3} | {:.2} | {:+.1} % | {:.3} |",
+            o.cells,
+            o.mean_reference_speed,
+            o.mean_speed,
+            bias(o),
+            o.rel_l2_velocity,
+            p.mean_speed,
+            bias(p),
+            p.rel_l2_velocity
+        );
+    };
+    let header = |first: &str| {
+        println!(
+            "| {first} | cells | CFD | ours | ours' bias | ours' rel. L2 | profile | profile's bias | profile's rel. L2 |"
+        );
+        println!("|---|---:|---:|---:|---:|---:|---:|---:|---:|");
+    };
     println!();
     println!("by height (mean wind speed, m/s; bias = mean speed / CFD's − 1):");
-    println!(
-        "| height (m) | cells | CFD | ours | ours' bias | ours' rel. L2 | profile | profile's bias | profile's rel. L2 |"
-    );
-    println!("|---|---:|---:|---:|---:|---:|---:|---:|---:|");
+    header("height (m)");
     for (o, p) in by_height[0].1.iter().zip(&by_height[1].1) {
-        let bias = |e: &FieldError| 100.0 * (e.mean_speed / e.mean_reference_speed - 1.0);
-        println!(
-            "| {:.0}–{:.0} | {} | {:.2} | {:.2} | {:+.1} % | {:.3} | {:.2} | {:+.1} % | {:.3} |",
-            o.lo_m,
-            o.hi_m,
-            o.error.cells,
-            o.error.mean_reference_speed,
-            o.error.mean_speed,
-            bias(&o.error),
-            o.error.rel_l2_velocity,
-            p.error.mean_speed,
-            bias(&p.error),
-            p.error.rel_l2_velocity
-        );
+        row(format!("{:.0}–{:.0}", o.lo_m, o.hi_m), &o.error, &p.error);
+    }
+    println!();
+    println!(
+        "by fetch (strips across the wind, metres downwind of the city's upwind edge; {}–{} m):",
+        band[0], band[1]
+    );
+    header("downwind (m)");
+    for (o, p) in by_fetch[0].1.iter().zip(&by_fetch[1].1) {
+        row(format!("{:.0}–{:.0}", o.lo_m, o.hi_m), &o.error, &p.error);
     }
     eprintln!("predicted {} patches in {predict_s:.2} s", ours.patches_run);
     if let Some(p) = &a.json {
@@ -218,6 +260,8 @@ pub fn run(a: AccuracyArgs) -> Result<()> {
             "methods": rows.iter().map(|(m, e)| serde_json::json!({"method": m, "error": e})).collect::<Vec<_>>(),
             "slice_m": a.slice,
             "by_height": by_height.iter().map(|(m, s)| serde_json::json!({"method": m, "slices": s})).collect::<Vec<_>>(),
+            "strip_m": a.strip,
+            "by_fetch": by_fetch.iter().map(|(m, s)| serde_json::json!({"method": m, "strips": s})).collect::<Vec<_>>(),
         });
         crate::io::write_atomic(
             p,
