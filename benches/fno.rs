@@ -23,6 +23,7 @@ fn config(width: usize, modes: usize, patch: usize) -> FnoConfig {
         patch: [patch; 3],
         output_norm: None,
         base_profile: None,
+        extra_inputs: Vec::new(),
     }
 }
 

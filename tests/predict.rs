@@ -452,6 +452,75 @@ fn corridor_and_full_agree_inside_the_corridor() {
     assert!(phases.iter().all(|l| l.axes[0].starts[0] > 0));
 }
 
+/// The fixture's architecture with one more input, the fetch (km), and random weights.
+fn fetch_model() -> Fno {
+    let mut cfg = model().config.clone();
+    cfg.in_channels = N_CHANNELS + 1;
+    cfg.extra_inputs = vec![predict::fetch::FETCH_KM.into()];
+    Fno::random(cfg, 11, geowind::fno::SpectralPrecision::F32)
+}
+
+fn predict_with(
+    m: &Fno,
+    h: &HeightMap,
+    w: Wind,
+    region: Region,
+    lattice: Option<predict::PatchGrid>,
+) -> Prediction {
+    let mut o = Options::new(region);
+    o.lattice = lattice;
+    predict::predict(&City::Heights(h.clone()), &w, m, &params(), &o).unwrap()
+}
+
+#[test]
+fn fetch_aware_model_turns_with_the_city_and_agrees_in_the_corridor() {
+    let m = fetch_model();
+    let h = random_city(5, 38, 31);
+    // The fetch is measured from the city's own upwind edge, so it turns with the city:
+    // quarter turns stay exact.
+    let a = predict_with(&m, &h, wind(4.0, 270.0), Region::Full, None);
+    for q in 1..4 {
+        let hq = rotate::rotate_quarter(&h, q);
+        let dq = (270.0 - 90.0 * q as f64).rem_euclid(360.0);
+        let b = predict_with(&m, &hq, wind(4.0, dq), Region::Full, None);
+        let back = unturn(&b, q, &a.grid);
+        let worst = a
+            .data
+            .iter()
+            .zip(&back)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0f32, f32::max);
+        assert_eq!(worst, 0.0, "{q} quarter turn(s): max difference {worst}");
+    }
+    // Corridor and full field on the corridor's lattice agree exactly at a general angle:
+    // the windowed input carries each column's own fetch.
+    let h = random_city(8, 90, 80);
+    let c = Corridor::new([30.0, 40.0, 20.0], [330.0, 120.0, 30.0], 0.2, BAND).unwrap();
+    let w = wind(4.0, 250.0);
+    let cor = predict_with(&m, &h, w, Region::Corridor(c.clone()), None);
+    let full = predict_with(&m, &h, w, Region::Full, Some(cor.lattice.clone()));
+    let g = full.grid;
+    let mut inside = 0;
+    for k in 0..g.nz {
+        for j in 0..g.ny {
+            for i in 0..g.nx {
+                let p = g.centre(k, j, i);
+                if !(BAND[0]..=BAND[1]).contains(&p[2]) || !c.polygon.contains([p[0], p[1]]) {
+                    continue;
+                }
+                inside += 1;
+                let n = 3 * g.idx(k, j, i);
+                assert_eq!(
+                    &full.data[n..n + 3],
+                    &cor.data[n..n + 3],
+                    "cell ({k}, {j}, {i})"
+                );
+            }
+        }
+    }
+    assert!(inside > 1000);
+}
+
 #[test]
 fn blended_field_has_no_seams() {
     // Roofs below 18 m (layer 12): a roof level is a genuine jump of the flow, and the

@@ -13,6 +13,12 @@ batches, and its state can be checkpointed):
   mirror    with probability 0.5 per patch (training only): y -> -y (flip axis 1), v -> -v,
             and the horizontal-MDDF sine channels ("mddf_h_s*") negated: the mirror symmetry
             of the reference problem (inflow along +x).
+
+Extra inputs (a model's `extra_inputs`) are appended after the features: "fetch_km", the
+distance of the cell centre downwind of the city's west edge in km, (x0 + i + 1/2)·dx / 1000
+(the dataset's fields are at the reference wind, from 270°, on the city grid, whose west edge
+is x = 0; geowind's src/predict/fetch.rs computes the same at mission time). The mirror leaves
+it unchanged.
 """
 
 from __future__ import annotations
@@ -24,6 +30,8 @@ from pathlib import Path
 import numpy as np
 
 DATASET_FORMAT = "geowind-dataset/1"
+FETCH_KM = "fetch_km"
+EXTRA_INPUTS = (FETCH_KM,)
 FLIGHT_BAND_M = (30.0, 120.0)
 
 
@@ -37,6 +45,7 @@ class City:
     split: str
     shape: tuple  # (nz, ny, nx)
     dz: float
+    dx: float
     features: np.ndarray  # memory-mapped (nz, ny, nx, C) float32
     target: np.ndarray  # memory-mapped (nz, ny, nx, 3) float32
     fluid: np.ndarray  # memory-mapped (nz, ny, nx) uint8
@@ -89,6 +98,7 @@ class Dataset:
                                    "expected 'train' or 'val'")
             self.cities.append(City(
                 name=e["name"], split=e["split"], shape=shape, dz=float(e["dz"]),
+                dx=float(e["dx"]),
                 features=_load_array(self.root, e["features"], np.float32, shape + (c,)),
                 target=_load_array(self.root, e["target"], np.float32, shape + (3,)),
                 fluid=_load_array(self.root, e["fluid"], np.uint8, shape)))
@@ -101,9 +111,15 @@ class PatchSampler:
     """Random patches of one split. `rng` is a numpy Generator owned by the caller (its state
     goes into checkpoints)."""
 
-    def __init__(self, ds: Dataset, split: str, patch, mirror: bool, base=None):
+    def __init__(self, ds: Dataset, split: str, patch, mirror: bool, base=None,
+                 extra_inputs=()):
         """`base`: the base profile of the model (`base_profile_layers`), taken off the target
-        at fluid cells so the network learns the deviation from it; None for none."""
+        at fluid cells so the network learns the deviation from it; None for none.
+        `extra_inputs`: the model's extra input channels (module docstring), appended in order."""
+        unknown = [e for e in extra_inputs if e not in EXTRA_INPUTS]
+        if unknown:
+            raise DatasetError(f"extra inputs {unknown} are unknown; known: {list(EXTRA_INPUTS)}")
+        self.extra_inputs = tuple(extra_inputs)
         self.ds = ds
         self.base = None if base is None else np.asarray(base, dtype=np.float32)
         self.cities = ds.split(split)
@@ -145,6 +161,11 @@ class PatchSampler:
         fluid = np.array(c.fluid[sl]) != 0
         if mir:
             x, y, fluid = mirror_patch(x, y, fluid, self.ds.sine_channels)
+        for e in self.extra_inputs:
+            if e == FETCH_KM:
+                km = (np.arange(x0, x0 + px, dtype=np.float64) + 0.5) * c.dx / 1000.0
+                col = np.broadcast_to(km.astype(np.float32)[None, None, :, None], (pz, py, px, 1))
+                x = np.concatenate([x, col], axis=-1)
         base = np.zeros((pz, 3), dtype=np.float32)
         if self.base is not None:
             if z0 + pz > len(self.base):

@@ -50,7 +50,7 @@ def parity_patch(cfg: fno.FnoConfig, data_dir: Path | None, seed: int) -> tuple:
     if data_dir is not None and (Path(data_dir) / "manifest.json").is_file():
         ds = data.Dataset(data_dir)
         split = "val" if ds.split("val") else "train"
-        s = data.PatchSampler(ds, split, cfg.patch, mirror=False)
+        s = data.PatchSampler(ds, split, cfg.patch, mirror=False, extra_inputs=cfg.extra_inputs)
         pos = s.positions(np.random.default_rng([seed, 2]), 1)[0]
         x = s.read(pos)[0]
         c = s.cities[pos[0]]

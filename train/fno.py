@@ -58,9 +58,15 @@ class FnoConfig:
     # exported; docs/model-format.md). None: the network predicts the velocity itself.
     base_profile: dict | None = None
     format: str = CONFIG_FORMAT
+    # Inputs appended after the feature channels, in order: "fetch_km" (distance downwind of
+    # the city's upwind edge, km; data.FETCH_KM). Empty: the feature channels alone.
+    extra_inputs: list = field(default_factory=list)
 
     def save(self, path: Path) -> None:
-        Path(path).write_text(json.dumps(asdict(self), indent=2) + "\n")
+        d = asdict(self)
+        if not d["extra_inputs"]:
+            del d["extra_inputs"]  # the file of a plain model stays as before
+        Path(path).write_text(json.dumps(d, indent=2) + "\n")
 
     @staticmethod
     def load(path: Path) -> "FnoConfig":
@@ -225,10 +231,12 @@ class FNO(nn.Module):
 
 def check_features(cfg: FnoConfig) -> None:
     version, channels = features_version()
-    if cfg.features_version != version or cfg.in_channels != channels:
+    want = channels + len(cfg.extra_inputs)
+    if cfg.features_version != version or cfg.in_channels != want:
         raise ValueError(
             f"config has features {cfg.features_version!r} with {cfg.in_channels} channels; "
-            f"geowind computes {version!r} with {channels}")
+            f"geowind computes {version!r} with {channels} plus {len(cfg.extra_inputs)} extra "
+            "inputs")
 
 
 def save_model(model: FNO, directory: Path, spectral_dtype: torch.dtype = torch.float32) -> None:

@@ -57,7 +57,10 @@ def main(argv=None) -> int:
           f"{cfg['modes']}, {cfg['n_layers']} Fourier layers, projection hidden "
           f"{cfg['projection_hidden']}, training patch {cfg['patch']} cells (nz, ny, nx) = "
           f"{cfg['patch'][0] * 1.5:.0f} m × {cfg['patch'][1] * 4:.0f} m × {cfg['patch'][2] * 4:.0f} m; "
-          f"features {cfg['features_version']} ({cfg['in_channels']} channels). Output: (u, v, w) "
+          f"features {cfg['features_version']} ({cfg['in_channels']} channels"
+          + (f", the last {len(cfg['extra_inputs'])} the extra inputs {cfg['extra_inputs']}"
+             if cfg.get("extra_inputs") else "")
+          + "). Output: (u, v, w) "
           f"in m/s at the reference inflow 4 m/s from 270° (output_norm {cfg.get('output_norm')}). "
           + (f"Residual model: the network predicts the deviation from the training set's "
              f"profile baseline (config.base_profile, {len(cfg['base_profile']['u'])} layers of "

@@ -64,8 +64,9 @@ TRAINER_KEYS = {  # name: (type, default)
 }
 MODEL_KEYS = {"width", "modes", "n_layers", "projection_hidden", "patch"}
 # Optional [model] keys and their defaults. base: "profile" (learn the deviation from the
-# dataset's profile.json, the profile baseline) or "none" (learn the velocity itself).
-MODEL_OPTIONAL = {"base": "none"}
+# dataset's profile.json, the profile baseline) or "none" (learn the velocity itself);
+# extra_inputs: inputs appended after the features (train/data.py), e.g. ["fetch_km"].
+MODEL_OPTIONAL = {"base": "none", "extra_inputs": []}
 # Hyperparameters that may change on --resume (they do not change what was already computed).
 RESUMABLE_CHANGES = {"epochs", "checkpoint_minutes"}
 
@@ -114,6 +115,11 @@ def read_config(path: Path) -> tuple[dict, dict]:
         m.setdefault(k, v)
     if m["base"] not in ("none", "profile"):
         raise TrainError(f"{path}: model.base = {m['base']!r} must be \"none\" or \"profile\"")
+    extra = m["extra_inputs"]
+    if (not isinstance(extra, list) or len(set(extra)) != len(extra)
+            or any(e not in data.EXTRA_INPUTS for e in extra)):
+        raise TrainError(f"{path}: model.extra_inputs = {extra!r} must list distinct names of "
+                         f"{list(data.EXTRA_INPUTS)}")
     for k in ("modes", "patch"):
         if (not isinstance(m[k], list) or len(m[k]) != 3
                 or not all(isinstance(v, int) and v > 0 for v in m[k])):
@@ -157,7 +163,9 @@ def model_config(m: dict, ds: data.Dataset, output_norm: dict | None) -> fno.Fno
                          f"{len(ds.channels)} channels, but this geowind computes {version!r} "
                          f"with {channels}; rebuild the dataset")
     mz, my, mx = m["modes"]
-    return fno.FnoConfig(features_version=version, in_channels=channels, width=m["width"],
+    extra = list(m.get("extra_inputs", []))
+    return fno.FnoConfig(features_version=version, in_channels=channels + len(extra),
+                         extra_inputs=extra, width=m["width"],
                          modes={"z": mz, "y": my, "x": mx}, n_layers=m["n_layers"],
                          projection_hidden=m["projection_hidden"], patch=list(m["patch"]),
                          output_norm=output_norm, base_profile=base_profile(m, ds))
@@ -309,11 +317,13 @@ def run(argv=None) -> int:
         ck = None
     patch = tuple(cfg.patch)
     base = base_layers(cfg)
-    train_s = data.PatchSampler(ds, "train", patch, mirror=True, base=base)
+    train_s = data.PatchSampler(ds, "train", patch, mirror=True, base=base,
+                                extra_inputs=cfg.extra_inputs)
     val_cities = ds.split("val")
     val_batches = []
     if val_cities:
-        val_s = data.PatchSampler(ds, "val", patch, mirror=False, base=base)
+        val_s = data.PatchSampler(ds, "val", patch, mirror=False, base=base,
+                                  extra_inputs=cfg.extra_inputs)
         vpos = val_s.positions(np.random.default_rng([tr["seed"], 1]), tr["val_patches"])
         val_batches = [val_s.assemble(vpos[i:i + tr["val_batch"]])
                        for i in range(0, len(vpos), tr["val_batch"])]

@@ -232,6 +232,7 @@ fn bench(a: BenchArgs) -> Result<()> {
         patch: [a.patch; 3],
         output_norm: None,
         base_profile: None,
+        extra_inputs: Vec::new(),
     };
     let shape = cfg.patch;
     let n: usize = shape.iter().product();

@@ -240,6 +240,23 @@ mod tests {
     }
 
     #[test]
+    fn the_fetch_config_is_valid_and_its_long_cities_reach_the_evaluation_fetch() {
+        let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/train_fetch.toml");
+        let c = DatasetConfig::load(&p).unwrap();
+        // 1.2 km along the wind (x, the first side), as long as sample cities A–D.
+        let long: Vec<_> = c.cities.iter().filter(|c| c.size_m[0] >= 1200.0).collect();
+        assert!(long.len() >= 8, "{} long cities", long.len());
+        assert!(long.iter().any(|c| c.split == "val"));
+        // Its 480 m cities are the first 12 of the shipped model's list.
+        let shipped = DatasetConfig::load(&p.with_file_name("train.toml")).unwrap();
+        let small: Vec<_> = c.cities.iter().filter(|c| c.size_m == [480.0]).collect();
+        assert_eq!(small.len(), 12);
+        for (a, b) in small.iter().zip(&shipped.cities) {
+            assert_eq!((&a.style, a.seed, &a.split), (&b.style, b.seed, &b.split));
+        }
+    }
+
+    #[test]
     fn rejects_reserved_seeds_bad_styles_and_duplicates() {
         let p = Path::new("t.toml");
         for (cities, needle) in [

@@ -74,6 +74,10 @@ pub struct FnoConfig {
     /// [`crate::predict`] adds it back (docs/model-format.md).
     #[serde(default)]
     pub base_profile: Option<BaseProfile>,
+    /// Inputs the prediction appends after the feature channels, in order; today only
+    /// `"fetch_km"` (`crate::predict::fetch`). Empty for models of the feature channels alone.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub extra_inputs: Vec<String>,
 }
 
 /// A model-folder file that is absent gets a message saying what a model folder holds.
@@ -126,13 +130,24 @@ impl FnoConfig {
                     "retrain the model on the current features, or use the geowind version it was trained with",
                 );
             }
-            if self.in_channels != N_CHANNELS {
+            let want = N_CHANNELS + self.extra_inputs.len();
+            if self.in_channels != want {
                 return bad(
                     format!(
-                        "in_channels is {} but features {FEATURES_VERSION} have {N_CHANNELS} channels",
-                        self.in_channels
+                        "in_channels is {} but features {FEATURES_VERSION} have {N_CHANNELS} channels and the model lists {} extra inputs",
+                        self.in_channels,
+                        self.extra_inputs.len()
                     ),
-                    "retrain the model with in_channels matching docs/features.md",
+                    "retrain the model with in_channels matching docs/features.md plus extra_inputs",
+                );
+            }
+        }
+        let known = [crate::predict::fetch::FETCH_KM];
+        for (n, e) in self.extra_inputs.iter().enumerate() {
+            if !known.contains(&e.as_str()) || self.extra_inputs[..n].contains(e) {
+                return bad(
+                    format!("extra_inputs lists {e:?}, which is unknown or repeated"),
+                    "list each of the known extra inputs (\"fetch_km\") at most once",
                 );
             }
         }
@@ -262,6 +277,7 @@ mod tests {
                 std: vec![1.0; 3],
             }),
             base_profile: None,
+            extra_inputs: Vec::new(),
         }
     }
 
@@ -280,6 +296,20 @@ mod tests {
         let mut c = cfg();
         c.in_channels = 16;
         assert!(err(&c).contains("in_channels is 16"));
+        // A fetch-aware model has one input more; the count must match, names must be known.
+        let mut c = cfg();
+        c.extra_inputs = vec!["fetch_km".into()];
+        assert!(err(&c).contains("1 extra inputs"), "{}", err(&c));
+        c.in_channels += 1;
+        c.validate(Path::new("x"), true).unwrap();
+        for bad in [vec!["fetch_m"], vec!["fetch_km", "fetch_km"]] {
+            c.extra_inputs = bad.iter().map(|s| s.to_string()).collect();
+            c.in_channels = crate::features::N_CHANNELS + bad.len();
+            assert!(err(&c).contains("unknown or repeated"), "{bad:?}");
+        }
+        // A model without extra inputs writes no such field (older readers stay happy).
+        let json = serde_json::to_string(&cfg()).unwrap();
+        assert!(!json.contains("extra_inputs"), "{json}");
         let mut c = cfg();
         c.output_norm = Some(OutputNorm {
             mean: vec![0.0; 3],

@@ -591,6 +591,7 @@ mod tests {
             patch: [5, 6, 7],
             output_norm: None,
             base_profile: None,
+            extra_inputs: Vec::new(),
         }
     }
 

@@ -471,6 +471,7 @@ mod tests {
             patch: [4, 4, 4],
             output_norm: None,
             base_profile: None,
+            extra_inputs: Vec::new(),
         }
     }
 

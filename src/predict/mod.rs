@@ -5,6 +5,7 @@
 
 pub mod blend;
 pub mod corridor;
+pub mod fetch;
 pub mod patches;
 pub mod resample;
 
@@ -308,6 +309,30 @@ pub fn predict(
     // between the stages of a patch); waves of groups bound the memory of their outputs, and
     // each wave is blended in patch order, so the result does not depend on the scheduling.
     let c_in = model.config.in_channels;
+    // A fetch-aware model reads the fetch of every window column after the features.
+    let fetch_cols: Option<Vec<f32>> = model
+        .config
+        .extra_inputs
+        .iter()
+        .any(|e| e == fetch::FETCH_KM)
+        .then(|| {
+            let f = fetch::Fetch::new(&city_vox.grid, &rv.frame);
+            let mut cols = Vec::with_capacity(win.ny * win.nx);
+            for j in win.j0..win.j0 + win.ny {
+                let entry = f.entry_x(full.origin[1] + (j as f64 + 0.5) * full.dy);
+                for i in win.i0..win.i0 + win.nx {
+                    cols.push(fetch::Fetch::km(
+                        entry,
+                        full.origin[0] + (i as f64 + 0.5) * full.dx,
+                    ));
+                }
+            }
+            cols
+        });
+    debug_assert_eq!(
+        c_in,
+        features::N_CHANNELS + usize::from(fetch_cols.is_some())
+    );
     let n_patch: usize = shape.iter().product();
     let mut blender = Blender::new([full.nz, win.ny, win.nx], [win.j0, win.i0]);
     let wave = GROUP * WAVE_GROUPS_PER_THREAD * rayon::current_num_threads().max(1);
@@ -329,16 +354,14 @@ pub fn predict(
                 let (input, wss) = (&mut slot.0, &mut slot.1);
                 input.resize(chunk.len() * n_patch * c_in, 0.0);
                 for (b, p) in chunk.iter().enumerate() {
-                    let [k0, j0, i0] = p.origin;
                     let dst = &mut input[b * n_patch * c_in..(b + 1) * n_patch * c_in];
-                    for k in 0..shape[0] {
-                        for j in 0..shape[1] {
-                            let src = wgrid.idx(k0 + k, j0 - win.j0 + j, i0 - win.i0) * c_in;
-                            let d = ((k * shape[1] + j) * shape[2]) * c_in;
-                            dst[d..d + shape[2] * c_in]
-                                .copy_from_slice(&feat[src..src + shape[2] * c_in]);
-                        }
-                    }
+                    let src = WindowInputs {
+                        features: &feat,
+                        grid: &wgrid,
+                        window: win,
+                        fetch_km: fetch_cols.as_deref(),
+                    };
+                    src.fill_patch(p.origin, shape, dst);
                 }
                 let needed = near.as_ref().map(|m| m.patch_masks(chunk, shape, win));
                 let mut out = vec![0f32; chunk.len() * n_patch * 3];
@@ -433,6 +456,50 @@ fn add_base_profile(field: &mut [f32], solid: &[u8], grid: &Grid3, base: &crate:
             if s == 0 && !v[0].is_nan() {
                 for (x, bx) in v.iter_mut().zip(b) {
                     *x += bx;
+                }
+            }
+        }
+    }
+}
+
+/// What a patch's input is cut from: the window's features (channel-last on `grid`, the
+/// window's grid) and, for a fetch-aware model, the fetch (km) of every window column.
+struct WindowInputs<'a> {
+    features: &'a [f32],
+    grid: &'a Grid3,
+    window: Window,
+    fetch_km: Option<&'a [f32]>,
+}
+
+impl WindowInputs<'_> {
+    /// Write the input of the patch at full-grid `origin` (k, j, i) of `shape` into `dst`,
+    /// channel-last: the feature channels, then the fetch when there is one.
+    fn fill_patch(&self, origin: [usize; 3], shape: [usize; 3], dst: &mut [f32]) {
+        let c_feat = features::N_CHANNELS;
+        let c_in = c_feat + usize::from(self.fetch_km.is_some());
+        let [k0, j0, i0] = origin;
+        let (jw0, iw) = (j0 - self.window.j0, i0 - self.window.i0);
+        for k in 0..shape[0] {
+            for j in 0..shape[1] {
+                let src = self.grid.idx(k0 + k, jw0 + j, iw) * c_feat;
+                let d = ((k * shape[1] + j) * shape[2]) * c_in;
+                let (row, out) = (
+                    &self.features[src..src + shape[2] * c_feat],
+                    &mut dst[d..d + shape[2] * c_in],
+                );
+                match self.fetch_km {
+                    None => out.copy_from_slice(row),
+                    Some(cols) => {
+                        let fetch = &cols[(jw0 + j) * self.window.nx + iw..][..shape[2]];
+                        for ((o, f), km) in out
+                            .chunks_exact_mut(c_in)
+                            .zip(row.chunks_exact(c_feat))
+                            .zip(fetch)
+                        {
+                            o[..c_feat].copy_from_slice(f);
+                            o[c_feat] = *km;
+                        }
+                    }
                 }
             }
         }
@@ -594,5 +661,67 @@ impl NearCorridor {
             }
         }
         m
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Features whose every value names its window cell and channel, so a misplaced copy shows.
+    fn labelled(g: &Grid3) -> Vec<f32> {
+        let c = features::N_CHANNELS;
+        (0..g.len() * c)
+            .map(|n| (n / c) as f32 + (n % c) as f32 / 100.0)
+            .collect()
+    }
+
+    #[test]
+    fn patch_inputs_carry_the_features_then_the_fetch_of_their_column() {
+        let grid = Grid3 {
+            nx: 7,
+            ny: 5,
+            nz: 4,
+            dx: 4.0,
+            dy: 4.0,
+            dz: 1.5,
+            origin: [0.0, 0.0, 0.0],
+        };
+        let window = Window {
+            i0: 10,
+            j0: 20,
+            nx: 7,
+            ny: 5,
+        };
+        let feats = labelled(&grid);
+        let fetch: Vec<f32> = (0..window.nx * window.ny)
+            .map(|n| 1000.0 + n as f32)
+            .collect();
+        let (origin, shape) = ([1, 21, 12], [2, 3, 4]);
+        let c = features::N_CHANNELS;
+        for with_fetch in [false, true] {
+            let src = WindowInputs {
+                features: &feats,
+                grid: &grid,
+                window,
+                fetch_km: with_fetch.then_some(&fetch[..]),
+            };
+            let c_in = c + usize::from(with_fetch);
+            let mut dst = vec![f32::NAN; shape.iter().product::<usize>() * c_in];
+            src.fill_patch(origin, shape, &mut dst);
+            for k in 0..shape[0] {
+                for j in 0..shape[1] {
+                    for i in 0..shape[2] {
+                        let (kw, jw, iw) = (origin[0] + k, origin[1] - 20 + j, origin[2] - 10 + i);
+                        let o = &dst[((k * shape[1] + j) * shape[2] + i) * c_in..][..c_in];
+                        let cell = grid.idx(kw, jw, iw);
+                        assert_eq!(&o[..c], &feats[cell * c..(cell + 1) * c]);
+                        if with_fetch {
+                            assert_eq!(o[c], fetch[jw * window.nx + iw]);
+                        }
+                    }
+                }
+            }
+        }
     }
 }

@@ -120,6 +120,25 @@ class TestData(ToyCase):
         np.testing.assert_array_equal(y2, y0_)
         np.testing.assert_array_equal(fl2, fl0_)
 
+    def test_fetch_channel_follows_the_patch_position(self):
+        plain = data.PatchSampler(self.ds, "train", (16, 16, 16), mirror=True)
+        fetch = data.PatchSampler(self.ds, "train", (16, 16, 16), mirror=True,
+                                  extra_inputs=["fetch_km"])
+        pos = plain.positions(np.random.default_rng(4), 12)
+        self.assertTrue(any(p[4] for p in pos) and not all(p[4] for p in pos))
+        for p in pos:
+            a, b = plain.read(p)[0], fetch.read(p)[0]
+            self.assertEqual(b.shape, a.shape[:3] + (a.shape[3] + 1,))
+            np.testing.assert_array_equal(b[..., :-1], a)
+            dx = plain.cities[p[0]].dx
+            want = (p[3] + np.arange(16) + 0.5) * dx / 1000.0
+            # the same along z and y, mirrored or not: the distance from the west edge
+            np.testing.assert_allclose(b[..., -1], np.broadcast_to(want, (16, 16, 16)),
+                                       rtol=1e-6)
+        with self.assertRaises(data.DatasetError):
+            data.PatchSampler(self.ds, "train", (16, 16, 16), mirror=True,
+                              extra_inputs=["fetch_m"])
+
     def test_band_is_fluid_in_30_to_120_m(self):
         s = data.PatchSampler(self.ds, "val", (16, 16, 16), mirror=False)
         c = s.cities[0]
@@ -314,6 +333,30 @@ class TestTrainResumeExport(ToyCase):
         self.assertEqual(rc, 0)
         self.assertNotIn("added_later", self.params(run)["cities"])
         self.assert_same_run(straight, run)
+
+    @unittest.skipUnless(GEOWIND.is_file(), "target/release/geowind not built")
+    def test_fetch_model_trains_exports_and_runs_in_rust(self):
+        config = self.tmp / "train_fetch.toml"
+        config.write_text(TOY_CONFIG.replace("patch = [16, 16, 16]",
+                                             'patch = [16, 16, 16]\nextra_inputs = ["fetch_km"]'))
+        run = self.tmp / "fetch_run"
+        self.assertEqual(train.run(["--data", str(self.data), "--out", str(run), "--config",
+                                    str(config), "--threads", "1", "--device", "cpu", "--quiet",
+                                    "--epochs", "1"]), 0)
+        out = self.tmp / "fetch_model"
+        self.assertEqual(export.run(["--run", str(run), "--out", str(out), "--data",
+                                     str(self.data)]), 0)
+        cfg = json.loads((out / "config.json").read_text())
+        self.assertEqual(cfg["extra_inputs"], ["fetch_km"])
+        self.assertEqual(cfg["in_channels"], len(self.ds.channels) + 1)
+        rep = json.loads((run / "export_fetch_model.json").read_text())
+        self.assertTrue(rep["passed"])
+        self.assertIn("val city", rep["parity_patch"])
+        bad = self.tmp / "bad_fetch.toml"
+        bad.write_text(TOY_CONFIG.replace("patch = [16, 16, 16]",
+                                          'patch = [16, 16, 16]\nextra_inputs = ["fetch"]'))
+        with self.assertRaises(train.TrainError):
+            train.read_config(bad)
 
     def test_refusals(self):
         run = self.tmp / "refuse"
