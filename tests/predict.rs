@@ -58,11 +58,22 @@ fn run_on(
     taper: Taper,
     lattice: Option<predict::PatchGrid>,
 ) -> Prediction {
+    run_model(&model(), h, wind, region, taper, lattice)
+}
+
+fn run_model(
+    m: &Fno,
+    h: &HeightMap,
+    wind: Wind,
+    region: Region,
+    taper: Taper,
+    lattice: Option<predict::PatchGrid>,
+) -> Prediction {
     let mut o = Options::new(region);
     o.taper = taper;
     o.keep_reference = true;
     o.lattice = lattice;
-    predict::predict(&City::Heights(h.clone()), &wind, &model(), &params(), &o).unwrap()
+    predict::predict(&City::Heights(h.clone()), &wind, m, &params(), &o).unwrap()
 }
 
 fn wind(speed: f64, dir_deg: f64) -> Wind {
@@ -321,27 +332,47 @@ fn unturn(p: &Prediction, q: i32, orig: &Grid3) -> Vec<f32> {
     out
 }
 
+/// `m`'s prediction for the wind from `dir` over `h` equals, bit for bit, its prediction over
+/// `h` turned by each quarter turn with the wind turned alike, turned back.
+fn assert_quarter_turns_exact(m: &Fno, h: &HeightMap, dir: f64) {
+    let a = run_model(
+        m,
+        h,
+        wind(4.0, dir),
+        Region::Full,
+        Taper::RaisedCosine,
+        None,
+    );
+    for q in 1..4 {
+        let hq = rotate::rotate_quarter(h, q);
+        let dq = (dir - 90.0 * q as f64).rem_euclid(360.0);
+        let b = run_model(
+            m,
+            &hq,
+            wind(4.0, dq),
+            Region::Full,
+            Taper::RaisedCosine,
+            None,
+        );
+        let back = unturn(&b, q, &a.grid);
+        let worst = a
+            .data
+            .iter()
+            .zip(&back)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0f32, f32::max);
+        assert_eq!(
+            worst, 0.0,
+            "DIR {dir}, {q} quarter turn(s): max difference {worst}"
+        );
+    }
+}
+
 #[test]
 fn yaw_covariance_is_exact_for_quarter_turns() {
     let h = random_city(5, 38, 31);
     for dir in [270.0, 180.0, 0.0, 90.0] {
-        let a = run(&h, wind(4.0, dir), Region::Full, Taper::RaisedCosine);
-        for q in 1..4 {
-            let hq = rotate::rotate_quarter(&h, q);
-            let dq = (dir - 90.0 * q as f64).rem_euclid(360.0);
-            let b = run(&hq, wind(4.0, dq), Region::Full, Taper::RaisedCosine);
-            let back = unturn(&b, q, &a.grid);
-            let worst = a
-                .data
-                .iter()
-                .zip(&back)
-                .map(|(x, y)| (x - y).abs())
-                .fold(0f32, f32::max);
-            assert_eq!(
-                worst, 0.0,
-                "DIR {dir}, {q} quarter turn(s): max difference {worst}"
-            );
-        }
+        assert_quarter_turns_exact(&model(), &h, dir);
     }
 }
 
@@ -460,45 +491,24 @@ fn fetch_model() -> Fno {
     Fno::random(cfg, 11, geowind::fno::SpectralPrecision::F32)
 }
 
-fn predict_with(
-    m: &Fno,
-    h: &HeightMap,
-    w: Wind,
-    region: Region,
-    lattice: Option<predict::PatchGrid>,
-) -> Prediction {
-    let mut o = Options::new(region);
-    o.lattice = lattice;
-    predict::predict(&City::Heights(h.clone()), &w, m, &params(), &o).unwrap()
-}
-
 #[test]
 fn fetch_aware_model_turns_with_the_city_and_agrees_in_the_corridor() {
     let m = fetch_model();
     let h = random_city(5, 38, 31);
     // The fetch is measured from the city's own upwind edge, so it turns with the city:
     // quarter turns stay exact.
-    let a = predict_with(&m, &h, wind(4.0, 270.0), Region::Full, None);
-    for q in 1..4 {
-        let hq = rotate::rotate_quarter(&h, q);
-        let dq = (270.0 - 90.0 * q as f64).rem_euclid(360.0);
-        let b = predict_with(&m, &hq, wind(4.0, dq), Region::Full, None);
-        let back = unturn(&b, q, &a.grid);
-        let worst = a
-            .data
-            .iter()
-            .zip(&back)
-            .map(|(x, y)| (x - y).abs())
-            .fold(0f32, f32::max);
-        assert_eq!(worst, 0.0, "{q} quarter turn(s): max difference {worst}");
+    for dir in [270.0, 180.0] {
+        assert_quarter_turns_exact(&m, &h, dir);
     }
     // Corridor and full field on the corridor's lattice agree exactly at a general angle:
     // the windowed input carries each column's own fetch.
     let h = random_city(8, 90, 80);
     let c = Corridor::new([30.0, 40.0, 20.0], [330.0, 120.0, 30.0], 0.2, BAND).unwrap();
     let w = wind(4.0, 250.0);
-    let cor = predict_with(&m, &h, w, Region::Corridor(c.clone()), None);
-    let full = predict_with(&m, &h, w, Region::Full, Some(cor.lattice.clone()));
+    let corridor = Region::Corridor(c.clone());
+    let cor = run_model(&m, &h, w, corridor, Taper::RaisedCosine, None);
+    let lattice = Some(cor.lattice.clone());
+    let full = run_model(&m, &h, w, Region::Full, Taper::RaisedCosine, lattice);
     let g = full.grid;
     let mut inside = 0;
     for k in 0..g.nz {
