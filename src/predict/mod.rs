@@ -333,6 +333,12 @@ pub fn predict(
         c_in,
         features::N_CHANNELS + usize::from(fetch_cols.is_some())
     );
+    let inputs = WindowInputs {
+        features: &feat,
+        grid: &wgrid,
+        window: win,
+        fetch_km: fetch_cols.as_deref(),
+    };
     let n_patch: usize = shape.iter().product();
     let mut blender = Blender::new([full.nz, win.ny, win.nx], [win.j0, win.i0]);
     let wave = GROUP * WAVE_GROUPS_PER_THREAD * rayon::current_num_threads().max(1);
@@ -355,13 +361,7 @@ pub fn predict(
                 input.resize(chunk.len() * n_patch * c_in, 0.0);
                 for (b, p) in chunk.iter().enumerate() {
                     let dst = &mut input[b * n_patch * c_in..(b + 1) * n_patch * c_in];
-                    let src = WindowInputs {
-                        features: &feat,
-                        grid: &wgrid,
-                        window: win,
-                        fetch_km: fetch_cols.as_deref(),
-                    };
-                    src.fill_patch(p.origin, shape, dst);
+                    inputs.fill_patch(p.origin, shape, dst);
                 }
                 let needed = near.as_ref().map(|m| m.patch_masks(chunk, shape, win));
                 let mut out = vec![0f32; chunk.len() * n_patch * 3];
