@@ -51,6 +51,10 @@ impl BaseProfile {
     }
 }
 
+/// The extra input of fetch-aware models: distance downwind of the city's upwind edge, km
+/// (`crate::predict::fetch` computes it).
+pub const FETCH_KM: &str = "fetch_km";
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FnoConfig {
@@ -75,7 +79,7 @@ pub struct FnoConfig {
     #[serde(default)]
     pub base_profile: Option<BaseProfile>,
     /// Inputs the prediction appends after the feature channels, in order; today only
-    /// `"fetch_km"` (`crate::predict::fetch`). Empty for models of the feature channels alone.
+    /// [`FETCH_KM`]. Empty for models of the feature channels alone.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub extra_inputs: Vec<String>,
 }
@@ -142,7 +146,7 @@ impl FnoConfig {
                 );
             }
         }
-        let known = [crate::predict::fetch::FETCH_KM];
+        let known = [FETCH_KM];
         for (n, e) in self.extra_inputs.iter().enumerate() {
             if !known.contains(&e.as_str()) || self.extra_inputs[..n].contains(e) {
                 return bad(

@@ -12,7 +12,7 @@ use crate::city::rotate::WindFrame;
 use crate::grid::Grid3;
 
 /// Name of the fetch input in a model's `extra_inputs`.
-pub const FETCH_KM: &str = "fetch_km";
+pub use crate::fno::config::FETCH_KM;
 
 /// The city grid's rectangle in the reference (wind) frame, where the wind blows along +x.
 #[derive(Debug, Clone, Copy)]
