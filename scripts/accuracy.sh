@@ -69,29 +69,37 @@ for c in cases:
               f"{v['ours']:.3f} | {v['profile']:.3f} | {v['zero']:.3f} | {v['ours'] / v['profile']:.2f} |")
 print()
 print("Relative L2 of the velocity over fluid cells at 30–120 m; model " + r["model"] + ".")
-# Where in the band each method is too fast or too slow (docs/accuracy.md): the whole field's
-# CFD mean speed per height slice and the bias of ours / the profile.
-slices = None
-rows = []
-for c in cases:
-    r = json.load(open(f"{out}/{c}_full.json"))
-    if "by_height" not in r:
-        continue  # written by a geowind without the by-height table
-    bh = {m["method"]: m["slices"] for m in r["by_height"]}
-    slices = slices or [f"{s['lo_m']:.0f}–{s['hi_m']:.0f} m" for s in bh["ours"]]
-    cells = []
-    for o, p in zip(bh["ours"], bh["profile"]):
-        eo, ep = o["error"], p["error"]
-        ref = eo["mean_reference_speed"]
-        cells.append(f"{ref:.2f}: {100 * (eo['mean_speed'] / ref - 1):+.0f} / "
-                     f"{100 * (ep['mean_speed'] / ref - 1):+.0f}")
-    rows.append(f"| {c} | " + " | ".join(cells) + " |")
-if rows:
-    print()
-    print("Whole field by height: CFD mean speed (m/s): bias of ours / profile (%)")
-    print()
-    print("| case | " + " | ".join(slices) + " |")
-    print("|---|" + "---|" * len(slices))
-    print("\n".join(rows))
+# Where in the band, and how far downwind, each method is too fast or too slow
+# (docs/accuracy.md): the whole field's CFD mean speed per height slice and per strip across
+# the wind, and the bias of ours / the profile.
+def bias_table(key, parts, title):
+    heads, rows = None, []
+    for c in cases:
+        r = json.load(open(f"{out}/{c}_full.json"))
+        if key not in r:
+            continue  # written by a geowind without this table
+        by = {m["method"]: m[parts] for m in r[key]}
+        mine = [f"{s['lo_m']:.0f}–{s['hi_m']:.0f} m" for s in by["ours"]]
+        heads = mine if heads is None or len(mine) > len(heads) else heads  # the longest city
+        cells = []
+        for o, p in zip(by["ours"], by["profile"]):
+            eo, ep = o["error"], p["error"]
+            ref = eo["mean_reference_speed"]
+            cells.append(f"{ref:.2f}: {100 * (eo['mean_speed'] / ref - 1):+.0f} / "
+                         f"{100 * (ep['mean_speed'] / ref - 1):+.0f}")
+        rows.append(f"| {c} | " + " | ".join(cells) + " |")
+    if rows:
+        print()
+        print(title)
+        print()
+        print("| case | " + " | ".join(heads) + " |")
+        print("|---|" + "---|" * len(heads))
+        print("\n".join(rows))
+
+
+bias_table("by_height", "slices",
+           "Whole field by height: CFD mean speed (m/s): bias of ours / profile (%)")
+bias_table("by_fetch", "strips", "Whole field by distance downwind of the city's upwind edge "
+           "(30–120 m): CFD mean speed (m/s): bias of ours / profile (%)")
 PY
 cat "$OUT/REPORT.md"
