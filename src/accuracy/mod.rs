@@ -36,10 +36,11 @@ pub fn field_error(pred: &[f32], reference: &[f32], sel: &Selection) -> FieldErr
     grouped_sums(pred, reference, sel, 1, |_, _, _| 0)[0].error()
 }
 
-/// The errors of one height slice of the band: cells with centre height in `[lo, hi)` (the
-/// last slice also takes its upper edge).
+/// The errors of one bin of a coordinate of the cell centres (a height slice of the band, or
+/// a strip across the wind): cells with the coordinate in `[lo, hi)` (the last bin also takes
+/// its upper edge).
 #[derive(Debug, Clone, Copy, Serialize, PartialEq)]
-pub struct SliceError {
+pub struct RangeError {
     pub lo_m: f64,
     pub hi_m: f64,
     pub error: FieldError,
@@ -53,32 +54,11 @@ pub fn field_error_by_height(
     reference: &[f32],
     sel: &Selection,
     slice_m: f64,
-) -> Vec<SliceError> {
+) -> Vec<RangeError> {
     assert!(slice_m > 0.0, "slice height must be positive");
-    let [lo, hi] = sel.band;
-    let slices = (((hi - lo) / slice_m).ceil() as usize).max(1);
-    let sums = grouped_sums(pred, reference, sel, slices, |k, _, _| {
-        let z = (k as f64 + 0.5) * sel.dz;
-        (((z - lo) / slice_m).floor().max(0.0) as usize).min(slices - 1)
-    });
-    sums.into_iter()
-        .enumerate()
-        .filter(|(_, s)| s.n > 0)
-        .map(|(b, s)| SliceError {
-            lo_m: lo + b as f64 * slice_m,
-            hi_m: (lo + (b + 1) as f64 * slice_m).min(hi),
-            error: s.error(),
-        })
-        .collect()
-}
-
-/// The errors of one strip across the wind: cells whose centre lies `[lo, hi)` metres
-/// downwind of the grid's upwind edge.
-#[derive(Debug, Clone, Copy, Serialize, PartialEq)]
-pub struct StripError {
-    pub lo_m: f64,
-    pub hi_m: f64,
-    pub error: FieldError,
+    binned(pred, reference, sel, sel.band, slice_m, |k, _, _| {
+        (k as f64 + 0.5) * sel.dz
+    })
 }
 
 /// [`field_error`] per strip of `strip_m` metres across the wind, by the distance of a cell
@@ -94,7 +74,7 @@ pub fn field_error_by_fetch(
     cell: [f64; 2],
     toward: [f64; 2],
     strip_m: f64,
-) -> Vec<StripError> {
+) -> Vec<RangeError> {
     assert!(strip_m > 0.0, "strip width must be positive");
     let [_, ny, nx] = sel.dims;
     let along = |x: f64, y: f64| x * toward[0] + y * toward[1];
@@ -107,17 +87,33 @@ pub fn field_error_by_fetch(
     ];
     let upwind = corners.iter().copied().fold(f64::INFINITY, f64::min);
     let length = corners.iter().copied().fold(f64::NEG_INFINITY, f64::max) - upwind;
-    let strips = ((length / strip_m).ceil() as usize).max(1);
-    let sums = grouped_sums(pred, reference, sel, strips, |_, j, i| {
-        let s = along((i as f64 + 0.5) * cell[0], (j as f64 + 0.5) * cell[1]) - upwind;
-        ((s / strip_m).floor().max(0.0) as usize).min(strips - 1)
+    binned(pred, reference, sel, [0.0, length], strip_m, |_, j, i| {
+        along((i as f64 + 0.5) * cell[0], (j as f64 + 0.5) * cell[1]) - upwind
+    })
+}
+
+/// The errors per bin of `width` metres of `range` = [lo, hi] in the coordinate
+/// `coord(k, j, i)` of the cell centres (values outside fall into the end bins); bins without
+/// a compared cell are left out.
+fn binned(
+    pred: &[f32],
+    reference: &[f32],
+    sel: &Selection,
+    range: [f64; 2],
+    width: f64,
+    coord: impl Fn(usize, usize, usize) -> f64,
+) -> Vec<RangeError> {
+    let [lo, hi] = range;
+    let bins = (((hi - lo) / width).ceil() as usize).max(1);
+    let sums = grouped_sums(pred, reference, sel, bins, |k, j, i| {
+        (((coord(k, j, i) - lo) / width).floor().max(0.0) as usize).min(bins - 1)
     });
     sums.into_iter()
         .enumerate()
         .filter(|(_, s)| s.n > 0)
-        .map(|(b, s)| StripError {
-            lo_m: b as f64 * strip_m,
-            hi_m: ((b + 1) as f64 * strip_m).min(length),
+        .map(|(b, s)| RangeError {
+            lo_m: lo + b as f64 * width,
+            hi_m: (lo + (b + 1) as f64 * width).min(hi),
             error: s.error(),
         })
         .collect()
