@@ -21,6 +21,9 @@
 #   STOP_AFTER=dataset bash scripts/rebuild_model.sh  # only the training set
 #
 # Environment: CONFIG (configs/train.toml: its [dataset], [trainer] and [model] tables),
+# TRAIN_CONFIG (CONFIG: the [trainer] and [model] tables used, e.g. configs/finetune_fetch.toml;
+# when its trainer.init_from names a model, that model's profile.json is copied beside the new
+# weights instead of the dataset's, so the profile baseline stays the one the model fine-tunes),
 # DATASET (out/dataset), RUN (out/runs/default), MODEL (data/models/default), HELDOUT ("C A":
 # the sample cities scored, whose CFD takes hours each; empty for none), CFD_DIR
 # (results/suite/cfd), ACC_DIR (out/acc), THREADS (2), JOBS (2: cities built at a time),
@@ -32,6 +35,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 CONFIG=${CONFIG:-configs/train.toml}
+TRAIN_CONFIG=${TRAIN_CONFIG:-$CONFIG}
 DATASET=${DATASET:-out/dataset}
 RUN=${RUN:-out/runs/default}
 MODEL=${MODEL:-data/models/default}
@@ -68,10 +72,10 @@ resume=()
 minutes=()
 [ -n "$MAX_MINUTES" ] && minutes=(--max-minutes "$MAX_MINUTES")
 say "train: $RUN ${resume[*]:-(new run)}"
-python3 train/train.py --data "$DATASET" --out "$RUN" --config "$CONFIG" --threads "$THREADS" \
+python3 train/train.py --data "$DATASET" --out "$RUN" --config "$TRAIN_CONFIG" --threads "$THREADS" \
   "${resume[@]}" "${minutes[@]}"
 # Finished when the log has every epoch of the [trainer] table.
-if ! python3 - "$RUN/log.csv" "$CONFIG" <<'PY'
+if ! python3 - "$RUN/log.csv" "$TRAIN_CONFIG" <<'PY'
 import csv, sys, tomllib
 rows = list(csv.DictReader(open(sys.argv[1])))
 epochs = tomllib.load(open(sys.argv[2], "rb"))["trainer"]["epochs"]
@@ -87,7 +91,12 @@ stop_after train
 if [ ! -f "$MODEL/weights.safetensors" ] || [ "$RUN/best.pt" -nt "$MODEL/weights.safetensors" ]; then
   say "export: $RUN/best.pt -> $MODEL"
   python3 train/export.py --run "$RUN" --out "$MODEL" --f16
-  cp "$DATASET/profile.json" "$MODEL/profile.json"
+  init_from=$(python3 -c 'import sys, tomllib; print(tomllib.load(open(sys.argv[1], "rb"))["trainer"].get("init_from", ""))' "$TRAIN_CONFIG")
+  if [ -n "$init_from" ]; then
+    cp "$init_from/profile.json" "$MODEL/profile.json"
+  else
+    cp "$DATASET/profile.json" "$MODEL/profile.json"
+  fi
 fi
 stop_after export
 

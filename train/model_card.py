@@ -87,7 +87,12 @@ def main(argv=None) -> int:
           f"lr {tr.get('lr')}, {tr.get('batches_per_epoch')} batches per epoch, "
           f"{tr.get('epochs')} epochs scheduled; ran {st['epoch']} epochs, {st['step']} steps in "
           f"{st['elapsed_s'] / 60:.1f} min on {machine()} ({a.threads} PyTorch threads, "
-          f"CPU). Best epoch {st.get('best_epoch')} by val rel-L2.", "",
+          f"CPU). "
+          + (f"Fine-tuned: the run started from the weights and output_norm of "
+             f"{tr['init_from']} (trainer.init_from), the lifting layer's column of each input "
+             f"that model lacked set to zero. " if tr.get("init_from") else "")
+          + (f"Best epoch {st.get('best_epoch')} by val rel-L2." if st.get("best_epoch")
+             else "No val city: the last epoch is exported."), "",
           "| epoch | step | train loss | val rel-L2 velocity | val rel-L2 speed | lr | s |",
           "|---:|---:|---:|---:|---:|---:|---:|"]
     for r in log:

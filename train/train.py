@@ -12,6 +12,9 @@ Recipe (hyperparameters from the [trainer] and [model] tables of the config):
   epoch      batches_per_epoch batches of batch_size patches
   norm       output_norm = per-component mean/std of the target over the fluid cells of the
              training cities, computed once at the start and stored in the model config
+  init       random (seeded), or trainer.init_from: an exported model's weights and
+             output_norm, the lifting layer's columns for inputs it lacked set to zero, so the
+             run starts from exactly that model's predictions (fine-tuning, init_weights)
   val        after every epoch, on a fixed seeded set of val_patches patches of the val cities:
              relative L2 of velocity and of wind speed over fluid cells whose centres lie in
              the flight band (30-120 m), appended to RUN_DIR/log.csv
@@ -44,6 +47,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import data  # noqa: E402
+import export  # noqa: E402
 import fno  # noqa: E402
 
 CHECKPOINT_FORMAT = "geowind-train-checkpoint/1"
@@ -61,6 +65,10 @@ TRAINER_KEYS = {  # name: (type, default)
     "val_patches": (int, 16),
     "val_batch": (int, 4),
     "checkpoint_minutes": (float, 5.0),
+    # A geowind model folder (config.json + weights.safetensors) whose weights start the run
+    # instead of random ones (fine-tuning; init_weights): "" for none. Relative paths are from
+    # the repository root.
+    "init_from": (str, ""),
 }
 MODEL_KEYS = {"width", "modes", "n_layers", "projection_hidden", "patch"}
 # Optional [model] keys and their defaults. base: "profile" (learn the deviation from the
@@ -169,6 +177,60 @@ def model_config(m: dict, ds: data.Dataset, output_norm: dict | None) -> fno.Fno
                          modes={"z": mz, "y": my, "x": mx}, n_layers=m["n_layers"],
                          projection_hidden=m["projection_hidden"], patch=list(m["patch"]),
                          output_norm=output_norm, base_profile=base_profile(m, ds))
+
+
+def init_weights(init_from: str, cfg: fno.FnoConfig) -> tuple[dict, dict, dict | None]:
+    """(state_dict, output_norm, base_profile) for a run that starts from the exported model
+    folder init_from, in training units (velocity / u_ref: the exported model's output_norm and
+    base profile carry the factor u_ref, train/export.py).
+
+    The architecture must match cfg's. The model's inputs must be the first of cfg's (the same
+    features, then a prefix of cfg.extra_inputs): the lifting layer gains a zero column for every
+    further input, so the new network computes exactly the old one until training moves those
+    weights."""
+    from safetensors.torch import load_file
+
+    folder = Path(init_from)
+    if not folder.is_absolute():
+        folder = fno.REPO / folder
+    where = f"trainer.init_from = {init_from!r}"
+    try:
+        old = fno.FnoConfig.load(folder / fno.CONFIG_FILE)
+        state = {k: v.float() for k, v in load_file(str(folder / fno.WEIGHTS_FILE)).items()}
+    except FileNotFoundError as e:
+        raise TrainError(f"{where}: {e.filename} is missing; name a model folder with "
+                         "config.json and weights.safetensors (e.g. data/models/default)")
+    except (ValueError, TypeError, OSError) as e:
+        raise TrainError(f"{where}: not a readable geowind model ({e})")
+    arch = ("features_version", "out_channels", "width", "modes", "n_layers",
+            "projection_hidden")
+    differ = [k for k in arch if getattr(old, k) != getattr(cfg, k)]
+    if differ:
+        have = ", ".join(f"{k} {getattr(old, k)!r}" for k in differ)
+        want = ", ".join(repr(getattr(cfg, k)) for k in differ)
+        raise TrainError(f"{where}: its {have} differ from [model]'s ({want}); fine-tuning "
+                         "needs the same architecture")
+    n_extra = len(old.extra_inputs)
+    if old.extra_inputs != cfg.extra_inputs[:n_extra]:
+        raise TrainError(f"{where}: its extra inputs {old.extra_inputs} are not the first of "
+                         f"[model].extra_inputs {cfg.extra_inputs}")
+    if (old.base_profile is None) != (cfg.base_profile is None):
+        old_base = "none" if old.base_profile is None else "profile"
+        raise TrainError(f"{where}: its base ({old_base!r}) differs from [model].base; set "
+                         "base to match the model")
+    lift = state.get("lift.weight")
+    if lift is None or lift.shape != (old.width, old.in_channels):
+        raise TrainError(f"{where}: lift.weight missing or not ({old.width}, {old.in_channels})")
+    state["lift.weight"] = torch.cat(
+        [lift, torch.zeros(old.width, cfg.in_channels - old.in_channels)], dim=1)
+    u_ref = export.U_REF
+    norm = old.output_norm or {"mean": [0.0] * old.out_channels, "std": [1.0] * old.out_channels}
+    norm = {"mean": [m / u_ref for m in norm["mean"]], "std": [s / u_ref for s in norm["std"]]}
+    base = old.base_profile
+    if base is not None:
+        base = {"dz": base["dz"], "u": [v / u_ref for v in base["u"]],
+                "w": [v / u_ref for v in base["w"]]}
+    return state, norm, base
 
 
 def masked_rmse(pred_n: torch.Tensor, y_n: torch.Tensor, fluid: torch.Tensor) -> torch.Tensor:
@@ -280,6 +342,7 @@ def run(argv=None) -> int:
 
     ds = data.Dataset(args.data)
     out = args.out
+    init_state = None
     ckpt_path, best_path, log_path = out / "checkpoint.pt", out / "best.pt", out / "log.csv"
     if args.resume:
         if not ckpt_path.exists():
@@ -309,11 +372,17 @@ def run(argv=None) -> int:
         if ckpt_path.exists():
             raise TrainError(f"--out {out}: already holds a checkpoint; pass --resume to continue "
                              "it or choose another --out")
-        out.mkdir(parents=True, exist_ok=True)
-        say("computing output_norm over the fluid cells of the training cities ...")
         cfg = model_config(mtab, ds, None)
-        stats = data.target_stats(ds, "train", base_layers(cfg))
-        cfg.output_norm = {"mean": stats["mean"], "std": stats["std"]}
+        if tr["init_from"]:
+            init_state, cfg.output_norm, init_base = init_weights(tr["init_from"], cfg)
+            if init_base is not None:
+                cfg.base_profile = init_base  # the model's own, which its weights fit
+            say(f"starting from the weights of {tr['init_from']} (its output_norm kept)")
+        else:
+            say("computing output_norm over the fluid cells of the training cities ...")
+            stats = data.target_stats(ds, "train", base_layers(cfg))
+            cfg.output_norm = {"mean": stats["mean"], "std": stats["std"]}
+        out.mkdir(parents=True, exist_ok=True)
         ck = None
     patch = tuple(cfg.patch)
     base = base_layers(cfg)
@@ -338,6 +407,8 @@ def run(argv=None) -> int:
     rng = np.random.default_rng([tr["seed"], 0])
     state = {"epoch": 0, "batch_in_epoch": 0, "step": 0, "loss_sum": 0.0, "loss_n": 0,
              "best_val": math.inf, "best_epoch": 0, "elapsed_s": 0.0}
+    if ck is None and init_state is not None:
+        model.load_state_dict(init_state, strict=True)
     if ck is not None:
         model.load_state_dict(ck["model"])
         opt.load_state_dict(ck["optimizer"])

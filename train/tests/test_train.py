@@ -358,6 +358,77 @@ class TestTrainResumeExport(ToyCase):
         with self.assertRaises(train.TrainError):
             train.read_config(bad)
 
+    def saved_model(self, name, extra_inputs=(), width=6):
+        """A random exported-style model folder of the toy architecture (output in m/s)."""
+        version, channels = fno.features_version()
+        cfg = fno.FnoConfig(features_version=version, in_channels=channels + len(extra_inputs),
+                            extra_inputs=list(extra_inputs), width=width,
+                            modes={"z": 3, "y": 4, "x": 3}, n_layers=2, projection_hidden=8,
+                            patch=[16, 16, 16],
+                            output_norm={"mean": [4.0, 0.1, -0.2], "std": [2.0, 1.2, 0.8]})
+        torch.manual_seed(11)
+        model = fno.FNO(cfg)
+        folder = self.tmp / name
+        fno.save_model(model, folder)
+        return folder, model
+
+    def test_init_from_starts_at_the_model_and_fine_tunes(self):
+        folder, old = self.saved_model("init_plain")
+        cfg = train.model_config(train.read_config(self.config)[1] | {"extra_inputs":
+                                                                       ["fetch_km"]},
+                                 self.ds, None)
+        state, norm, base = train.init_weights(str(folder), cfg)
+        self.assertIsNone(base)
+        np.testing.assert_allclose(norm["mean"], [1.0, 0.025, -0.05])
+        np.testing.assert_allclose(norm["std"], [0.5, 0.3, 0.2])
+        new = fno.FNO(cfg)
+        new.load_state_dict(state, strict=True)
+        x = torch.rand(2, 16, 16, 16, cfg.in_channels)
+        with torch.no_grad():  # the new input's column is zero: same network whatever fetch
+            a = old.forward_normalized(x[..., :-1])
+            b = new.forward_normalized(x)
+            x[..., -1] = 7.0
+            c = new.forward_normalized(x)
+        # equal up to float32 rounding (the wider matrix product may sum in another order)
+        torch.testing.assert_close(b, a, rtol=1e-5, atol=1e-6)
+        torch.testing.assert_close(c, a, rtol=1e-5, atol=1e-6)
+        # a fine-tuning run from it: output_norm kept (training units), weights moved
+        config = self.tmp / "finetune.toml"
+        config.write_text(TOY_CONFIG.replace(
+            "patch = [16, 16, 16]", 'patch = [16, 16, 16]\nextra_inputs = ["fetch_km"]')
+            .replace("checkpoint_minutes = 5.0",
+                     f"checkpoint_minutes = 5.0\ninit_from = {str(folder)!r}"))
+        run = self.tmp / "finetune_run"
+        self.assertEqual(train.run(["--data", str(self.data), "--out", str(run), "--config",
+                                    str(config), "--threads", "1", "--device", "cpu", "--quiet",
+                                    "--epochs", "1"]), 0)
+        mc = json.loads((run / "model_config.json").read_text())
+        np.testing.assert_allclose(mc["output_norm"]["mean"], norm["mean"])
+        ck = self.params(run)
+        self.assertFalse(torch.equal(ck["model"]["lift.weight"], state["lift.weight"]))
+        self.assertEqual(ck["trainer"]["init_from"], str(folder))
+
+    def test_shipped_configs_parse_and_the_fine_tune_fits_its_model(self):
+        for path in sorted((fno.REPO / "configs").glob("*.toml")):
+            if "[trainer]" in path.read_text():
+                tr, m = train.read_config(path)
+                self.assertGreater(tr["epochs"], 0, path)
+        tr, m = train.read_config(fno.REPO / "configs" / "finetune_fetch.toml")
+        cfg = train.model_config(m, self.ds, None)
+        state, norm, _ = train.init_weights(tr["init_from"], cfg)
+        self.assertEqual(tuple(state["lift.weight"].shape), (cfg.width, cfg.in_channels))
+
+    def test_init_from_refusals(self):
+        cfg = train.model_config(train.read_config(self.config)[1], self.ds, None)
+        with self.assertRaisesRegex(train.TrainError, "missing"):
+            train.init_weights(str(self.tmp / "no_such_model"), cfg)
+        wide, _ = self.saved_model("init_wide", width=8)
+        with self.assertRaisesRegex(train.TrainError, "width"):
+            train.init_weights(str(wide), cfg)
+        fetch, _ = self.saved_model("init_fetch", extra_inputs=["fetch_km"])
+        with self.assertRaisesRegex(train.TrainError, "extra inputs"):
+            train.init_weights(str(fetch), cfg)  # it needs an input the run does not give
+
     def test_refusals(self):
         run = self.tmp / "refuse"
         with self.assertRaises(train.TrainError):
