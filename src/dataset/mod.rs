@@ -3,6 +3,7 @@
 //! interrupted build continues where it stopped.
 
 pub mod config;
+pub mod lock;
 pub mod profile;
 
 use crate::cfd::run::{self as cfd_run, Domain, RunConfig, Schedule};
@@ -374,6 +375,7 @@ pub fn build(cfg: &DatasetConfig, opts: &BuildOptions) -> Result<Vec<CityRecord>
     let params = FeatureParams::default();
     let want = settings(cfg, &params);
     std::fs::create_dir_all(opts.out.join("cities")).map_err(|e| Error::io(&opts.out, e))?;
+    let _lock = lock::BuildLock::acquire(&opts.out)?;
     let n = opts.limit.unwrap_or(cfg.cities.len()).min(cfg.cities.len());
     let started = Instant::now();
     let plans = plan_cities(cfg, &params, n)?;
