@@ -499,7 +499,11 @@ def run(argv=None) -> int:
         say(f"epoch {state['epoch']}/{tr['epochs']} step {state['step']}: train {train_loss:.4f}, "
             f"val rel-L2 velocity {v_vel:.4f} speed {v_spd:.4f}, lr {lr:.3g}, "
             f"{elapsed():.0f} s")
-    say(f"done: best val rel-L2 velocity {state['best_val']:.4f} at epoch {state['best_epoch']}")
+    if state["best_epoch"]:
+        say(f"done: best val rel-L2 velocity {state['best_val']:.4f} at epoch "
+            f"{state['best_epoch']}")
+    else:
+        say(f"done: no val cities, so best.pt holds the last epoch ({state['epoch']})")
     return 0
 
 
