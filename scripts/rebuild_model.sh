@@ -140,5 +140,5 @@ stop_after accuracy
 
 # 5. The model card from the run, the folder and the accuracy files.
 python3 train/model_card.py --run "$RUN" --model "$MODEL" --accuracy "${accs[@]}" --threads "$THREADS" \
-  --status "$STATUS"
+  --status "$STATUS" --config "$CONFIG" --train-config "$TRAIN_CONFIG" --limit "$LIMIT"
 say "done: $MODEL/MODEL_CARD.md"

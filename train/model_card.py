@@ -36,6 +36,11 @@ def main(argv=None) -> int:
     ap.add_argument("--accuracy", type=Path, nargs="*", default=[])
     ap.add_argument("--status", default="")
     ap.add_argument("--threads", default="?")
+    ap.add_argument("--config", default="configs/train.toml",
+                    help="the dataset's config (its [dataset] table)")
+    ap.add_argument("--train-config", default=None,
+                    help="the trainer's config ([trainer], [model]); default --config")
+    ap.add_argument("--limit", default="", help="LIMIT of scripts/rebuild_model.sh, if any")
     a = ap.parse_args(argv)
 
     ck = torch.load(a.run / "checkpoint.pt", map_location="cpu", weights_only=False)
@@ -48,6 +53,8 @@ def main(argv=None) -> int:
     exports = sorted(a.run.glob("export_*.json"))
     export = json.loads(exports[-1].read_text()) if exports else {}
     tr, st = ck["trainer"], ck["state"]
+    train_config = a.train_config or a.config
+    dataset = os.path.relpath(ck["data"], Path.cwd())
 
     L = [f"# Model card: {a.model.name}", ""]
     if a.status:
@@ -71,7 +78,7 @@ def main(argv=None) -> int:
           f"Folder size {size / 1e6:.2f} MB "
           f"({export.get('spectral_dtype', '?')} spectral weights).", ""]
     L += ["## Training data", "",
-          f"`geowind dataset build --config configs/train.toml` (docs/dataset.md): {len(used)} "
+          f"`geowind dataset build --config {a.config}` (docs/dataset.md): {len(used)} "
           f"cities of the run ({sum(c['split'] == 'train' for c in used)} train, "
           f"{sum(c['split'] == 'val' for c in used)} val), CFD at 4 m/s from 270°:", "",
           "| city | split | style | size (m) | grid (nz, ny, nx) | CFD steps | CFD final mean change |",
@@ -126,14 +133,23 @@ def main(argv=None) -> int:
     L += ["", "Goal (issue 6): ours at most half the profile baseline's error (ratio ≤ 0.5).", "",
           "## Reproduce", "",
           "One resumable command does all of it (`scripts/rebuild_model.sh`, with `HELDOUT` the "
-          "sample cities scored):", "", "```", "bash scripts/rebuild_model.sh", "```", "",
+          "sample cities scored):", "", "```",
+          " ".join(x for x in (f"CONFIG={a.config}",
+                               f"TRAIN_CONFIG={train_config}" if train_config != a.config else "",
+                               f"DATASET={dataset} RUN={a.run} MODEL={a.model}",
+                               f"LIMIT={a.limit}" if a.limit else "",
+                               "bash scripts/rebuild_model.sh") if x),
+          "```", "",
           "or step by step:", "", "```",
-          "cargo run --release -- dataset build --config configs/train.toml --out out/dataset \\",
-          "    --profile-out data/models/default/profile.json",
-          f"python3 train/train.py --data out/dataset --out {a.run} --threads 2",
+          f"cargo run --release -- dataset build --config {a.config} --out {dataset}"
+          + (f" --limit {a.limit}" if a.limit else ""),
+          f"python3 train/train.py --data {dataset} --out {a.run} --config {train_config} "
+          "--threads 2",
           f"python3 train/export.py --run {a.run} --out {a.model} --f16",
-          "target/release/geowind accuracy --city out/dataset/cities/NAME/city.npy \\",
-          "    --cfd out/dataset/cities/NAME/cfd.npy --wind 4,270 --json out/acc/NAME.json",
+          (f"cp {tr['init_from']}/profile.json {a.model}/profile.json" if tr.get("init_from")
+           else f"cp {dataset}/profile.json {a.model}/profile.json"),
+          f"target/release/geowind accuracy --city {dataset}/cities/NAME/city.npy \\",
+          f"    --cfd {dataset}/cities/NAME/cfd.npy --wind 4,270 --json out/acc/NAME.json",
           f"python3 train/model_card.py --run {a.run} --model {a.model} --accuracy out/acc/*.json",
           "```", ""]
     (a.model / "MODEL_CARD.md").write_text("\n".join(L))
