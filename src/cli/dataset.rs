@@ -47,8 +47,9 @@ compute its features, and write OUT/cities/NAME/{city,cfd,features,target,fluid}
 done.json. OUT/manifest.json lists the finished cities (rewritten after each), OUT/profile.json \
 holds the height-only profile baseline of the training cities.\n\n\
 Resumable: finished cities are skipped, an interrupted CFD continues from its checkpoint, so \
-rerunning the same command after an interruption continues where it stopped. Deterministic: the \
-same config gives the same files. Layout and runtimes: docs/dataset.md.")]
+rerunning the same command after an interruption continues where it stopped. One build per \
+folder: a running build holds OUT/build.lock (its process id), and a second build on the same \
+folder is refused. Deterministic: the same config gives the same files. Layout and runtimes: docs/dataset.md.")]
 pub struct BuildArgs {
     #[command(flatten)]
     pub target: Target,
