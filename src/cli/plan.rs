@@ -1081,8 +1081,13 @@ impl Times {
                         t.callback_times.total(),
                     )
                 });
+            let refined = match c.refinements {
+                0 => String::new(),
+                1 => ", 1 clearance refinement".to_string(),
+                k => format!(", {k} clearance refinements"),
+            };
             s += &format!(
-                "  warm start {:2}: RRT {:.4} s ({} it.), NLP {:.4} s ({it} it., {:.2} ms/it., callbacks {cb:.4} s, {st}), check {:.4} s\n",
+                "  warm start {:2}: RRT {:.4} s ({} it.), NLP {:.4} s ({it} it.{refined}, {:.2} ms/it., callbacks {cb:.4} s, {st}), check {:.4} s\n",
                 c.index,
                 c.rrt_s,
                 c.rrt.map_or(0, |r| r.iterations),
@@ -1168,6 +1173,7 @@ fn plan_json(
             "energy_wh": c.trajectory.as_ref().map(|t| t.energy / 3600.0),
             "rrt": c.rrt,
             "altitude_tube_m": c.altitude_tube_m,
+            "refinements": c.refinements,
             "error": c.error,
         })).collect::<Vec<_>>(),
         "timings": times.json(),

@@ -106,6 +106,7 @@ pub struct PlannerConfig {
     pub nodes: usize,
     pub segment_samples: usize,
     pub sample_spacing: f64,
+    pub clearance_refinements: usize,
     pub clearance: f64,
     pub z_min: f64,
     pub z_max: f64,
@@ -289,6 +290,15 @@ pub struct CallbackTimes {
     pub constraints_s: f64,
     /// The differenced Hessian.
     pub hessian_s: f64,
+}
+
+impl CallbackTimes {
+    /// Add another solve's times (a refined trajectory reports both solves).
+    pub fn accumulate(&mut self, other: &CallbackTimes) {
+        self.objective_s += other.objective_s;
+        self.constraints_s += other.constraints_s;
+        self.hessian_s += other.hessian_s;
+    }
 }
 
 impl CallbackTimes {
@@ -1076,6 +1086,96 @@ pub fn optimize_within(
     warm_path: &[[f64; 3]],
     altitude_tube: Option<f64>,
 ) -> Result<Trajectory> {
+    let mut nlp = collocation_nlp(
+        cfg,
+        vehicle,
+        wind,
+        workspace,
+        start,
+        goal,
+        warm_path,
+        altitude_tube,
+    )?;
+    solve_collocation(&mut nlp, cfg.ipopt.mu_init)
+}
+
+/// Ipopt's initial barrier parameter for a clearance refinement (see refine_clearance).
+const REFINE_MU_INIT: f64 = 1e-3;
+
+/// Re-solve a trajectory whose straight segments cut closer to a building than the
+/// post-check allows, with 2^`round` times as many clearance samples per segment as the first
+/// solve, at most sample_spacing / 2^`round` m apart along its own segments (the first solve spaced them along the warm start, and the optimizer may stretch segments
+/// or slide one past a roof edge between samples). The NLP starts from `previous` and keeps the
+/// altitude bounds the first solve had (the same warm path and tube); this is the exchange step
+/// of semi-infinite programming: the constraint SDF ≥ d_clr holds along the whole segment, and
+/// a finer sample set approximates it better (Hettich & Kortanek, SIAM Review 35, 1993).
+#[allow(clippy::too_many_arguments)]
+pub fn refine_clearance(
+    cfg: &PlannerConfig,
+    vehicle: &Vehicle,
+    wind: &dyn WindField,
+    workspace: &Workspace,
+    start: [f64; 3],
+    goal: [f64; 3],
+    warm_path: &[[f64; 3]],
+    altitude_tube: Option<f64>,
+    previous: &Trajectory,
+    round: u32,
+) -> Result<Trajectory> {
+    let mut nlp = collocation_nlp(
+        cfg,
+        vehicle,
+        wind,
+        workspace,
+        start,
+        goal,
+        warm_path,
+        altitude_tube,
+    )?;
+    let n = cfg.nodes;
+    if previous.positions.len() != n {
+        return Err(Error::Numerical(format!(
+            "clearance refinement got a trajectory of {} nodes; the planner has {n}",
+            previous.positions.len()
+        )));
+    }
+    for i in 0..n {
+        for c in 0..3 {
+            nlp.z0[ix(i, c)] = previous.positions[i][c];
+            nlp.z0[iv(i, c)] = previous.velocities[i][c];
+            nlp.z0[ia(i, c)] = previous.accelerations[i][c];
+        }
+    }
+    nlp.z0[9 * n] = previous.dt;
+    let longest = previous
+        .positions
+        .windows(2)
+        .map(|w| dist(w[0], w[1]))
+        .fold(0.0, f64::max);
+    // 2^round times as many intervals per segment as the first solve had (its samples among
+    // the new ones), and none longer than sample_spacing / 2^round along the longest segment.
+    let scale = 1usize << round.min(16);
+    let spacing = cfg.sample_spacing / scale as f64;
+    let k_seg = ((nlp.alphas.len() + 1) * scale - 1).max((longest / spacing).ceil() as usize - 1);
+    nlp.alphas = (1..=k_seg).map(|k| k as f64 / (k_seg + 1) as f64).collect();
+    // The start is a converged solution: a small initial barrier keeps Ipopt near it instead
+    // of pushing it back to the middle of its bounds and re-solving from there.
+    solve_collocation(&mut nlp, REFINE_MU_INIT.min(cfg.ipopt.mu_init))
+}
+
+/// The collocation NLP of a warm start (start, `warm_path`, goal): its initial point, clearance
+/// samples, corridor half-planes and altitude bounds.
+#[allow(clippy::too_many_arguments)]
+fn collocation_nlp<'a>(
+    cfg: &'a PlannerConfig,
+    vehicle: &'a Vehicle,
+    wind: &'a dyn WindField,
+    workspace: &'a Workspace<'a>,
+    start: [f64; 3],
+    goal: [f64; 3],
+    warm_path: &[[f64; 3]],
+    altitude_tube: Option<f64>,
+) -> Result<CollocationNlp<'a>> {
     check_endpoint("start", start, cfg, workspace)?;
     check_endpoint("goal", goal, cfg, workspace)?;
     let n = cfg.nodes;
@@ -1153,7 +1253,7 @@ pub fn optimize_within(
             _ => [cfg.z_min, cfg.z_max],
         })
         .collect();
-    let mut nlp = CollocationNlp {
+    Ok(CollocationNlp {
         cfg,
         vehicle,
         wind,
@@ -1166,15 +1266,21 @@ pub fn optimize_within(
         half_planes,
         z_bounds,
         timing: CallbackTimes::default(),
-    };
+    })
+}
+
+/// Solve a collocation NLP with the planner's Ipopt settings; a solve that does not converge
+/// is an error.
+fn solve_collocation(nlp: &mut CollocationNlp, mu_init: f64) -> Result<Trajectory> {
+    let (cfg, n) = (nlp.cfg, nlp.cfg.nodes);
     let options = Options::default()
         .num("tol", cfg.ipopt.tol)
         .int("max_iter", cfg.ipopt.max_iter)
         .num("acceptable_tol", cfg.ipopt.acceptable_tol)
-        .num("mu_init", cfg.ipopt.mu_init)
+        .num("mu_init", mu_init)
         .str("mu_strategy", cfg.ipopt.mu_strategy.ipopt_name())
         .linear_solver(cfg.ipopt.linear_solver);
-    let sol = ipopt::solve(&mut nlp, &options)?.into_success("trajectory optimization")?;
+    let sol = ipopt::solve(nlp, &options)?.into_success("trajectory optimization")?;
     let z = &sol.x;
     let energy = nlp.energy(z, None);
     Ok(Trajectory {
@@ -1201,6 +1307,10 @@ pub struct Candidate {
     /// The altitude tube the NLP kept this warm start in (m, ± around it), if any.
     #[serde(default)]
     pub altitude_tube_m: Option<f64>,
+    /// Clearance refinements the trajectory went through ([`refine_clearance`]; at most
+    /// `clearance_refinements` of the planner file).
+    #[serde(default)]
+    pub refinements: usize,
     /// Seconds spent in the RRT, the NLP and the post-check.
     pub rrt_s: f64,
     pub nlp_s: f64,
@@ -1240,6 +1350,7 @@ pub fn run_candidate(
         check: None,
         error: None,
         altitude_tube_m: None,
+        refinements: 0,
         rrt_s: 0.0,
         nlp_s: 0.0,
         check_s: 0.0,
@@ -1271,10 +1382,40 @@ pub fn run_candidate(
     let t = optimize_within(cfg, vehicle, wind, ws, start, goal, interior, tube);
     c.nlp_s = t1.elapsed().as_secs_f64();
     match t {
-        Ok(t) => {
+        Ok(mut t) => {
             let t2 = std::time::Instant::now();
-            let report = check::check(cfg, vehicle, wind, ws, &t);
+            let mut report = check::check(cfg, vehicle, wind, ws, &t);
             c.check_s = t2.elapsed().as_secs_f64();
+            // A solve that cut a roof edge between clearance samples is re-solved from where it
+            // ended with samples twice as dense each round (refine_clearance), rather than
+            // dropped: in head wind the low, fast-to-fail candidates are the good ones.
+            while !report.feasible
+                && clearance_violated(cfg, &report)
+                && c.refinements < cfg.clearance_refinements
+            {
+                c.refinements += 1;
+                let t3 = std::time::Instant::now();
+                let refined = refine_clearance(
+                    cfg,
+                    vehicle,
+                    wind,
+                    ws,
+                    start,
+                    goal,
+                    interior,
+                    tube,
+                    &t,
+                    c.refinements as u32,
+                );
+                c.nlp_s += t3.elapsed().as_secs_f64();
+                let Ok(mut refined) = refined else { break };
+                refined.iterations += t.iterations;
+                refined.callback_times.accumulate(&t.callback_times);
+                let t4 = std::time::Instant::now();
+                report = check::check(cfg, vehicle, wind, ws, &refined);
+                c.check_s += t4.elapsed().as_secs_f64();
+                t = refined;
+            }
             if !report.feasible {
                 c.error = Some(format!(
                     "post-check failed: {}",
@@ -1287,6 +1428,13 @@ pub fn run_candidate(
         Err(e) => c.error = Some(e.to_string()),
     }
     c
+}
+
+/// The post-check found the trajectory closer to a building than d_clr − slack.
+fn clearance_violated(cfg: &PlannerConfig, report: &CheckReport) -> bool {
+    report
+        .min_clearance_m
+        .is_some_and(|d| d < cfg.clearance - cfg.check.clearance_slack)
 }
 
 /// Index (into `cands`) of the lowest planning-energy feasible candidate; ties go to the

@@ -554,3 +554,96 @@ fn hessian_check(nlp: &mut CollocationNlp, z0: &[f64]) {
     sorted.dedup();
     assert_eq!(sorted.len(), structure.len());
 }
+
+/// Grid SDF of a square block (half-width `BLOCK_H` about `BLOCK_C`, taller than the band): a
+/// sharp corner, where a straight segment between clearance samples cuts closest.
+fn block_sdf() -> GridScalar {
+    let g = Grid3 {
+        nx: 60,
+        ny: 30,
+        nz: 15,
+        dx: 10.0,
+        dy: 10.0,
+        dz: 10.0,
+        origin: [0.0; 3],
+    };
+    let mut data = vec![0f32; g.len()];
+    for k in 0..g.nz {
+        for j in 0..g.ny {
+            for i in 0..g.nx {
+                data[g.idx(k, j, i)] = block_distance(g.centre(k, j, i)) as f32;
+            }
+        }
+    }
+    GridScalar::new(g, data, Interpolation::CatmullRom).unwrap()
+}
+
+const BLOCK_C: [f64; 2] = [300.0, 120.0];
+const BLOCK_H: f64 = 40.0;
+
+fn block_distance(p: [f64; 3]) -> f64 {
+    let qx = (p[0] - BLOCK_C[0]).abs() - BLOCK_H;
+    let qy = (p[1] - BLOCK_C[1]).abs() - BLOCK_H;
+    let outside = (qx.max(0.0).powi(2) + qy.max(0.0).powi(2)).sqrt();
+    outside + qx.max(qy).min(0.0)
+}
+
+#[test]
+fn a_segment_that_cuts_a_corner_is_refined_until_it_clears() {
+    // Few nodes and a single clearance sample per segment: the optimum pulled tight round the
+    // block's corners meets d_clr at the samples and cuts inside it between them.
+    let coarse = PlannerConfig {
+        nodes: 12,
+        segment_samples: 1,
+        sample_spacing: 1000.0,
+        clearance_refinements: 0,
+        ..PlannerConfig::default()
+    };
+    let veh = Vehicle::default();
+    let sdf = block_sdf();
+    let ws = Workspace {
+        x_range: [0.0, 600.0],
+        y_range: [0.0, 300.0],
+        sdf: Some(&sdf),
+        corridor: None,
+    };
+    let (start, goal) = ([50.0, 120.0, 75.0], [550.0, 120.0, 75.0]);
+    let wind = UniformWind([-4.0, 0.0, 0.0]);
+    let plain = run_candidate(&coarse, &veh, &wind, &ws, start, goal, 7, 0, 1);
+    let clearance = |c: &Candidate| c.check.as_ref().and_then(|k| k.min_clearance_m).unwrap();
+    eprintln!(
+        "unrefined: min clearance {:.3} m, {:?}",
+        clearance(&plain),
+        plain.error
+    );
+    assert!(
+        !plain.feasible(),
+        "the coarse samples must let a segment cut the corner"
+    );
+    assert!(clearance(&plain) < coarse.clearance - coarse.check.clearance_slack);
+    assert_eq!(plain.refinements, 0);
+
+    let refining = PlannerConfig {
+        clearance_refinements: 4,
+        ..coarse
+    };
+    let refined = run_candidate(&refining, &veh, &wind, &ws, start, goal, 7, 0, 1);
+    let (e0, e1) = (
+        plain.trajectory.as_ref().unwrap().energy,
+        refined.trajectory.as_ref().unwrap().energy,
+    );
+    eprintln!(
+        "refined {} times: min clearance {:.3} m, energy {:.3} → {:.3} Wh, {:?}",
+        refined.refinements,
+        clearance(&refined),
+        e0 / 3600.0,
+        e1 / 3600.0,
+        refined.error
+    );
+    assert!(refined.feasible(), "{:?}", refined.error);
+    assert!((1..=4).contains(&refined.refinements));
+    assert!(clearance(&refined) >= refining.clearance - refining.check.clearance_slack);
+    // The same warm start and path round the block, a little wider: a little more energy,
+    // never a different route.
+    assert!(e1 >= e0 && e1 <= 1.02 * e0, "{e0} → {e1}");
+}
