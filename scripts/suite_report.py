@@ -206,6 +206,12 @@ def main():
               "- planner: those spread warm starts are optimized in an altitude tube of ±15 m "
               "around themselves since commit b9a5e13 (23 Dec 2026); before, in the whole band "
               "(docs/planner.md, \"Altitude tubes\")",
+              "- planner: a trajectory that cuts a roof edge between clearance samples is "
+              "re-solved with denser samples instead of dropped since commit 42915a8 (24 Dec "
+              "2026, 19:50 UTC; docs/planner.md, \"Clearance refinement\")",
+              "- model: data/models/default is the fetch-aware model since commit 5e1c11a (24 "
+              "Dec 2026, afternoon); cases evaluated before then used the base model, now "
+              "data/models/base (docs/accuracy.md)",
               "- cities hs, hi, hx, hm, hd: held-out 480 m cities the suite synthesizes "
               "(`geowind city synth --size 480`, seeds 4001-4005, used by neither the training "
               "set nor the sample cities)", ""]
@@ -332,6 +338,10 @@ def provenance(d: Path):
         if spread:
             text += (f", optimized in ±{float(tube.group(1)):g} m altitude tubes"
                      if tube and float(tube.group(1)) > 0 else ", optimized in the whole band")
+        refine = re.search(r"clearance_refinements: ([0-9]+)", planner)
+        text += (f"; clearance refinement up to {refine.group(1)} rounds"
+                 if refine and int(refine.group(1)) > 0
+                 else "; no clearance refinement (trajectories cutting a roof edge dropped)")
     return text + "."
 
 
