@@ -293,15 +293,6 @@ pub struct CallbackTimes {
 }
 
 impl CallbackTimes {
-    /// Add another solve's times (a refined trajectory reports both solves).
-    pub fn accumulate(&mut self, other: &CallbackTimes) {
-        self.objective_s += other.objective_s;
-        self.constraints_s += other.constraints_s;
-        self.hessian_s += other.hessian_s;
-    }
-}
-
-impl CallbackTimes {
     fn add(&mut self, which: usize, since: std::time::Instant) {
         let dt = since.elapsed().as_secs_f64();
         match which {
@@ -1103,42 +1094,21 @@ pub fn optimize_within(
 const REFINE_MU_INIT: f64 = 1e-3;
 
 /// Re-solve a trajectory whose straight segments cut closer to a building than the
-/// post-check allows, with 2^`round` times as many clearance samples per segment as the first
-/// solve, at most sample_spacing / 2^`round` m apart along its own segments (the first solve spaced them along the warm start, and the optimizer may stretch segments
-/// or slide one past a roof edge between samples). The NLP starts from `previous` and keeps the
-/// altitude bounds the first solve had (the same warm path and tube); this is the exchange step
-/// of semi-infinite programming: the constraint SDF ≥ d_clr holds along the whole segment, and
-/// a finer sample set approximates it better (Hettich & Kortanek, SIAM Review 35, 1993).
-#[allow(clippy::too_many_arguments)]
-pub fn refine_clearance(
-    cfg: &PlannerConfig,
-    vehicle: &Vehicle,
-    wind: &dyn WindField,
-    workspace: &Workspace,
-    start: [f64; 3],
-    goal: [f64; 3],
-    warm_path: &[[f64; 3]],
-    altitude_tube: Option<f64>,
+/// post-check allows: the same NLP (warm path, altitude tube and corridor of the first solve),
+/// started from `previous`, with 2^`round` times as many clearance samples per segment as the
+/// first solve's `first_samples`, and none more than sample_spacing / 2^`round` m apart along
+/// the longest of its own segments (the first solve spaced them along the warm start, and the
+/// optimizer may stretch a segment or slide one past a roof edge between samples). This is the
+/// exchange step of semi-infinite programming: the constraint SDF ≥ d_clr holds along the whole
+/// segment, and a finer sample set approximates it better (Hettich & Kortanek, SIAM Review 35,
+/// 1993).
+fn refine_clearance(
+    nlp: &mut CollocationNlp,
     previous: &Trajectory,
     round: u32,
+    first_samples: usize,
 ) -> Result<Trajectory> {
-    let mut nlp = collocation_nlp(
-        cfg,
-        vehicle,
-        wind,
-        workspace,
-        start,
-        goal,
-        warm_path,
-        altitude_tube,
-    )?;
-    let n = cfg.nodes;
-    if previous.positions.len() != n {
-        return Err(Error::Numerical(format!(
-            "clearance refinement got a trajectory of {} nodes; the planner has {n}",
-            previous.positions.len()
-        )));
-    }
+    let (cfg, n) = (nlp.cfg, nlp.cfg.nodes);
     for i in 0..n {
         for c in 0..3 {
             nlp.z0[ix(i, c)] = previous.positions[i][c];
@@ -1152,15 +1122,16 @@ pub fn refine_clearance(
         .windows(2)
         .map(|w| dist(w[0], w[1]))
         .fold(0.0, f64::max);
-    // 2^round times as many intervals per segment as the first solve had (its samples among
-    // the new ones), and none longer than sample_spacing / 2^round along the longest segment.
+    // The first solve's samples stay among the new ones.
     let scale = 1usize << round.min(16);
     let spacing = cfg.sample_spacing / scale as f64;
-    let k_seg = ((nlp.alphas.len() + 1) * scale - 1).max((longest / spacing).ceil() as usize - 1);
+    let k_seg = ((first_samples + 1) * scale - 1).max((longest / spacing).ceil() as usize - 1);
     nlp.alphas = (1..=k_seg).map(|k| k as f64 / (k_seg + 1) as f64).collect();
     // The start is a converged solution: a small initial barrier keeps Ipopt near it instead
     // of pushing it back to the middle of its bounds and re-solving from there.
-    solve_collocation(&mut nlp, REFINE_MU_INIT.min(cfg.ipopt.mu_init))
+    let mut t = solve_collocation(nlp, REFINE_MU_INIT.min(cfg.ipopt.mu_init))?;
+    t.iterations += previous.iterations;
+    Ok(t)
 }
 
 /// The collocation NLP of a warm start (start, `warm_path`, goal): its initial point, clearance
@@ -1379,10 +1350,12 @@ pub fn run_candidate(
         .map(|_| cfg.rrt.cruise_tube_m)
         .filter(|&h| h > 0.0);
     c.altitude_tube_m = tube;
-    let t = optimize_within(cfg, vehicle, wind, ws, start, goal, interior, tube);
+    let solved = collocation_nlp(cfg, vehicle, wind, ws, start, goal, interior, tube)
+        .and_then(|mut nlp| solve_collocation(&mut nlp, cfg.ipopt.mu_init).map(|t| (nlp, t)));
     c.nlp_s = t1.elapsed().as_secs_f64();
-    match t {
-        Ok(mut t) => {
+    match solved {
+        Ok((mut nlp, mut t)) => {
+            let first_samples = nlp.alphas.len();
             let t2 = std::time::Instant::now();
             let mut report = check::check(cfg, vehicle, wind, ws, &t);
             c.check_s = t2.elapsed().as_secs_f64();
@@ -1395,22 +1368,10 @@ pub fn run_candidate(
             {
                 c.refinements += 1;
                 let t3 = std::time::Instant::now();
-                let refined = refine_clearance(
-                    cfg,
-                    vehicle,
-                    wind,
-                    ws,
-                    start,
-                    goal,
-                    interior,
-                    tube,
-                    &t,
-                    c.refinements as u32,
-                );
+                let refined = refine_clearance(&mut nlp, &t, c.refinements as u32, first_samples);
                 c.nlp_s += t3.elapsed().as_secs_f64();
-                let Ok(mut refined) = refined else { break };
-                refined.iterations += t.iterations;
-                refined.callback_times.accumulate(&t.callback_times);
+                // The NLP's callback times keep adding up over its solves.
+                let Ok(refined) = refined else { break };
                 let t4 = std::time::Instant::now();
                 report = check::check(cfg, vehicle, wind, ws, &refined);
                 c.check_s += t4.elapsed().as_secs_f64();

@@ -90,6 +90,11 @@ fn headwind_flies_slower_and_costs_more() {
 
 /// Grid for a vertical round tower of radius `TOWER_R` at `TOWER_C`, taller than the band.
 fn tower_sdf(interp: Interpolation) -> GridScalar {
+    sampled_sdf(tower_distance, interp)
+}
+
+/// An exact signed distance sampled at the cell centres of a 600 × 300 × 150 m grid of 10 m cells.
+fn sampled_sdf(distance: fn([f64; 3]) -> f64, interp: Interpolation) -> GridScalar {
     let g = Grid3 {
         nx: 60,
         ny: 30,
@@ -103,7 +108,7 @@ fn tower_sdf(interp: Interpolation) -> GridScalar {
     for k in 0..g.nz {
         for j in 0..g.ny {
             for i in 0..g.nx {
-                data[g.idx(k, j, i)] = tower_distance(g.centre(k, j, i)) as f32;
+                data[g.idx(k, j, i)] = distance(g.centre(k, j, i)) as f32;
             }
         }
     }
@@ -558,24 +563,7 @@ fn hessian_check(nlp: &mut CollocationNlp, z0: &[f64]) {
 /// Grid SDF of a square block (half-width `BLOCK_H` about `BLOCK_C`, taller than the band): a
 /// sharp corner, where a straight segment between clearance samples cuts closest.
 fn block_sdf() -> GridScalar {
-    let g = Grid3 {
-        nx: 60,
-        ny: 30,
-        nz: 15,
-        dx: 10.0,
-        dy: 10.0,
-        dz: 10.0,
-        origin: [0.0; 3],
-    };
-    let mut data = vec![0f32; g.len()];
-    for k in 0..g.nz {
-        for j in 0..g.ny {
-            for i in 0..g.nx {
-                data[g.idx(k, j, i)] = block_distance(g.centre(k, j, i)) as f32;
-            }
-        }
-    }
-    GridScalar::new(g, data, Interpolation::CatmullRom).unwrap()
+    sampled_sdf(block_distance, Interpolation::CatmullRom)
 }
 
 const BLOCK_C: [f64; 2] = [300.0, 120.0];
