@@ -1278,8 +1278,8 @@ pub struct Candidate {
     /// The altitude tube the NLP kept this warm start in (m, ± around it), if any.
     #[serde(default)]
     pub altitude_tube_m: Option<f64>,
-    /// Clearance refinements the trajectory went through ([`refine_clearance`]; at most
-    /// `clearance_refinements` of the planner file).
+    /// Clearance refinements the trajectory went through (re-solves with denser clearance
+    /// samples; at most `clearance_refinements` of the planner file).
     #[serde(default)]
     pub refinements: usize,
     /// Seconds spent in the RRT, the NLP and the post-check.
@@ -1361,7 +1361,9 @@ pub fn run_candidate(
             c.check_s = t2.elapsed().as_secs_f64();
             // A solve that cut a roof edge between clearance samples is re-solved from where it
             // ended with samples twice as dense each round (refine_clearance), rather than
-            // dropped: in head wind the low, fast-to-fail candidates are the good ones.
+            // dropped: the low candidates, which pass closest to roofs, are the good ones in
+            // head wind.
+            let mut refine_error = None;
             while !report.feasible
                 && clearance_violated(cfg, &report)
                 && c.refinements < cfg.clearance_refinements
@@ -1371,7 +1373,13 @@ pub fn run_candidate(
                 let refined = refine_clearance(&mut nlp, &t, c.refinements as u32, first_samples);
                 c.nlp_s += t3.elapsed().as_secs_f64();
                 // The NLP's callback times keep adding up over its solves.
-                let Ok(refined) = refined else { break };
+                let refined = match refined {
+                    Ok(r) => r,
+                    Err(e) => {
+                        refine_error = Some(format!("clearance refinement {}: {e}", c.refinements));
+                        break;
+                    }
+                };
                 let t4 = std::time::Instant::now();
                 report = check::check(cfg, vehicle, wind, ws, &refined);
                 c.check_s += t4.elapsed().as_secs_f64();
@@ -1379,8 +1387,9 @@ pub fn run_candidate(
             }
             if !report.feasible {
                 c.error = Some(format!(
-                    "post-check failed: {}",
-                    report.violations.join("; ")
+                    "post-check failed: {}{}",
+                    report.violations.join("; "),
+                    refine_error.map_or(String::new(), |e| format!(" ({e})"))
                 ));
             }
             c.check = Some(report);
