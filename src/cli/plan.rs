@@ -33,7 +33,9 @@ is the RRT path through the flight band, the others fly its track at cruise leve
 the band, each kept within ±15 m of its level (configs/planner.toml [rrt] spread_altitudes, \
 cruise_tube_m; docs/planner.md). The NLP minimizes the \
 rotor energy under the planning wind; the lowest-energy candidate that \
-Ipopt solved and that passes a dense post-check (clearance, limits) is returned. Warm starts run \
+Ipopt solved and that passes a dense post-check (clearance, limits) is returned; a candidate \
+that cuts a roof edge between clearance samples is first re-solved with denser samples \
+(clearance_refinements, docs/planner.md). Warm starts run \
 on --threads threads (worker processes with linear_solver = \"mumps\"); the result does not \
 depend on their number.\n\n\
 Planning winds: ours (the default: the neural operator's prediction for the mission corridor, \

@@ -1370,9 +1370,9 @@ pub fn run_candidate(
             {
                 c.refinements += 1;
                 let t3 = std::time::Instant::now();
+                // The NLP's callback times keep adding up over its solves.
                 let refined = refine_clearance(&mut nlp, &t, c.refinements as u32, first_samples);
                 c.nlp_s += t3.elapsed().as_secs_f64();
-                // The NLP's callback times keep adding up over its solves.
                 let refined = match refined {
                     Ok(r) => r,
                     Err(e) => {
