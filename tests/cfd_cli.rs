@@ -100,6 +100,15 @@ fn tiny_run_writes_field_sidecar_and_log() {
         sc["cfd"]["convergence"]["top_outflow_over_inflow_final"],
         0.0
     );
+    // The default precursor ran on the twin grid (20 × 18 × 20 cells with the 40 m margin,
+    // halved and rounded up) for the default two flow-through times (the domain is 199.6 m
+    // long along 250°, so 2 T = 133.1 s at 3 m/s, rounded up to whole coarse steps of about
+    // 4 s), and its figures are in the sidecar.
+    let pre = &sc["cfd"]["precursor"];
+    assert_eq!(pre["dims_xyz"], serde_json::json!([10, 9, 10]));
+    let t = pre["time_s"].as_f64().unwrap();
+    assert!((133.0..138.0).contains(&t), "{t}");
+    assert!(pre["restart_poisson_iterations"].as_u64().unwrap() > 0);
 }
 
 fn assert_fails(args: &[&str], needle: &str, out: &Path) {
@@ -140,6 +149,22 @@ fn bad_inputs_are_clear_errors() {
         &nowhere,
     );
     // A CFL number far beyond the validated 1.5 would "converge" in a few giant steps.
+    for pre in ["-1", "nan", "inf"] {
+        assert_fails(
+            &[
+                "--city",
+                c,
+                "--wind",
+                "4,270",
+                "--out",
+                o,
+                "--precursor",
+                pre,
+            ],
+            "--precursor",
+            &out,
+        );
+    }
     for cfl in ["6", "1e300"] {
         assert_fails(
             &["--city", c, "--wind", "4,270", "--out", o, "--cfl", cfl],

@@ -29,7 +29,10 @@ pub struct SolverDefaults {
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ScheduleDefaults {
+    pub precursor_flow_throughs: f64,
     pub spinup_flow_throughs: f64,
+    /// The fine spin-up when the precursor is switched off (`--precursor 0`).
+    pub spinup_without_precursor_flow_throughs: f64,
     pub average_flow_throughs: f64,
     pub max_average_flow_throughs: f64,
     pub window_flow_throughs: f64,

@@ -281,7 +281,7 @@ impl CaseSettings {
             three_component: false,
             interpolant: Default::default(),
             cfl: d.solver.cfl,
-            spinup_t: d.schedule.spinup_flow_throughs,
+            spinup_t: d.schedule.spinup_without_precursor_flow_throughs,
             average_t: d.schedule.average_flow_throughs,
             max_average_t: d.schedule.max_average_flow_throughs,
             window_t: d.schedule.window_flow_throughs,
@@ -310,6 +310,7 @@ impl CaseSettings {
     /// The schedule for a flow-through time of `t` s.
     pub fn schedule(&self, t: f64) -> super::run::Schedule {
         super::run::Schedule {
+            precursor_s: 0.0,
             spinup_s: self.spinup_t * t,
             average_s: self.average_t * t,
             max_average_s: self.max_average_t.max(self.average_t) * t,

@@ -8,7 +8,8 @@
 //! - [`les`]: Smagorinsky eddy viscosity, diffusion and the log-law wall stress.
 //! - [`poisson`], [`projection`]: multigrid-preconditioned CG pressure projection.
 //! - [`solver`]: one time step; [`averaging`]: the converged time mean.
-//! - [`checkpoint`]: resumable state; [`run`]: spin-up, averaging, output.
+//! - [`checkpoint`]: resumable state; [`run`]: spin-up, averaging, output; [`precursor`]: the
+//!   coarse-grid spin-up a run starts from.
 //! - [`defaults`]: the default parameters of `configs/cfd.toml`.
 //! - [`validate`]: yaw-symmetry and speed-similarity comparisons of finished fields.
 //! - [`profile`]: a prescribed (measured) inflow profile; [`measured`]: validation cases against
@@ -50,6 +51,7 @@ pub mod measured_case;
 pub mod measured_cube;
 pub mod measured_figures;
 pub mod poisson;
+pub mod precursor;
 pub mod profile;
 pub mod projection;
 pub mod run;

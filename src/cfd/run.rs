@@ -181,14 +181,21 @@ pub fn check_top_over_hmax(f: f64) -> Result<()> {
 }
 
 /// Working memory of the solver per cell: velocity, scratch and mean (about 12 f64), pressure,
-/// viscosity, face viscosity, divergence and the multigrid hierarchy with CG vectors.
+/// viscosity, face viscosity, divergence and the multigrid hierarchy with CG vectors; plus an
+/// eighth of that for the coarse precursor's twin grid, alive beside the fine one
+/// ([`super::precursor`]).
 pub fn bytes_per_cell() -> u64 {
-    8 * 24 + super::poisson::Poisson::bytes_per_cell()
+    let fine = 8 * 24 + super::poisson::Poisson::bytes_per_cell();
+    fine + fine.div_ceil(8)
 }
 
 /// How long to simulate and when to stop.
 #[derive(Clone, Debug)]
 pub struct Schedule {
+    /// Spin-up on the coarse twin grid before the fine one starts (`precursor`), s of
+    /// simulated time; 0 for none.
+    pub precursor_s: f64,
+    /// Spin-up on the fine grid (after the precursor, if any), s.
     pub spinup_s: f64,
     /// Minimum averaging time, s.
     pub average_s: f64,
@@ -202,12 +209,13 @@ pub struct Schedule {
 
 impl Schedule {
     /// The `[schedule]` of configs/cfd.toml, in flow-through times T (domain length along d
-    /// over the 10 m speed): spin-up 1 T, windows of T/4, at least 1 T and at most 5 T of
-    /// averaging, 1 % tolerance.
+    /// over the 10 m speed): a coarse precursor spin-up of 2 T, a fine spin-up of T/4, windows
+    /// of T/4, at least 1 T and at most 5 T of averaging, 1 % tolerance.
     pub fn defaults(domain: &Domain, wind: &Wind) -> Schedule {
         let t = domain.flow_through_s(wind);
         let d = &super::defaults::defaults().schedule;
         Schedule {
+            precursor_s: d.precursor_flow_throughs * t,
             spinup_s: d.spinup_flow_throughs * t,
             average_s: d.average_flow_throughs * t,
             max_average_s: d.max_average_flow_throughs * t,
@@ -241,6 +249,7 @@ pub struct Summary {
     pub max_divergence_rel: f64,
     pub wall_s: f64,
     pub cell_updates_per_s: f64,
+    pub precursor: Option<PrecursorReport>,
     pub sidecar: Value,
 }
 
@@ -255,6 +264,78 @@ struct Counters {
     max_divergence_rel: f64,
     viscosity_capped_max: usize,
     outflow_correction_max: f64,
+    /// The precursor's figures (None without one; kept through checkpoints for the sidecar).
+    #[serde(default)]
+    precursor: Option<PrecursorReport>,
+}
+
+/// What the coarse precursor did, for the sidecar and the closing line.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+pub struct PrecursorReport {
+    pub dims_xyz: [usize; 3],
+    pub spacing_m: [f64; 3],
+    pub dt_s: f64,
+    pub steps: u64,
+    pub time_s: f64,
+    pub poisson_iterations_mean: f64,
+    /// CG iterations of the projection of the interpolated flow on the fine grid.
+    pub restart_poisson_iterations: usize,
+    pub wall_s: f64,
+}
+
+/// Spin the flow up on the domain's coarse twin for `cfg.schedule.precursor_s`, then start
+/// `sim` from it (docs/cfd.md, "Precursor spin-up").
+fn run_precursor(
+    domain: &Domain,
+    wind: Wind,
+    cfg: &RunConfig,
+    profile: Option<&InflowProfile>,
+    sim: &mut Simulation,
+) -> Result<PrecursorReport> {
+    let started = Instant::now();
+    let cg = super::precursor::coarsen(domain.dims, domain.spacing, &domain.solid);
+    let mut coarse = Simulation::with_profile(
+        cg.dims,
+        cg.spacing,
+        &cg.solid,
+        wind,
+        cfg.solver,
+        profile.cloned(),
+    )?;
+    let steps = (cfg.schedule.precursor_s / coarse.dt).ceil() as u64;
+    let bar = progress_bar(cfg.progress, steps, 0);
+    let mut iterations = 0u64;
+    for s in 0..steps {
+        let rep = coarse.step().map_err(|e| match e {
+            Error::Numerical(m) => Error::Numerical(format!("precursor (coarse grid): {m}")),
+            e => e,
+        })?;
+        iterations += rep.poisson.iterations as u64;
+        bar.set_position(s + 1);
+        bar.set_message(format!(
+            "precursor on {} × {} × {} cells t={:.0}s CG {} its",
+            cg.dims[0], cg.dims[1], cg.dims[2], coarse.time, rep.poisson.iterations
+        ));
+    }
+    bar.finish_and_clear();
+    let vel = super::precursor::prolong(&coarse.grid, &coarse.vel, &sim.grid);
+    let report = PrecursorReport {
+        dims_xyz: cg.dims,
+        spacing_m: cg.spacing,
+        dt_s: coarse.dt,
+        steps,
+        time_s: coarse.time,
+        poisson_iterations_mean: iterations as f64 / steps.max(1) as f64,
+        restart_poisson_iterations: 0,
+        wall_s: 0.0,
+    };
+    drop(coarse);
+    let restart = sim.restart_from(vel)?;
+    Ok(PrecursorReport {
+        restart_poisson_iterations: restart.iterations,
+        wall_s: started.elapsed().as_secs_f64(),
+        ..report
+    })
 }
 
 fn solid_hash(solid: &[u8]) -> String {
@@ -354,6 +435,10 @@ pub fn execute_with_profile(
         "solid": solid_hash(&domain.solid),
     });
     let mut fingerprint = fingerprint;
+    if cfg.schedule.precursor_s > 0.0 {
+        // Only then, so that the checkpoints of runs without one keep their fingerprint.
+        fingerprint["precursor_s"] = json!(cfg.schedule.precursor_s);
+    }
     if let Some(p) = profile {
         fingerprint["inflow_profile"] = json!(p);
     }
@@ -384,6 +469,9 @@ pub fn execute_with_profile(
             )
         })?;
         resumed_from = Some(ctr.step);
+    }
+    if resumed_from.is_none() && cfg.schedule.precursor_s > 0.0 {
+        ctr.precursor = Some(run_precursor(domain, wind, cfg, profile, &mut sim)?);
     }
     let mut log = open_log(&log_path, resumed_from.is_some())?;
     let total_steps = |windows: u64| steps.spinup + windows * steps.window;
@@ -508,6 +596,7 @@ pub fn execute_with_profile(
         "seed": cfg.solver.seed,
         "threads": rayon::current_num_threads(),
         "domain": {"dims_xyz": domain.dims, "margin_cells_xy": domain.margin, "margin_m": domain.margin[0] as f64 * domain.spacing[0], "top_m": domain.dims[2] as f64 * domain.spacing[2], "delivered_top_m": domain.delivered_nz as f64 * domain.spacing[2], "h_max_m": domain.h_max},
+        "precursor": ctr.precursor,
         "simulated": {"dt_s": sim.dt, "steps": ctr.step, "time_s": ctr.time, "spinup_s": steps.spinup as f64 * sim.dt, "averaged_s": averaged_s, "samples": avg.samples, "window_s": steps.window as f64 * sim.dt, "windows": ctr.windows},
         "convergence": {
             "mean_change_final": change,
@@ -540,6 +629,7 @@ pub fn execute_with_profile(
         max_divergence_rel: final_div_rel,
         wall_s,
         cell_updates_per_s,
+        precursor: ctr.precursor.clone(),
         sidecar: summary_json,
     })
 }

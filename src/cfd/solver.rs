@@ -252,6 +252,23 @@ impl Simulation {
         })
     }
 
+    /// Start again from the velocity `vel` (a precursor's flow interpolated to this grid,
+    /// `precursor::prolong`): impose the boundary values, balance the outflow and project, as
+    /// for the initial state of [`Simulation::new`]. Step and time stay where they are.
+    pub fn restart_from(&mut self, vel: Velocity) -> Result<SolveStats> {
+        let g = &self.grid;
+        self.vel = vel;
+        self.inflow.apply(g, &mut self.vel);
+        if self.settings.top == TopBoundary::Open {
+            boundary::impose_open_top(g, &mut self.vel);
+        }
+        boundary::correct_outflow_mass(g, &mut self.vel);
+        let tol = self.divergence_tol_abs();
+        self.projection
+            .project(g, &mut self.vel, tol)
+            .map_err(|e| Error::Numerical(format!("projecting the precursor's flow: {e}")))
+    }
+
     /// The absolute divergence tolerance, 1/s.
     pub fn divergence_tol_abs(&self) -> f64 {
         divergence_tol_abs(&self.settings, &self.wind, &self.grid)

@@ -166,7 +166,8 @@ fn empty_domain_keeps_the_inflow_profile() {
 }
 
 /// An interrupted run resumed from its checkpoint writes exactly the field an uninterrupted
-/// run writes.
+/// run writes, with and without a precursor (a resumed run does not repeat it: the
+/// checkpoint holds the fine flow it started).
 #[test]
 fn resumed_run_is_bit_identical() {
     use super::run::{Domain, RunConfig, Schedule, execute};
@@ -185,37 +186,90 @@ fn resumed_run_is_bit_identical() {
         dir_deg: 200.0,
     };
     let dir = tempfile::tempdir().unwrap();
-    let config = |name: &str, windows: f64, max_windows: f64, tol: f64, resume: bool| RunConfig {
-        out: dir.path().join(name),
-        solver: settings(5),
-        schedule: Schedule {
-            spinup_s: 2.0,
-            average_s: windows * 1.5,
-            max_average_s: max_windows * 1.5,
-            window_s: 1.5,
-            mean_tol: tol,
-        },
-        resume,
-        progress: false,
-        checkpoint_every_s: 1e9,
-        source_city: "test".into(),
+    for precursor_s in [0.0, 3.0] {
+        let config =
+            |name: &str, windows: f64, max_windows: f64, tol: f64, resume: bool| RunConfig {
+                out: dir.path().join(format!("{precursor_s}_{name}")),
+                solver: settings(5),
+                schedule: Schedule {
+                    precursor_s,
+                    spinup_s: 2.0,
+                    average_s: windows * 1.5,
+                    max_average_s: max_windows * 1.5,
+                    window_s: 1.5,
+                    mean_tol: tol,
+                },
+                resume,
+                progress: false,
+                checkpoint_every_s: 1e9,
+                source_city: "test".into(),
+            };
+        let path = |n: &str| dir.path().join(format!("{precursor_s}_{n}"));
+        // Reference: three windows, any change accepted.
+        let s = execute(&domain, wind, &config("ref.npy", 3.0, 3.0, 1.0, false)).unwrap();
+        assert_eq!(s.precursor.is_some(), precursor_s > 0.0);
+        // Interrupted: an unreachable tolerance stops it after two windows with a checkpoint.
+        let err = execute(&domain, wind, &config("b.npy", 2.0, 2.0, 1e-30, false)).unwrap_err();
+        assert!(err.to_string().contains("--resume"), "{err}");
+        assert!(path("b.ckpt").exists());
+        assert!(!path("b.npy").exists());
+        let s = execute(&domain, wind, &config("b.npy", 3.0, 3.0, 1.0, true)).unwrap();
+        // The precursor's figures survive the checkpoint for the sidecar.
+        assert_eq!(s.precursor.is_some(), precursor_s > 0.0);
+        let read = |n: &str| std::fs::read(path(n)).unwrap();
+        assert!(read("ref.npy") == read("b.npy"), "resumed field differs");
+        assert!(!path("b.ckpt").exists());
+        // A resume against different settings is refused.
+        execute(&domain, wind, &config("c.npy", 2.0, 2.0, 1e-30, false)).unwrap_err();
+        let other = Wind { speed: 5.0, ..wind };
+        let e = execute(&domain, other, &config("c.npy", 3.0, 3.0, 1.0, true)).unwrap_err();
+        assert!(e.to_string().contains("different"), "{e}");
+    }
+    // The precursor changes the field (it is a different start), and a checkpoint of a run
+    // without one is not resumed as a run with one.
+    assert!(
+        std::fs::read(dir.path().join("0_ref.npy")).unwrap()
+            != std::fs::read(dir.path().join("3_ref.npy")).unwrap()
+    );
+}
+
+/// The precursor's flow arrives on the fine grid divergence-free, with the boundary values
+/// of the fine grid, and already carries the wake the coarse grid resolved.
+#[test]
+fn precursor_start_is_divergence_free_and_carries_the_wake() {
+    let (dims, spacing, solid) = small_city();
+    let wind = Wind {
+        speed: 4.0,
+        dir_deg: 270.0,
     };
-    // Reference: three windows, any change accepted.
-    execute(&domain, wind, &config("ref.npy", 3.0, 3.0, 1.0, false)).unwrap();
-    // Interrupted: an unreachable tolerance stops it after two windows with a checkpoint.
-    let err = execute(&domain, wind, &config("b.npy", 2.0, 2.0, 1e-30, false)).unwrap_err();
-    assert!(err.to_string().contains("--resume"), "{err}");
-    assert!(dir.path().join("b.ckpt").exists());
-    assert!(!dir.path().join("b.npy").exists());
-    execute(&domain, wind, &config("b.npy", 3.0, 3.0, 1.0, true)).unwrap();
-    let read = |n: &str| std::fs::read(dir.path().join(n)).unwrap();
-    assert!(read("ref.npy") == read("b.npy"), "resumed field differs");
-    assert!(!dir.path().join("b.ckpt").exists());
-    // A resume against different settings is refused.
-    execute(&domain, wind, &config("c.npy", 2.0, 2.0, 1e-30, false)).unwrap_err();
-    let other = Wind { speed: 5.0, ..wind };
-    let e = execute(&domain, other, &config("c.npy", 3.0, 3.0, 1.0, true)).unwrap_err();
-    assert!(e.to_string().contains("different"), "{e}");
+    let mut sim = Simulation::new(dims, spacing, &solid, wind, settings(3)).unwrap();
+    let cg = super::precursor::coarsen(dims, spacing, &solid);
+    let mut coarse = Simulation::new(cg.dims, cg.spacing, &cg.solid, wind, settings(3)).unwrap();
+    for _ in 0..20 {
+        coarse.step().unwrap();
+    }
+    let g = sim.grid.clone();
+    // Before: the power-law start, no wake two cells behind the tower at 10 m.
+    let probe = |s: &Simulation| s.vel.at_centre(&g, 5, 9, 19)[0];
+    let before = probe(&sim);
+    let vel = super::precursor::prolong(&coarse.grid, &coarse.vel, &sim.grid);
+    let stats = sim.restart_from(vel).unwrap();
+    let after = probe(&sim);
+    assert!(stats.iterations > 0);
+    assert!(sim.max_divergence() <= sim.divergence_tol_abs() * (1.0 + 1e-9));
+    assert!(
+        after < 0.7 * before,
+        "wake speed {after:.3} against the start's {before:.3} m/s"
+    );
+    // Solid faces carry nothing; the run goes on from here.
+    for c in super::mac::Comp::ALL {
+        for (v, r) in sim.vel.comp(c).iter().zip(g.roles(c)) {
+            if *r == super::mac::Role::Fixed {
+                assert_eq!(*v, 0.0);
+            }
+        }
+    }
+    sim.step().unwrap();
 }
 
 /// The wake behind a building is unsteady: its velocity fluctuates far more than the

@@ -18,7 +18,9 @@ its time mean.\n\n\
 The city is voxelized (dz = 1.5 m by default) and simulated on its own grid up to \
 max(--top, --top-over-hmax × the tallest building), with --margin of open ground around it. The wind enters through every side it blows into with the \
 profile U(z) = SPEED·(z/10 m)^0.15 and leaves through the others. After a spin-up the velocity \
-is averaged until its running mean changes by less than --mean-tol between windows.\n\n\
+is averaged until its running mean changes by less than --mean-tol between windows. The \
+spin-up starts on a grid twice as coarse (--precursor), whose flow is interpolated to the fine \
+grid for a short fine spin-up (--spinup).\n\n\
 Output: OUT.npy float32 (nz, ny, nx, 3) with (u east, v north, w up) in m/s at cell centres up \
 to --top (solid cells 0), OUT.json with every setting and convergence figure, OUT.log.csv with \
 one line per step. OUT.ckpt holds a checkpoint while running (deleted on success); after an \
@@ -45,8 +47,13 @@ pub struct CfdArgs {
         allow_hyphen_values = true
     )]
     pub top: f64,
-    /// Spin-up time before averaging, simulated seconds (default: one flow-through time, the
-    /// domain length along the wind over SPEED).
+    /// Spin-up on a grid twice as coarse on every axis before the fine grid starts, simulated
+    /// seconds; 0 for none (default: two flow-through times T, T the domain length along the
+    /// wind over SPEED; a coarse T costs about a sixteenth of a fine one).
+    #[arg(long, value_name = "S", allow_hyphen_values = true)]
+    pub precursor: Option<f64>,
+    /// Spin-up on the fine grid before averaging, simulated seconds (default: T/4 after the
+    /// precursor, T without one).
     #[arg(long, value_name = "S", allow_hyphen_values = true)]
     pub spinup: Option<f64>,
     /// Minimum averaging time, simulated seconds (default: one flow-through time).
@@ -166,6 +173,15 @@ pub fn run(a: CfdArgs) -> Result<()> {
             positive(flag, v, "give a time in simulated seconds")?;
         }
     }
+    if let Some(v) = a.precursor
+        && !(v.is_finite() && v >= 0.0)
+    {
+        return Err(Error::bad_arg(
+            "--precursor",
+            format!("{v} is not a time of 0 s or more"),
+            "give the coarse spin-up in simulated seconds, or 0 for none",
+        ));
+    }
     let top_boundary = TopBoundary::parse("--top-boundary", &a.top_boundary)?;
     run::check_top_over_hmax(a.top_over_hmax)?;
     run::check_writable(&a.out)?;
@@ -182,6 +198,13 @@ pub fn run(a: CfdArgs) -> Result<()> {
     let vox = city::to_voxels(&c, a.dz, a.top)?;
     let domain = Domain::from_voxels(&vox, a.top, a.margin, a.top_over_hmax)?;
     let mut schedule = Schedule::defaults(&domain, &wind);
+    if let Some(s) = a.precursor {
+        schedule.precursor_s = s;
+        if s == 0.0 {
+            schedule.spinup_s = defaults().schedule.spinup_without_precursor_flow_throughs
+                * domain.flow_through_s(&wind);
+        }
+    }
     if let Some(s) = a.spinup {
         schedule.spinup_s = s;
     }
@@ -221,6 +244,21 @@ pub fn run(a: CfdArgs) -> Result<()> {
         source_city: a.city.display().to_string(),
     };
     let s = run::execute(&domain, wind, &cfg)?;
+    if let Some(p) = &s.precursor {
+        eprintln!(
+            "cfd: precursor on {} × {} × {} cells: {} steps of {:.3} s ({:.0} s simulated), CG \
+             {:.1} its/step, {:.1} s wall; its flow projected onto the fine grid in {} CG its",
+            p.dims_xyz[0],
+            p.dims_xyz[1],
+            p.dims_xyz[2],
+            p.steps,
+            p.dt_s,
+            p.time_s,
+            p.poisson_iterations_mean,
+            p.wall_s,
+            p.restart_poisson_iterations
+        );
+    }
     eprintln!(
         "cfd: {} steps of {:.3} s ({:.0} s simulated, {:.0} s averaged, mean change {:.2}%), \
          CG {:.1} its/step (max {}), max |div|·dx/U {:.1e}, {:.1} s wall, {:.2e} cell-updates/s",

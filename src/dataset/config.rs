@@ -49,7 +49,12 @@ pub struct DatasetConfig {
     pub divergence_tol: f64,
     /// Building-free fetch the CFD adds around every city, m (docs/cfd.md).
     pub margin_m: f64,
-    /// Spin-up, minimum and maximum averaging, in flow-through times (docs/cfd.md).
+    /// Coarse-grid precursor spin-up, in flow-through times (docs/cfd.md, "Precursor
+    /// spin-up"); 0 (the default: the training sets were built without one) for none.
+    #[serde(default)]
+    pub precursor_flow_throughs: f64,
+    /// Spin-up (on the fine grid), minimum and maximum averaging, in flow-through times
+    /// (docs/cfd.md).
     pub spinup_flow_throughs: f64,
     pub average_flow_throughs: f64,
     pub max_average_flow_throughs: f64,
@@ -98,6 +103,15 @@ impl DatasetConfig {
             ("max_average_flow_throughs", self.max_average_flow_throughs),
             ("mean_tol", self.mean_tol),
         ];
+        if !(self.precursor_flow_throughs.is_finite() && self.precursor_flow_throughs >= 0.0) {
+            return bad(
+                format!(
+                    "[dataset] precursor_flow_throughs = {} is not 0 or more",
+                    self.precursor_flow_throughs
+                ),
+                "give the coarse spin-up in flow-through times, e.g. 1.0, or 0 for none",
+            );
+        }
         if !(self.margin_m.is_finite() && self.margin_m >= 0.0) {
             return bad(
                 format!(

@@ -52,7 +52,7 @@ pub struct CityRecord {
 
 /// Everything that determines the labels besides the city itself.
 fn settings(cfg: &DatasetConfig, params: &FeatureParams) -> Value {
-    json!({
+    let mut s = json!({
         "cell_m": cfg.cell_m,
         "cfd_seed": cfg.cfd_seed,
         "cfl": cfg.cfl,
@@ -68,7 +68,12 @@ fn settings(cfg: &DatasetConfig, params: &FeatureParams) -> Value {
         "features": params,
         "synth_generator_version": synth::GENERATOR_VERSION,
         "wind": {"speed": U_REF, "dir_deg": DIR_REF},
-    })
+    });
+    if cfg.precursor_flow_throughs > 0.0 {
+        // Only then, so that the sets built before the precursor keep their settings.
+        s["precursor_flow_throughs"] = json!(cfg.precursor_flow_throughs);
+    }
+    s
 }
 
 /// A city record's settings with the solver version it was built with replaced by the label
@@ -149,6 +154,7 @@ fn cfd_setup(
     let wind = reference_wind();
     let t = domain.flow_through_s(&wind);
     let mut schedule = Schedule::defaults(&domain, &wind);
+    schedule.precursor_s = cfg.precursor_flow_throughs * t;
     schedule.spinup_s = cfg.spinup_flow_throughs * t;
     schedule.average_s = cfg.average_flow_throughs * t;
     schedule.max_average_s = cfg.max_average_flow_throughs.max(cfg.average_flow_throughs) * t;
@@ -168,7 +174,9 @@ fn cfd_work(domain: &Domain, schedule: &Schedule, cfl: f64) -> f64 {
     let top = domain.dims[2] as f64 * domain.spacing[2];
     // Same Δt rule as the solver (docs/cfd.md): CFL·min(Δx, Δy) / (1.5·U(z_top)).
     let dt = cfl * domain.spacing[0].min(domain.spacing[1]) / (1.5 * wind.profile_speed(top));
-    domain.n_cells() as f64 * (schedule.spinup_s + schedule.average_s) / dt
+    // The precursor's twin grid has an eighth of the cells and twice the time step.
+    let precursor = schedule.precursor_s / 16.0;
+    domain.n_cells() as f64 * (precursor + schedule.spinup_s + schedule.average_s) / dt
 }
 
 /// The city of a spec, with the sidecar metadata `city synth` would write.
