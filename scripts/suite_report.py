@@ -350,7 +350,11 @@ def read_cfd_side(p: Path):
         return ""
     try:
         c = json.loads(p.read_text())["cfd"]
-        return (f"CFD: {c['domain']['dims_xyz']} cells, {c['simulated']['steps']} steps, "
+        pre = c.get("precursor")
+        # Runs since 25 Dec 2026 spin up on a coarse twin grid first (docs/cfd.md).
+        start = (f"after a {pre['time_s']:.0f} s coarse precursor ({pre['wall_s']:.0f} s wall), "
+                 if pre else "without a precursor, ")
+        return (f"CFD: {c['domain']['dims_xyz']} cells, {start}{c['simulated']['steps']} steps, "
                 f"averaged {c['simulated']['averaged_s']:.0f} s, final mean change "
                 f"{100 * c['convergence']['mean_change_final']:.2f} %, wall "
                 f"{c['performance']['wall_s_this_session']:.0f} s (last session).")
