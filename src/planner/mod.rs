@@ -1077,6 +1077,32 @@ pub fn optimize_within(
     warm_path: &[[f64; 3]],
     altitude_tube: Option<f64>,
 ) -> Result<Trajectory> {
+    let solved = solve_warm_start(
+        cfg,
+        vehicle,
+        wind,
+        workspace,
+        start,
+        goal,
+        warm_path,
+        altitude_tube,
+    );
+    solved.map(|(_, t)| t)
+}
+
+/// [`optimize_within`], also handing back the NLP it solved, so that a clearance refinement
+/// can re-solve the same problem from the trajectory.
+#[allow(clippy::too_many_arguments)]
+fn solve_warm_start<'a>(
+    cfg: &'a PlannerConfig,
+    vehicle: &'a Vehicle,
+    wind: &'a dyn WindField,
+    workspace: &'a Workspace<'a>,
+    start: [f64; 3],
+    goal: [f64; 3],
+    warm_path: &[[f64; 3]],
+    altitude_tube: Option<f64>,
+) -> Result<(CollocationNlp<'a>, Trajectory)> {
     let mut nlp = collocation_nlp(
         cfg,
         vehicle,
@@ -1087,7 +1113,8 @@ pub fn optimize_within(
         warm_path,
         altitude_tube,
     )?;
-    solve_collocation(&mut nlp, cfg.ipopt.mu_init)
+    let t = solve_collocation(&mut nlp, cfg.ipopt.mu_init)?;
+    Ok((nlp, t))
 }
 
 /// Ipopt's initial barrier parameter for a clearance refinement (see refine_clearance).
@@ -1350,8 +1377,7 @@ pub fn run_candidate(
         .map(|_| cfg.rrt.cruise_tube_m)
         .filter(|&h| h > 0.0);
     c.altitude_tube_m = tube;
-    let solved = collocation_nlp(cfg, vehicle, wind, ws, start, goal, interior, tube)
-        .and_then(|mut nlp| solve_collocation(&mut nlp, cfg.ipopt.mu_init).map(|t| (nlp, t)));
+    let solved = solve_warm_start(cfg, vehicle, wind, ws, start, goal, interior, tube);
     c.nlp_s = t1.elapsed().as_secs_f64();
     match solved {
         Ok((mut nlp, mut t)) => {
