@@ -319,22 +319,19 @@ fn run_precursor(
     }
     bar.finish_and_clear();
     let vel = super::precursor::prolong(&coarse.grid, &coarse.vel, &sim.grid);
-    let report = PrecursorReport {
-        dims_xyz: cg.dims,
-        spacing_m: cg.spacing,
-        dt_s: coarse.dt,
-        steps,
-        time_s: coarse.time,
-        poisson_iterations_mean: iterations as f64 / steps.max(1) as f64,
-        restart_poisson_iterations: 0,
-        wall_s: 0.0,
-    };
+    let (dt_s, time_s) = (coarse.dt, coarse.time);
+    // The twin's memory goes before the fine projection's scratch is touched.
     drop(coarse);
     let restart = sim.restart_from(vel)?;
     Ok(PrecursorReport {
+        dims_xyz: cg.dims,
+        spacing_m: cg.spacing,
+        dt_s,
+        steps,
+        time_s,
+        poisson_iterations_mean: iterations as f64 / steps.max(1) as f64,
         restart_poisson_iterations: restart.iterations,
         wall_s: started.elapsed().as_secs_f64(),
-        ..report
     })
 }
 
