@@ -6,8 +6,8 @@
 //! trilinear velocities of three components, then a 4 × 4 × 4 cubic) and ~400 flops. Here
 //! every lane does exactly the scalar operations in the same order (IEEE add, sub, mul, div,
 //! no fused multiply–add; the same clamp, truncation and tie rules; see each helper), with the
-//! reads as gathers, so the result is bit-identical to [`super::advect_plane`] whichever
-//! backend runs. Lanes whose midpoint or departure point lies beyond an inflow side (the air
+//! reads as gathers (or, for runs of consecutive samples, loads and transposes), so the result
+//! is bit-identical to [`super::advect_plane`] whichever backend runs. Lanes whose midpoint or departure point lies beyond an inflow side (the air
 //! carries the inflow profile in) are redone by the scalar code.
 //!
 //! The kernel is written once, generic over [`Lanes`]; every function here is

@@ -1,4 +1,9 @@
 //! [`Lanes`] on eight f64 lanes of AVX-512 (F, DQ, VL), 64-bit indices.
+//!
+//! The runs of the stencil (the x-pairs of a trilinear read, the unclamped x-rows of the
+//! cubic) are read with one plain load per lane and transposed into lane order, not with
+//! VGATHERQPD: on the Zen 5 VM of 25 Dec 2026 the advection then took 0.63× the time of the
+//! gathers (docs/cfd.md, "Row loads on AVX-512"). The values are the same, so are the bits.
 
 #![allow(unsafe_op_in_unsafe_fn)]
 
@@ -101,4 +106,96 @@ impl Lanes for Avx512 {
     unsafe fn gather(data: &[f64], idx: __m512i) -> __m512d {
         _mm512_i64gather_pd::<8>(idx, data.as_ptr())
     }
+    #[inline(always)]
+    unsafe fn gather_pair(data: &[f64], idx: __m512i) -> [__m512d; 2] {
+        if !ROW_LOADS {
+            let one = _mm512_set1_epi64(1);
+            return [
+                Self::gather(data, idx),
+                Self::gather(data, _mm512_add_epi64(idx, one)),
+            ];
+        }
+        // One 128-bit load per lane, four lanes to a register, then the even and odd values.
+        let at = lane_indices(idx);
+        let p = data.as_ptr();
+        let (lo, hi) = (four_pairs(p, &at, 0), four_pairs(p, &at, 4));
+        let even = _mm512_set_epi64(14, 12, 10, 8, 6, 4, 2, 0);
+        let odd = _mm512_set_epi64(15, 13, 11, 9, 7, 5, 3, 1);
+        [
+            _mm512_permutex2var_pd(lo, even, hi),
+            _mm512_permutex2var_pd(lo, odd, hi),
+        ]
+    }
+    #[inline(always)]
+    unsafe fn gather_quad(data: &[f64], idx: __m512i) -> [__m512d; 4] {
+        if !ROW_LOADS {
+            let [a, b] = Self::gather_pair(data, idx);
+            let [c, d] = Self::gather_pair(data, _mm512_add_epi64(idx, _mm512_set1_epi64(2)));
+            return [a, b, c, d];
+        }
+        // One 256-bit load per lane; lanes l and l + 4 share a register, so a 4 × 4 transpose
+        // within each 256-bit half puts value c of every lane in register c.
+        let at = lane_indices(idx);
+        let p = data.as_ptr();
+        let (z0, z1, z2, z3) = (
+            two_quads(p, &at, 0),
+            two_quads(p, &at, 1),
+            two_quads(p, &at, 2),
+            two_quads(p, &at, 3),
+        );
+        let (a, b) = (_mm512_unpacklo_pd(z0, z1), _mm512_unpackhi_pd(z0, z1));
+        let (c, d) = (_mm512_unpacklo_pd(z2, z3), _mm512_unpackhi_pd(z2, z3));
+        let first = _mm512_set_epi64(13, 12, 5, 4, 9, 8, 1, 0);
+        let second = _mm512_set_epi64(15, 14, 7, 6, 11, 10, 3, 2);
+        [
+            _mm512_permutex2var_pd(a, first, c),
+            _mm512_permutex2var_pd(b, first, d),
+            _mm512_permutex2var_pd(a, second, c),
+            _mm512_permutex2var_pd(b, second, d),
+        ]
+    }
+    #[inline(always)]
+    unsafe fn all_within(i: __m512i, lo: usize, hi: usize) -> bool {
+        if !ROW_LOADS {
+            return false;
+        }
+        let below = _mm512_cmplt_epi64_mask(i, _mm512_set1_epi64(lo as i64));
+        let above = _mm512_cmpgt_epi64_mask(i, _mm512_set1_epi64(hi as i64));
+        below | above == 0
+    }
+}
+
+/// Read runs of the stencil with plain loads and transposes instead of VGATHERQPD (false:
+/// hardware gathers throughout, for measuring one against the other).
+const ROW_LOADS: bool = true;
+
+/// The pairs at lanes l..l + 4, one 128-bit load each, in lane order. (Helpers rather than
+/// closures: a closure would be compiled without the caller's target features.)
+///
+/// # Safety
+/// Every at_l + 1 must be in bounds of the slice `p` points into.
+#[inline(always)]
+unsafe fn four_pairs(p: *const f64, at: &[usize; 8], l: usize) -> __m512d {
+    let r = _mm512_castpd128_pd512(_mm_loadu_pd(p.add(at[l])));
+    let r = _mm512_insertf64x2::<1>(r, _mm_loadu_pd(p.add(at[l + 1])));
+    let r = _mm512_insertf64x2::<2>(r, _mm_loadu_pd(p.add(at[l + 2])));
+    _mm512_insertf64x2::<3>(r, _mm_loadu_pd(p.add(at[l + 3])))
+}
+
+/// The runs of four at lanes l (low half) and l + 4 (high half), one 256-bit load each.
+///
+/// # Safety
+/// Every at_l + 3 must be in bounds of the slice `p` points into.
+#[inline(always)]
+unsafe fn two_quads(p: *const f64, at: &[usize; 8], l: usize) -> __m512d {
+    let r = _mm512_castpd256_pd512(_mm256_loadu_pd(p.add(at[l])));
+    _mm512_insertf64x4::<1>(r, _mm256_loadu_pd(p.add(at[l + 4])))
+}
+
+/// The eight 64-bit lane indices (non-negative: the kernel's brackets are clamped at 0).
+#[inline(always)]
+unsafe fn lane_indices(idx: __m512i) -> [usize; 8] {
+    let mut at = [0i64; 8];
+    _mm512_storeu_si512(at.as_mut_ptr().cast(), idx);
+    at.map(|i| i as usize)
 }
