@@ -7,8 +7,9 @@
 //! every lane does exactly the scalar operations in the same order (IEEE add, sub, mul, div,
 //! no fused multiply–add; the same clamp, truncation and tie rules; see each helper), with the
 //! reads as gathers (or, for runs of consecutive samples, loads and transposes), so the result
-//! is bit-identical to [`super::advect_plane`] whichever backend runs. Lanes whose midpoint or departure point lies beyond an inflow side (the air
-//! carries the inflow profile in) are redone by the scalar code.
+//! is bit-identical to [`super::advect_plane`] whichever backend runs. Lanes whose midpoint or
+//! departure point lies beyond an inflow side (the air carries the inflow profile in) are
+//! redone by the scalar code.
 //!
 //! The kernel is written once, generic over [`Lanes`]; every function here is
 //! `#[inline(always)]`, so it is compiled with the target features of the backend's entry

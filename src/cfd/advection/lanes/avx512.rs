@@ -3,7 +3,7 @@
 //! The runs of the stencil (the x-pairs of a trilinear read, the unclamped x-rows of the
 //! cubic) are read with one plain load per lane and transposed into lane order, not with
 //! VGATHERQPD: on the Zen 5 VM of 25 Dec 2026 the advection then took 0.63× the time of the
-//! gathers (docs/cfd.md, "Row loads on AVX-512"). The values are the same, so are the bits.
+//! gathers (docs/cfd.md, "Row loads in the AVX-512 advection"). The values are the same, so are the bits.
 
 #![allow(unsafe_op_in_unsafe_fn)]
 
