@@ -99,9 +99,19 @@ pub fn gemm_wide(m: usize, k: usize, n: usize, a: &[f32], b: &[f32], beta: f32, 
     const CHUNK: usize = 1536;
     let tasks = n.div_ceil(CHUNK);
     let out = SharedOut::new(c);
+    let tiles = avx512_dense(n, beta);
     (0..tasks).into_par_iter().for_each(|t| {
         let c0 = t * CHUNK;
         let w = CHUNK.min(n - c0);
+        #[cfg(target_arch = "x86_64")]
+        if tiles {
+            // SAFETY: AVX-512F detected and n (so every chunk, CHUNK being a multiple of 16)
+            // a multiple of 16; bounds and disjointness as below.
+            unsafe {
+                super::avx512::dense(m, k, w, a, b.as_ptr().add(c0), n, out.get().add(c0), n);
+            }
+            return;
+        }
         // SAFETY: bounds checked above; task t writes only columns c0..c0+w of C, so the
         // tasks' writes are disjoint.
         unsafe {
@@ -133,9 +143,43 @@ pub fn gemm_batched(m: usize, k: usize, n: usize, a: &[f32], b: &[f32], c: &mut 
         b.len() >= blocks * k * n && c.len() == blocks * m * n,
         "gemm_batched: bounds"
     );
+    assert!(a.len() >= m * k, "gemm_batched: A out of bounds");
+    let tiles = avx512_dense(n, 0.0);
     c.par_chunks_mut(m * n)
         .zip(b.par_chunks(k * n))
-        .for_each(|(cb, bb)| gemm(m, k, n, Mat::rows(a, k), Mat::rows(bb, n), 0.0, cb, n));
+        .for_each(|(cb, bb)| {
+            #[cfg(target_arch = "x86_64")]
+            if tiles {
+                // SAFETY: AVX-512F detected, n % 16 == 0; each block is k × n and m × n.
+                unsafe { super::avx512::dense(m, k, n, a, bb.as_ptr(), n, cb.as_mut_ptr(), n) };
+                return;
+            }
+            gemm(m, k, n, Mat::rows(a, k), Mat::rows(bb, n), 0.0, cb, n)
+        });
+}
+
+/// Whether the DFT products take the AVX-512 tiles: the CPU has them, the width is whole
+/// registers and nothing is accumulated into C (`GEOWIND_FNO_AVX512=0` turns them off, for
+/// side-by-side measurements).
+fn avx512_dense(n: usize, beta: f32) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        beta == 0.0 && n.is_multiple_of(16) && avx512_enabled()
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let _ = (n, beta);
+        false
+    }
+}
+
+/// AVX-512 present and not switched off by `GEOWIND_FNO_AVX512=0` (read once).
+#[cfg(target_arch = "x86_64")]
+fn avx512_enabled() -> bool {
+    static ON: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *ON.get_or_init(|| {
+        super::avx512::available() && std::env::var("GEOWIND_FNO_AVX512").as_deref() != Ok("0")
+    })
 }
 
 /// The right-hand matrix of [`small_gemm`]: (k × n) row-major with each row padded with zeros
@@ -163,6 +207,14 @@ impl Packed {
             }
         }
         Packed { k, n, np, data }
+    }
+    /// Row length after padding (a multiple of 8).
+    pub(super) fn np(&self) -> usize {
+        self.np
+    }
+    /// The padded (k × np) rows.
+    pub(super) fn data(&self) -> &[f32] {
+        &self.data
     }
 }
 
@@ -402,11 +454,36 @@ pub fn small_gemm(
     );
     #[cfg(target_arch = "x86_64")]
     {
+        if b.np.is_multiple_of(16) && avx512_enabled() {
+            // SAFETY: AVX-512F detected, np whole registers; the extents were checked above.
+            return unsafe {
+                super::avx512::small_gemm(m, a.as_ptr(), lda, b, c.as_mut_ptr(), ldc, accumulate)
+            };
+        }
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
         {
             // SAFETY: the features were just detected; the extents were checked above.
             return unsafe { small_gemm_avx2(m, a, lda, b, c, ldc, accumulate) };
         }
+    }
+    small_gemm_generic(m, a, lda, b, c, ldc, accumulate)
+}
+
+/// The AVX2 kernel alone (the generic one without AVX2), as the AVX-512 tiles' reference.
+#[cfg(test)]
+pub(super) fn small_gemm_avx2_for_tests(
+    m: usize,
+    a: &[f32],
+    lda: usize,
+    b: &Packed,
+    c: &mut [f32],
+    ldc: usize,
+    accumulate: bool,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+        // SAFETY: features detected; the test sizes its buffers for m rows.
+        return unsafe { small_gemm_avx2(m, a, lda, b, c, ldc, accumulate) };
     }
     small_gemm_generic(m, a, lda, b, c, ldc, accumulate)
 }

@@ -6,6 +6,8 @@
 //! Layouts: a patch is (nz, ny, nx, C) f32 in C order, channel last, as in the features file;
 //! a batch is (B, nz, ny, nx, C); the output is (…, 3) in the same order.
 
+#[cfg(target_arch = "x86_64")]
+mod avx512;
 pub mod config;
 mod forward;
 mod kernels;
