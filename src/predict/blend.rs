@@ -7,6 +7,7 @@
 //! cell and nothing depends on whether the weights sum to 1.
 
 use super::patches::{Patch, PatchGrid};
+use rayon::prelude::*;
 
 /// Which weights to blend with.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -70,16 +71,21 @@ impl Blender {
     /// solid cells (`solid` on the window, (nz, ny, nx)).
     pub fn finish(self, solid: &[u8]) -> Vec<f32> {
         let mut out = self.acc;
-        for (c, &w) in self.wsum.iter().enumerate() {
-            let v = &mut out[3 * c..3 * c + 3];
-            if solid[c] != 0 {
-                v.fill(0.0);
-            } else if w > 0.0 {
-                v.iter_mut().for_each(|x| *x /= w);
-            } else {
-                v.fill(f32::NAN);
-            }
-        }
+        let plane = self.dims[1] * self.dims[2];
+        out.par_chunks_mut(3 * plane)
+            .zip(self.wsum.par_chunks(plane))
+            .zip(solid.par_chunks(plane))
+            .for_each(|((out, wsum), solid)| {
+                for ((v, &w), &s) in out.chunks_exact_mut(3).zip(wsum).zip(solid) {
+                    if s != 0 {
+                        v.fill(0.0);
+                    } else if w > 0.0 {
+                        v.iter_mut().for_each(|x| *x /= w);
+                    } else {
+                        v.fill(f32::NAN);
+                    }
+                }
+            });
         out
     }
 }

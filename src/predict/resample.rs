@@ -52,7 +52,9 @@ pub fn to_city(
     );
     let g = field.grid;
     let plane = ny * nx;
-    let mut out = vec![f32::NAN; 3 * city.len()];
+    // Zeroed (so freshly mapped, untouched) memory: each layer is filled by the parallel pass
+    // below, which then takes the page faults on all threads instead of a serial prefill.
+    let mut out = vec![0f32; 3 * city.len()];
     // Layer by layer, in parallel: each layer reads one plane of the window and writes one of
     // the city grid, both row by row (a column-by-column walk strides a whole plane per layer).
     match quarter_turns {
@@ -74,8 +76,11 @@ pub fn to_city(
                 }
             }
             out.par_chunks_mut(3 * plane)
+                .zip(solid.par_chunks(plane))
                 .enumerate()
-                .for_each(|(k, layer)| {
+                .for_each(|(k, (layer, solid))| {
+                    // Columns outside the window are not predicted.
+                    layer.fill(f32::NAN);
                     let src = &field.data[3 * k * g.ny * g.nx..3 * (k + 1) * g.ny * g.nx];
                     for (w, &c) in map.iter().enumerate() {
                         let s = &src[3 * w..3 * w + 3];
@@ -84,6 +89,7 @@ pub fn to_city(
                         layer[3 * c + 1] = v * scale;
                         layer[3 * c + 2] = s[2] * scale;
                     }
+                    zero_solid(layer, solid);
                 });
         }
         None => {
@@ -110,9 +116,11 @@ pub fn to_city(
             let (s, co) = frame.theta.sin_cos();
             let (s, co) = (s as f32, co as f32);
             out.par_chunks_mut(3 * plane)
+                .zip(solid.par_chunks(plane))
                 .enumerate()
-                .for_each(|(k, layer)| {
+                .for_each(|(k, (layer, solid))| {
                     let src = &field.data[3 * k * g.ny * g.nx..3 * (k + 1) * g.ny * g.nx];
+                    // Every column of the layer is written below.
                     for (c, column) in taps.iter().enumerate() {
                         let mut v = [0f32; 3];
                         for &(w_idx, w) in column {
@@ -129,19 +137,20 @@ pub fn to_city(
                         layer[3 * c + 1] = (-s * v[0] + co * v[1]) * scale;
                         layer[3 * c + 2] = v[2] * scale;
                     }
+                    zero_solid(layer, solid);
                 });
         }
     }
-    out.par_chunks_mut(3 * plane)
-        .zip(solid.par_chunks(plane))
-        .for_each(|(layer, solid)| {
-            for (c, &sld) in solid.iter().enumerate() {
-                if sld != 0 {
-                    layer[3 * c..3 * c + 3].fill(0.0);
-                }
-            }
-        });
     out
+}
+
+/// Zero the vectors of one layer's solid cells.
+fn zero_solid(layer: &mut [f32], solid: &[u8]) {
+    for (v, &s) in layer.chunks_exact_mut(3).zip(solid) {
+        if s != 0 {
+            v.fill(0.0);
+        }
+    }
 }
 
 #[cfg(test)]
