@@ -65,7 +65,8 @@ pub struct BenchArgs {
     /// Hold the spectral weights in f16, as a model folder storing them in F16 does.
     #[arg(long)]
     pub f16: bool,
-    /// Also time a large square SGEMM to give this machine's matrix-multiply peak.
+    /// Also time a large square SGEMM (matrixmultiply) and a register-only FMA loop, to give
+    /// this machine's matrix-multiply and arithmetic peaks.
     #[arg(long)]
     pub gemm_peak: bool,
     /// Print JSON instead of text.
@@ -272,12 +273,17 @@ fn bench(a: BenchArgs) -> Result<()> {
     let median = times[times.len() / 2];
     let flops = fno::flops_per_patch(&cfg, shape);
     let peak = a.gemm_peak.then(gemm_peak_gflops);
+    let fma_peak = if a.gemm_peak {
+        fno::fma_peak_gflops()
+    } else {
+        None
+    };
     if a.json {
         let v = serde_json::json!({
             "width": a.width, "modes": a.modes, "layers": a.layers, "hidden": a.hidden,
             "patch": a.patch, "batch": a.batch, "f16": a.f16, "threads": rayon::current_num_threads(),
             "median_s": median, "min_s": times[0], "gflop": flops / 1e9,
-            "gflops": flops / median / 1e9, "gemm_peak_gflops": peak,
+            "gflops": flops / median / 1e9, "gemm_peak_gflops": peak, "fma_peak_gflops": fma_peak,
         });
         println!("{v}");
     } else {
@@ -298,6 +304,9 @@ fn bench(a: BenchArgs) -> Result<()> {
         );
         if let Some(p) = peak {
             println!("SGEMM peak (2048³, all threads): {p:.1} GFLOP/s");
+        }
+        if let Some(p) = fma_peak {
+            println!("FMA peak (512-bit, registers only, all threads): {p:.1} GFLOP/s");
         }
     }
     Ok(())

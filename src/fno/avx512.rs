@@ -214,6 +214,38 @@ pub unsafe fn small_gemm(
     }
 }
 
+/// Arithmetic peak of one core in GFLOP/s: twelve independent chains of 512-bit FMAs in
+/// registers (enough to cover the FMA latency on two pipes), no memory traffic.
+pub fn fma_peak_gflops() -> f64 {
+    if !available() {
+        return 0.0;
+    }
+    const CHAINS: usize = 12;
+    const STEPS: usize = 20_000_000;
+    // SAFETY: AVX-512F was just detected.
+    let seconds = unsafe { fma_loop::<CHAINS>(STEPS) };
+    2.0 * (LANES * CHAINS * STEPS) as f64 / seconds / 1e9
+}
+
+/// # Safety
+/// AVX-512F is present.
+#[target_feature(enable = "avx512f")]
+unsafe fn fma_loop<const CHAINS: usize>(steps: usize) -> f64 {
+    let mut acc = [_mm512_set1_ps(0.5); CHAINS];
+    let (m, c) = (_mm512_set1_ps(0.999_999), _mm512_set1_ps(1e-7));
+    let t = std::time::Instant::now();
+    for _ in 0..steps {
+        for a in acc.iter_mut() {
+            *a = _mm512_fmadd_ps(*a, m, c);
+        }
+    }
+    let seconds = t.elapsed().as_secs_f64();
+    // Keep the chains alive.
+    let sum: f32 = acc.iter().map(|&a| _mm512_reduce_add_ps(a)).sum();
+    std::hint::black_box(sum);
+    seconds
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

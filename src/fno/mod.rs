@@ -46,6 +46,24 @@ pub fn flops_per_patch(cfg: &FnoConfig, shape: [usize; 3]) -> f64 {
     2.0 * macs
 }
 
+/// This machine's arithmetic peak on all threads of the pool, GFLOP/s: one register-only
+/// 512-bit FMA loop per thread at once (None without AVX-512, where the GEMM peak has to do).
+pub fn fma_peak_gflops() -> Option<f64> {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use rayon::prelude::*;
+        if avx512::available() {
+            let threads = rayon::current_num_threads();
+            let rates: Vec<f64> = (0..threads)
+                .into_par_iter()
+                .map(|_| avx512::fma_peak_gflops())
+                .collect();
+            return Some(rates.iter().sum());
+        }
+    }
+    None
+}
+
 /// C (m × n) = A (m × k) · B (k × n), all row-major: the GEMM the forward pass is built on,
 /// exposed so benchmarks can measure this machine's peak with the same code.
 pub fn kernels_gemm(m: usize, k: usize, n: usize, a: &[f32], b: &[f32], c: &mut [f32]) {
