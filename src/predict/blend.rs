@@ -18,23 +18,71 @@ pub enum Taper {
     Hard,
 }
 
-/// Weighted sums over a horizontal window (all layers) of the reference grid.
+/// Columns per side of a tile: a tile of one layer holds 16 × 16 cells of four floats (the
+/// three weighted sums and the weight sum), 4 KiB, one page.
+const TILE: usize = 16;
+const TILE_FLOATS: usize = TILE * TILE * 4;
+/// Floats per page, for aligning the first tile.
+const PAGE_FLOATS: usize = 4096 / 4;
+
+/// Weighted sums over a horizontal window (all layers) of the reference grid, stored in
+/// page-sized tiles of 16 × 16 columns of one layer. A corridor's patches cover a diagonal band
+/// of the window; in row-major order nearly every page of the band's layers would be written,
+/// so the sums took about three times the memory the patches cover, and memory touched for the
+/// first time is what costs on these VMs (docs/benchmarks.md, "Fresh memory"). Tiles no patch
+/// reaches are never written nor read.
 pub struct Blender {
     /// Window size (nz, ny, nx) and its first cell (j0, i0) on the reference grid.
     pub dims: [usize; 3],
     pub offset: [usize; 2],
-    acc: Vec<f32>,
-    wsum: Vec<f32>,
+    tiles: Tiles,
+    /// Whether a patch has written to each tile.
+    touched: Vec<bool>,
+}
+
+/// The tile storage: zeroed (lazily mapped) floats, the first tile at a page boundary.
+struct Tiles {
+    data: Vec<f32>,
+    start: usize,
+    /// Tiles along y and x.
+    ny: usize,
+    nx: usize,
+}
+
+impl Tiles {
+    fn new(dims: [usize; 3]) -> Tiles {
+        let (ny, nx) = (dims[1].div_ceil(TILE), dims[2].div_ceil(TILE));
+        let data = vec![0f32; dims[0] * ny * nx * TILE_FLOATS + PAGE_FLOATS];
+        let misalign = (data.as_ptr() as usize / 4) % PAGE_FLOATS;
+        let start = (PAGE_FLOATS - misalign) % PAGE_FLOATS;
+        Tiles {
+            data,
+            start,
+            ny,
+            nx,
+        }
+    }
+
+    /// Tile index of window cell (k, j, i) and the cell's first float.
+    #[inline]
+    fn locate(&self, k: usize, j: usize, i: usize) -> (usize, usize) {
+        let t = (k * self.ny + j / TILE) * self.nx + i / TILE;
+        (
+            t,
+            self.start + t * TILE_FLOATS + 4 * ((j % TILE) * TILE + i % TILE),
+        )
+    }
 }
 
 impl Blender {
     pub fn new(dims: [usize; 3], offset: [usize; 2]) -> Blender {
-        let n = dims[0] * dims[1] * dims[2];
+        let tiles = Tiles::new(dims);
+        let count = dims[0] * tiles.ny * tiles.nx;
         Blender {
             dims,
             offset,
-            acc: vec![0.0; 3 * n],
-            wsum: vec![0.0; n],
+            tiles,
+            touched: vec![false; count],
         }
     }
 
@@ -47,46 +95,173 @@ impl Blender {
                 Taper::Hard => grid.axes[a].hard_weights(patch.origin[a]),
             })
             .collect();
-        let [_, ny, nx] = self.dims;
         let [k0, j0, i0] = patch.origin;
         let (jw, iw) = (j0 - self.offset[0], i0 - self.offset[1]);
         for k in 0..pz {
             for j in 0..py {
                 let wzy = w[0][k] * w[1][j];
-                let row = ((k0 + k) * ny + jw + j) * nx + iw;
                 let src = (k * py + j) * px;
-                for i in 0..px {
-                    let wt = wzy * w[2][i];
-                    let c = row + i;
-                    self.wsum[c] += wt;
-                    for d in 0..3 {
-                        self.acc[3 * c + d] += wt * values[3 * (src + i) + d];
+                // Runs of the row inside one tile.
+                let mut i = 0;
+                while i < px {
+                    let (t, first) = self.tiles.locate(k0 + k, jw + j, iw + i);
+                    self.touched[t] = true;
+                    let run = (TILE - (iw + i) % TILE).min(px - i);
+                    for r in 0..run {
+                        let wt = wzy * w[2][i + r];
+                        let cell = &mut self.tiles.data[first + 4 * r..first + 4 * r + 4];
+                        cell[3] += wt;
+                        for d in 0..3 {
+                            cell[d] += wt * values[3 * (src + i + r) + d];
+                        }
+                    }
+                    i += run;
+                }
+            }
+        }
+    }
+
+    /// The blended field: NaN where no patch contributed, 0 in solid cells (`solid` on the
+    /// window, (nz, ny, nx)); tiles divided in place, layer by layer on all threads.
+    pub fn finish_tiled(self, solid: Vec<u8>) -> Blended {
+        let [_, ny, nx] = self.dims;
+        assert_eq!(
+            solid.len(),
+            self.dims.iter().product::<usize>(),
+            "window solid"
+        );
+        let mut tiles = self.tiles;
+        let (start, tny, tnx) = (tiles.start, tiles.ny, tiles.nx);
+        let per_layer = tny * tnx;
+        tiles.data[start..start + self.dims[0] * per_layer * TILE_FLOATS]
+            .par_chunks_mut(per_layer * TILE_FLOATS)
+            .zip(self.touched.par_chunks(per_layer))
+            .enumerate()
+            .for_each(|(k, (layer, touched))| {
+                for (t, tile) in layer.chunks_exact_mut(TILE_FLOATS).enumerate() {
+                    if !touched[t] {
+                        continue;
+                    }
+                    let (tj, ti) = (t / tnx * TILE, t % tnx * TILE);
+                    for (c, v) in tile.chunks_exact_mut(4).enumerate() {
+                        let (j, i) = (tj + c / TILE, ti + c % TILE);
+                        if j >= ny || i >= nx {
+                            continue;
+                        }
+                        let w = v[3];
+                        if solid[(k * ny + j) * nx + i] != 0 {
+                            v[..3].fill(0.0);
+                        } else if w > 0.0 {
+                            v[..3].iter_mut().for_each(|x| *x /= w);
+                        } else {
+                            v[..3].fill(f32::NAN);
+                        }
+                    }
+                }
+            });
+        Blended {
+            dims: self.dims,
+            tiles,
+            touched: self.touched,
+            solid,
+        }
+    }
+
+    /// [`Blender::finish_tiled`] as a dense (nz, ny, nx, 3) window field.
+    pub fn finish(self, solid: &[u8]) -> Vec<f32> {
+        self.finish_tiled(solid.to_vec()).to_window()
+    }
+}
+
+/// A blended field on the window, in the blender's tiles (see [`Blender`]).
+pub struct Blended {
+    /// Window size (nz, ny, nx).
+    pub dims: [usize; 3],
+    tiles: Tiles,
+    touched: Vec<bool>,
+    solid: Vec<u8>,
+}
+
+/// Where window column (j, i) lies in every layer's tiles, for reading many layers of it.
+#[derive(Debug, Clone, Copy)]
+pub struct Column {
+    /// Tile index within a layer, the cell's first float in layer 0's tiles, j·nx + i.
+    tile: u32,
+    first: u32,
+    index: u32,
+}
+
+impl Blended {
+    /// The value at window cell (k, j, i): reference-frame components at U_ref, NaN where no
+    /// patch contributed, 0 in solid cells.
+    #[inline]
+    pub fn get(&self, k: usize, j: usize, i: usize) -> [f32; 3] {
+        self.at(k, self.column(j, i))
+    }
+
+    /// Window column (j, i), located once.
+    pub fn column(&self, j: usize, i: usize) -> Column {
+        let (t, first) = self.tiles.locate(0, j, i);
+        Column {
+            tile: t as u32,
+            first: first as u32,
+            index: (j * self.dims[2] + i) as u32,
+        }
+    }
+
+    /// [`Blended::get`] at layer k of a located column.
+    #[inline]
+    pub fn at(&self, k: usize, c: Column) -> [f32; 3] {
+        let per_layer = self.tiles.ny * self.tiles.nx;
+        let t = k * per_layer + c.tile as usize;
+        if self.touched[t] {
+            let first = c.first as usize + k * per_layer * TILE_FLOATS;
+            let v = &self.tiles.data[first..first + 3];
+            [v[0], v[1], v[2]]
+        } else if self.solid[k * self.dims[1] * self.dims[2] + c.index as usize] != 0 {
+            [0.0; 3]
+        } else {
+            [f32::NAN; 3]
+        }
+    }
+
+    /// Add `profile(k)` to every predicted fluid cell of layer k.
+    pub fn add_profile(&mut self, profile: impl Fn(usize) -> [f32; 3]) {
+        let [nz, ny, nx] = self.dims;
+        for k in 0..nz {
+            let b = profile(k);
+            for j in 0..ny {
+                for i in 0..nx {
+                    let (t, first) = self.tiles.locate(k, j, i);
+                    if !self.touched[t] || self.solid[(k * ny + j) * nx + i] != 0 {
+                        continue;
+                    }
+                    let v = &mut self.tiles.data[first..first + 3];
+                    if !v[0].is_nan() {
+                        v.iter_mut().zip(b).for_each(|(x, bx)| *x += bx);
                     }
                 }
             }
         }
     }
 
-    /// The blended field (nz, ny, nx, 3) on the window: NaN where no patch contributed, 0 in
-    /// solid cells (`solid` on the window, (nz, ny, nx)).
-    pub fn finish(self, solid: &[u8]) -> Vec<f32> {
-        let mut out = self.acc;
-        let plane = self.dims[1] * self.dims[2];
-        out.par_chunks_mut(3 * plane)
-            .zip(self.wsum.par_chunks(plane))
-            .zip(solid.par_chunks(plane))
-            .for_each(|((out, wsum), solid)| {
-                for ((v, &w), &s) in out.chunks_exact_mut(3).zip(wsum).zip(solid) {
-                    if s != 0 {
-                        v.fill(0.0);
-                    } else if w > 0.0 {
-                        v.iter_mut().for_each(|x| *x /= w);
-                    } else {
-                        v.fill(f32::NAN);
-                    }
+    /// The dense (nz, ny, nx, 3) window field.
+    pub fn to_window(&self) -> Vec<f32> {
+        let [nz, ny, nx] = self.dims;
+        let mut out = vec![0f32; 3 * nz * ny * nx];
+        out.par_chunks_mut(3 * ny * nx)
+            .enumerate()
+            .for_each(|(k, layer)| {
+                for (c, v) in layer.chunks_exact_mut(3).enumerate() {
+                    v.copy_from_slice(&self.get(k, c / nx, c % nx));
                 }
             });
         out
+    }
+
+    /// The window's solid cells, (nz, ny, nx).
+    pub fn solid(&self) -> &[u8] {
+        &self.solid
     }
 }
 
@@ -173,4 +348,99 @@ pub fn seam_metric(field: &[f32], dims: [usize; 3], grid: &PatchGrid, solid: &[u
         }
     }
     worst
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The row-major blend the tiles replace, as the reference.
+    fn dense_blend(
+        grid: &PatchGrid,
+        dims: [usize; 3],
+        patches: &[(Patch, Vec<f32>)],
+        solid: &[u8],
+    ) -> Vec<f32> {
+        let [_, ny, nx] = dims;
+        let n: usize = dims.iter().product();
+        let (mut acc, mut wsum) = (vec![0f32; 3 * n], vec![0f32; n]);
+        let [pz, py, px] = grid.shape();
+        for (patch, values) in patches {
+            let w: Vec<Vec<f32>> = (0..3)
+                .map(|a| grid.axes[a].weights(patch.origin[a]))
+                .collect();
+            let [k0, j0, i0] = patch.origin;
+            for k in 0..pz {
+                for j in 0..py {
+                    for i in 0..px {
+                        let wt = w[0][k] * w[1][j] * w[2][i];
+                        let c = ((k0 + k) * ny + j0 + j) * nx + i0 + i;
+                        wsum[c] += wt;
+                        for d in 0..3 {
+                            acc[3 * c + d] += wt * values[3 * ((k * py + j) * px + i) + d];
+                        }
+                    }
+                }
+            }
+        }
+        for c in 0..n {
+            let v = &mut acc[3 * c..3 * c + 3];
+            if solid[c] != 0 {
+                v.fill(0.0);
+            } else if wsum[c] > 0.0 {
+                v.iter_mut().for_each(|x| *x /= wsum[c]);
+            } else {
+                v.fill(f32::NAN);
+            }
+        }
+        acc
+    }
+
+    #[test]
+    fn tiles_give_the_row_major_blend_bit_for_bit() {
+        // A window that is no multiple of the tile, patches that leave parts of it uncovered,
+        // solid cells inside and outside the covered part.
+        let dims = [10, 37, 70];
+        let grid = PatchGrid::new(dims, [8, 16, 16]);
+        let mut state = 7u64;
+        let mut next = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 40) as f32 / (1u64 << 24) as f32
+        };
+        let s = grid.shape();
+        let patches: Vec<(Patch, Vec<f32>)> = grid
+            .all()
+            .into_iter()
+            .enumerate()
+            // Every third patch left out, and none in the east part of the window: cells
+            // without weight inside covered tiles and whole tiles no patch reaches.
+            .filter(|(n, p)| n % 3 != 1 && p.origin[2] < 20)
+            .map(|(_, p)| {
+                (
+                    p,
+                    (0..3 * s.iter().product::<usize>())
+                        .map(|_| next() * 8.0 - 4.0)
+                        .collect(),
+                )
+            })
+            .collect();
+        let solid: Vec<u8> = (0..dims.iter().product::<usize>())
+            .map(|_| u8::from(next() < 0.1))
+            .collect();
+        let want = dense_blend(&grid, dims, &patches, &solid);
+        let mut b = Blender::new(dims, [0, 0]);
+        for (p, v) in &patches {
+            b.add(&grid, Taper::RaisedCosine, *p, v);
+        }
+        let got = b.finish(&solid);
+        assert!(want.iter().any(|v| v.is_nan()) && want.contains(&0.0));
+        for (c, (w, g)) in want.iter().zip(&got).enumerate() {
+            assert!(
+                w.to_bits() == g.to_bits() || (w.is_nan() && g.is_nan()),
+                "cell {c}: {w} vs {g}"
+            );
+        }
+    }
 }

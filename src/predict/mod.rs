@@ -397,9 +397,13 @@ pub fn predict(
             wsolid.extend_from_slice(&rv.voxels.solid[row + win.i0..row + win.i0 + win.nx]);
         }
     }
-    let mut reference = blender.finish(&wsolid);
+    let mut reference = blender.finish_tiled(wsolid);
+    // A residual model's output is the deviation from its base profile: add the profile at
+    // each predicted fluid cell's height (the blending weights sum to 1, so adding it after
+    // blending is adding it to every patch).
     if let Some(base) = &model.config.base_profile {
-        add_base_profile(&mut reference, &wsolid, &wgrid, base);
+        let b = |k: usize| base.at(wgrid.origin[2] + (k as f64 + 0.5) * wgrid.dz);
+        reference.add_profile(b);
     }
     tm.blend += t.elapsed().as_secs_f64();
 
@@ -431,8 +435,8 @@ pub fn predict(
         reference: opts.keep_reference.then(|| Reference {
             grid: wgrid,
             offset: [win.j0, win.i0],
-            data: reference,
-            solid: wsolid,
+            data: reference.to_window(),
+            solid: reference.solid().to_vec(),
             patches: pg.clone(),
             full,
         }),
@@ -440,27 +444,6 @@ pub fn predict(
 }
 
 use blend::Blender;
-
-/// A residual model's output is the deviation from its base profile: add the profile at each
-/// predicted fluid cell's height (the blending weights sum to 1, so adding it after blending
-/// is adding it to every patch). Not-predicted (NaN) and solid cells stay as they are.
-fn add_base_profile(field: &mut [f32], solid: &[u8], grid: &Grid3, base: &crate::fno::BaseProfile) {
-    let layer = grid.nx * grid.ny;
-    for (k, (cells, solid)) in field
-        .chunks_exact_mut(3 * layer)
-        .zip(solid.chunks_exact(layer))
-        .enumerate()
-    {
-        let b = base.at(grid.origin[2] + (k as f64 + 0.5) * grid.dz);
-        for (v, &s) in cells.chunks_exact_mut(3).zip(solid) {
-            if s == 0 && !v[0].is_nan() {
-                for (x, bx) in v.iter_mut().zip(b) {
-                    *x += bx;
-                }
-            }
-        }
-    }
-}
 
 /// What a patch's input is cut from: the window's features (channel-last on `grid`, the
 /// window's grid) and, for a fetch-aware model, the fetch (km) of every window column.

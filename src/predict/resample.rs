@@ -6,6 +6,7 @@
 //! negated, no sin/cos), so no value is interpolated. Other angles interpolate bilinearly in
 //! the horizontal at the same layer (the reference grid has the city's layers).
 
+use super::blend::Blended;
 use crate::city::rotate::WindFrame;
 use crate::grid::Grid3;
 use rayon::prelude::*;
@@ -16,8 +17,8 @@ pub struct RefField<'a> {
     pub grid: Grid3,
     /// The window's first cell (j0, i0) on the whole reference grid.
     pub offset: [usize; 2],
-    /// (nz, ny, nx, 3) on `grid`, reference-frame components, NaN where not predicted.
-    pub data: &'a [f32],
+    /// The blended field on `grid`, reference-frame components, NaN where not predicted.
+    pub data: &'a Blended,
 }
 
 /// Exact Q_θᵀ for θ = q·90°: the vector (u, v) in the reference frame → city frame.
@@ -72,7 +73,7 @@ pub fn to_city(
                         2 => (ny - 1 - j2, nx - 1 - i2),
                         _ => (i2, nx - 1 - j2),
                     };
-                    map.push(j * nx + i);
+                    map.push((field.data.column(jw, iw), j * nx + i));
                 }
             }
             out.par_chunks_mut(3 * plane)
@@ -81,9 +82,8 @@ pub fn to_city(
                 .for_each(|(k, (layer, solid))| {
                     // Columns outside the window are not predicted.
                     layer.fill(f32::NAN);
-                    let src = &field.data[3 * k * g.ny * g.nx..3 * (k + 1) * g.ny * g.nx];
-                    for (w, &c) in map.iter().enumerate() {
-                        let s = &src[3 * w..3 * w + 3];
+                    for &(col, c) in &map {
+                        let s = field.data.at(k, col);
                         let (u, v) = quarter_back(q, s[0], s[1]);
                         layer[3 * c] = u * scale;
                         layer[3 * c + 1] = v * scale;
@@ -105,11 +105,12 @@ pub fn to_city(
                     let (i0, j0) = (fx.floor() as usize, fy.floor() as usize);
                     let (i1, j1) = ((i0 + 1).min(g.nx - 1), (j0 + 1).min(g.ny - 1));
                     let (tx, ty) = ((fx - i0 as f64) as f32, (fy - j0 as f64) as f32);
+                    let col = |j, i| field.data.column(j, i);
                     taps.push([
-                        (j0 * g.nx + i0, (1.0 - tx) * (1.0 - ty)),
-                        (j0 * g.nx + i1, tx * (1.0 - ty)),
-                        (j1 * g.nx + i0, (1.0 - tx) * ty),
-                        (j1 * g.nx + i1, tx * ty),
+                        (col(j0, i0), (1.0 - tx) * (1.0 - ty)),
+                        (col(j0, i1), tx * (1.0 - ty)),
+                        (col(j1, i0), (1.0 - tx) * ty),
+                        (col(j1, i1), tx * ty),
                     ]);
                 }
             }
@@ -119,16 +120,15 @@ pub fn to_city(
                 .zip(solid.par_chunks(plane))
                 .enumerate()
                 .for_each(|(k, (layer, solid))| {
-                    let src = &field.data[3 * k * g.ny * g.nx..3 * (k + 1) * g.ny * g.nx];
                     // Every column of the layer is written below.
                     for (c, column) in taps.iter().enumerate() {
                         let mut v = [0f32; 3];
-                        for &(w_idx, w) in column {
+                        for &(col, w) in column {
                             // A zero weight skips its tap, so a NaN there does not spread.
                             if w == 0.0 {
                                 continue;
                             }
-                            for (vd, &fd) in v.iter_mut().zip(&src[3 * w_idx..3 * w_idx + 3]) {
+                            for (vd, fd) in v.iter_mut().zip(field.data.at(k, col)) {
                                 *vd += w * fd;
                             }
                         }
