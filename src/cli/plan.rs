@@ -679,6 +679,7 @@ pub fn run(a: PlanArgs, threads: Option<usize>) -> Result<()> {
             };
             let text = serde_json::to_string_pretty(&doc).expect("plans serialize");
             std::fs::write(&path, text + "\n").map_err(|e| Error::io(&path, e))?;
+            eprintln!("plan: {label} plan → {}", path.display());
         }
         if let Some(png) = &a.png {
             let path = if a.compare {
