@@ -8,13 +8,16 @@
 #   SUITE_CASES="ci_4_270" MISSIONS=16 INITS=3 bash scripts/suite.sh   # a quick check
 #   SUITE_CASES="hs_4_270 hi_4_270" MISSIONS=128 CORRIDOR_CITY="" bash scripts/suite.sh
 #
-# Cities: the sample cities data/cities/{A..E,ci}.npy, and held-out 480 m cities h* that the
+# Cities: the sample cities data/cities/{A..E,ci}.npy, real districts (rotterdam, berlin,
+# brussels: imported with `geowind city import --cell 4` from REAL_CITIES, default
+# ../shared/data/real-cities, docs/import.md), and held-out 480 m cities h* that the
 # suite synthesizes itself into OUT/cities (`geowind city synth`, seeds 4001-4005, which neither
 # the training set (2101-2124, 2901-2903) nor the sample cities (1001-1006) use): hs suburban,
 # hi irregular, hx mixed, hm midrise-grid, hd dense-highrise. A 480 m city's CFD takes 10-20
 # min on 2 cores against hours for a 1.2 km one, so they give held-out verdicts on a laptop.
 #
-# Environment: SUITE_CASES (space-separated CITY_SPEED_DIR names, CITY one of data/cities/* or h*),
+# Environment: SUITE_CASES (space-separated CITY_SPEED_DIR names, CITY one of data/cities/*, a
+# real district or h*), REAL_CITIES (the folder of the real-city files),
 # MISSIONS (256), INITS (10), METHODS (gt,ours,profile,agnostic), CORRIDOR_CITY (A; "" skips the
 # corridor study), THREADS (all cores), OUT (results/suite), CFD_JOBS (1: the CFD fields one
 # at a time on THREADS threads; N > 1: all fields first, N at a time on THREADS / N threads
@@ -27,7 +30,7 @@ OUT=${OUT:-results/suite}
 MISSIONS=${MISSIONS:-256}
 INITS=${INITS:-10}
 METHODS=${METHODS:-gt,ours,profile,agnostic}
-CASES=${SUITE_CASES:-"hs_4_270 hi_4_270 hx_4_270 hs_8_270 hm_4_270 hs_4_225 hs_2_270 hi_4_225 hi_4_300 hd_4_270 A_4_270 A_2_270 A_8_270 B_4_270 C_4_270 D_4_270 E_4_270 A_4_225"}
+CASES=${SUITE_CASES:-"hs_4_270 hi_4_270 hx_4_270 hs_8_270 hm_4_270 hs_4_225 hs_2_270 hi_4_225 hi_4_300 hd_4_270 hm_8_270 hi_8_270 rotterdam_4_270 A_4_270 A_2_270 A_8_270 B_4_270 C_4_270 D_4_270 E_4_270 A_4_225"}
 CORRIDOR_CITY=${CORRIDOR_CITY-A}
 T=()
 [ -n "${THREADS:-}" ] && T=(--threads "$THREADS")
@@ -38,9 +41,24 @@ mkdir -p "$OUT/cfd" "$OUT/eval" "$OUT/corridor" "$OUT/logs" "$OUT/cities"
 . scripts/lib.sh
 echo "suite: start $(stamp)" | tee -a "$OUT/logs/suite.log"
 
-# The height map of suite city $1: a sample city, or a held-out 480 m city made on first use.
+# The height map of suite city $1: a sample city, a real district imported from REAL_CITIES on
+# first use, or a held-out 480 m city made on first use.
 city_npy() {
   if [ -f "data/cities/$1.npy" ]; then echo "data/cities/$1.npy"; return; fi
+  local real=""
+  case $1 in
+    rotterdam) real=rotterdam-delfshaven.city.json ;;
+    berlin) real=berlin-prenzlauerberg-osm.geojson ;;
+    brussels) real=brussels-place-saint-jean-osm.geojson ;;
+  esac
+  if [ -n "$real" ]; then
+    local f="$OUT/cities/$1.npy" src="${REAL_CITIES:-../shared/data/real-cities}/$real"
+    if [ ! -f "$f" ]; then
+      [ -f "$src" ] || { echo "suite: city $1 needs $src (set REAL_CITIES to its folder)" >&2; return 1; }
+      "$G" city import "$src" --cell 4 --out "$f" >&2
+    fi
+    echo "$f"; return
+  fi
   local style seed
   case $1 in
     hs) style=suburban seed=4003 ;;

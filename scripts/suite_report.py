@@ -244,8 +244,16 @@ def main():
         side_city = a.out / "cities" / f"{case.split('_')[0]}.json"
         if side_city.is_file():
             c = json.loads(side_city.read_text())
-            lines += [f"Held-out {c['size'][0]:g} m × {c['size'][1]:g} m city: `geowind city synth "
-                      f"--style {c['style']} --size {c['size'][0]:g} --seed {c['seed']}`.", ""]
+            if c.get("generator") == "geowind city import":
+                src = Path(c.get("source_file", "?")).name
+                lines += [f"Real district, held out (no real city is in the training set): "
+                          f"`geowind city import {src} --cell 4`, {c.get('buildings', '?')} "
+                          "buildings (../shared/data/README.md gives source and licence; "
+                          "docs/import.md).", ""]
+            else:
+                lines += [f"Held-out {c['size'][0]:g} m × {c['size'][1]:g} m city: `geowind city "
+                          f"synth --style {c['style']} --size {c['size'][0]:g} --seed "
+                          f"{c['seed']}`.", ""]
         side = read_cfd_side(a.out / "cfd" / f"{case}.json")
         if side:
             lines += [side, ""]
