@@ -214,7 +214,11 @@ def main():
               "data/models/base (docs/accuracy.md)",
               "- cities hs, hi, hx, hm, hd: held-out 480 m cities the suite synthesizes "
               "(`geowind city synth --size 480`, seeds 4001-4005, used by neither the training "
-              "set nor the sample cities)", ""]
+              "set nor the sample cities)",
+              "- cities rotterdam, brussels, berlin: real districts (Rotterdam Delfshaven LoD2, "
+              "Brussels Place Saint-Jean and Berlin Prenzlauer Berg OSM footprints) the suite "
+              "imports from the shared real-city files (`geowind city import --cell 4`, "
+              "docs/import.md); the training set holds synthetic cities only", ""]
     header_end = len(lines)
     log = a.out / "logs" / "suite.log"
     new_log = log.read_text().strip().splitlines() if log.is_file() else []
@@ -247,8 +251,9 @@ def main():
             if c.get("generator") == "geowind city import":
                 src = Path(c.get("source_file", "?")).name
                 lines += [f"Real district, held out (no real city is in the training set): "
-                          f"`geowind city import {src} --cell 4`, {c.get('buildings', '?')} "
-                          "buildings (../shared/data/README.md gives source and licence; "
+                          f"`geowind city import {src} --cell 4`, "
+                          f"{c.get('buildings', c.get('footprints', '?'))} buildings "
+                          "(../shared/data/README.md gives source and licence; "
                           "docs/import.md).", ""]
             else:
                 lines += [f"Held-out {c['size'][0]:g} m × {c['size'][1]:g} m city: `geowind city "
