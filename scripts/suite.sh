@@ -54,7 +54,8 @@ city_npy() {
   if [ -n "$real" ]; then
     local f="$OUT/cities/$1.npy" src="${REAL_CITIES:-../shared/data/real-cities}/$real"
     if [ ! -f "$f" ]; then
-      [ -f "$src" ] || { echo "suite: city $1 needs $src (set REAL_CITIES to its folder)" >&2; return 1; }
+      # Status 2: an optional input is missing, and the suite skips the case.
+      [ -f "$src" ] || { echo "suite: city $1 needs $src (set REAL_CITIES to its folder)" >&2; return 2; }
       "$G" city import "$src" --cell 4 --out "$f" >&2
     fi
     echo "$f"; return
@@ -66,7 +67,7 @@ city_npy() {
     hx) style=mixed seed=4005 ;;
     hm) style=midrise-grid seed=4001 ;;
     hd) style=dense-highrise seed=4002 ;;
-    *) echo "suite: no city $1 (data/cities/$1.npy or one of hs hi hx hm hd)" >&2; return 1 ;;
+    *) echo "suite: no city $1 (data/cities/$1.npy, one of hs hi hx hm hd, or rotterdam berlin brussels)" >&2; return 1 ;;
   esac
   local f="$OUT/cities/$1.npy"
   [ -f "$f" ] || "$G" city synth --style "$style" --size 480 --seed "$seed" --out "$f" >&2
@@ -95,6 +96,9 @@ if [ "$CFD_JOBS" -gt 1 ]; then
   [ "$per" -ge 1 ] || per=1
   for c in $CASES; do
     IFS=_ read -r city speed dir <<<"$c"
+    status=0
+    city_npy "$city" > /dev/null || status=$?
+    [ "$status" -ne 2 ] || continue # the loop below says it is skipped
     ( T=(--threads "$per"); cfd "$c" "$city" "$speed" "$dir" ) &
     while [ "$(jobs -rp | wc -l)" -ge "$CFD_JOBS" ]; do wait -n; done
   done
@@ -103,6 +107,13 @@ fi
 
 for c in $CASES; do
   IFS=_ read -r city speed dir <<<"$c"
+  status=0
+  city_npy "$city" > /dev/null || status=$?
+  if [ "$status" -eq 2 ]; then
+    echo "suite: skipped $c: its city file is missing" | tee -a "$OUT/logs/suite.log"
+    continue
+  fi
+  [ "$status" -eq 0 ] || exit 1
   cfd "$c" "$city" "$speed" "$dir"
   evaluate "$OUT/eval/$c" "$city" "$c" "$speed" "$dir" 0.2
 done
