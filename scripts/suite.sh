@@ -74,6 +74,16 @@ city_npy() {
   echo "$f"
 }
 
+# Whether suite city $1 is a real district whose file is missing (status 2 of city_npy): its
+# cases are skipped. An unknown city ends the run.
+missing_city() {
+  local status=0
+  city_npy "$1" > /dev/null || status=$?
+  [ "$status" -ne 2 ] || return 0
+  [ "$status" -eq 0 ] || exit 1
+  return 1
+}
+
 cfd() { # name city speed dir
   local city
   city=$(city_npy "$2") || exit 1
@@ -96,9 +106,7 @@ if [ "$CFD_JOBS" -gt 1 ]; then
   [ "$per" -ge 1 ] || per=1
   for c in $CASES; do
     IFS=_ read -r city speed dir <<<"$c"
-    status=0
-    city_npy "$city" > /dev/null || status=$?
-    [ "$status" -ne 2 ] || continue # the loop below says it is skipped
+    ! missing_city "$city" || continue # the loop below says it is skipped
     ( T=(--threads "$per"); cfd "$c" "$city" "$speed" "$dir" ) &
     while [ "$(jobs -rp | wc -l)" -ge "$CFD_JOBS" ]; do wait -n; done
   done
@@ -107,13 +115,10 @@ fi
 
 for c in $CASES; do
   IFS=_ read -r city speed dir <<<"$c"
-  status=0
-  city_npy "$city" > /dev/null || status=$?
-  if [ "$status" -eq 2 ]; then
+  if missing_city "$city"; then
     echo "suite: skipped $c: its city file is missing" | tee -a "$OUT/logs/suite.log"
     continue
   fi
-  [ "$status" -eq 0 ] || exit 1
   cfd "$c" "$city" "$speed" "$dir"
   evaluate "$OUT/eval/$c" "$city" "$c" "$speed" "$dir" 0.2
 done
