@@ -94,9 +94,15 @@ evaluate() { # dir city name speed dir corridor
   echo "suite: eval $1 start $(stamp)" | tee -a "$OUT/logs/suite.log"
   local city
   city=$(city_npy "$2") || exit 1
+  # An evaluation begun before ours planned in each mission's corridor prediction (its
+  # run.json records no ours_wind) is continued the way it began, in the full field.
+  local ours=(--ours-wind corridor)
+  if [ -f "$1/run.json" ] && ! grep -q '"ours_wind"' "$1/run.json"; then
+    ours=(--ours-wind full)
+  fi
   "$G" "${T[@]}" eval --city "$city" --cfd "$OUT/cfd/$3.npy" --wind "$4,$5" \
     --missions "$MISSIONS" --inits "$INITS" --methods "$METHODS" --corridor "$6" --out "$1" \
-    > "$1.stdout.md"
+    "${ours[@]}" > "$1.stdout.md"
   echo "suite: eval $1 end $(stamp)" | tee -a "$OUT/logs/suite.log"
 }
 

@@ -209,6 +209,11 @@ def main():
               "- planner: a trajectory that cuts a roof edge between clearance samples is "
               "re-solved with denser samples instead of dropped since commit 42915a8 (24 Dec "
               "2026, 19:50 UTC; docs/planner.md, \"Clearance refinement\")",
+              "- ours: planned in each mission's own corridor prediction, as `geowind plan` "
+              "predicts at mission time, since 25 Dec 2026 (`eval --ours-wind corridor`, the "
+              "default); evaluations before then planned ours in one full-field prediction "
+              "(`--ours-wind full`), whose patch lattice differs from a corridor's; each case's "
+              "provenance line says which (docs/eval.md, \"Methods\")",
               "- model: data/models/default is the fetch-aware model since commit 5e1c11a (24 "
               "Dec 2026, afternoon); cases evaluated before then used the base model, now "
               "data/models/base (docs/accuracy.md)",
@@ -340,7 +345,11 @@ def provenance(d: Path):
         return ""
     when = datetime.datetime.fromtimestamp(rj.stat().st_mtime, datetime.timezone.utc)
     text = f"Evaluation started {when:%Y-%m-%d %H:%M} UTC"
-    planner = json.loads(rj.read_text()).get("planner")
+    ident = json.loads(rj.read_text())
+    ours = (ident.get("spec") or {}).get("ours_wind", "full")
+    text += ("; ours planned in each mission's corridor prediction" if ours == "corridor"
+             else "; ours planned in one full-field prediction")
+    planner = ident.get("planner")
     if planner is None:
         text += " (planner settings not recorded in its run.json)"
     else:

@@ -55,8 +55,13 @@ fn rows(dir: &Path) -> Vec<Value> {
         .lines()
         .map(|l| {
             let mut v: Value = serde_json::from_str(l).unwrap();
-            // Timings differ between runs; everything else must not.
-            v.as_object_mut().unwrap().remove("plan_s");
+            // Timings differ between runs; everything else must not. A prediction time is
+            // kept as whether there is one (and it is positive).
+            let o = v.as_object_mut().unwrap();
+            o.remove("plan_s");
+            if let Some(t) = o.get_mut("predict_s") {
+                *t = Value::Bool(t.as_f64().is_some_and(|s| s > 0.0));
+            }
             v
         })
         .collect()
@@ -126,12 +131,50 @@ fn eval_plans_every_method_resumes_and_is_deterministic() {
     );
     let csv = std::fs::read_to_string(a.join("summary.csv")).unwrap();
     assert_eq!(csv.lines().count(), 1 + 4 * 4);
-    // The prediction ours planned in, and its timing.
-    assert!(a.join("ours_full.npy").is_file());
+    // Ours planned in each mission's corridor prediction (timed per mission); no full field
+    // was saved for it, but prediction.json times both.
+    assert!(!a.join("ours_full.npy").exists());
+    for r in ra.iter().filter(|r| r["method"] == "ours") {
+        assert_eq!(r["predict_s"], true, "{r}");
+    }
+    assert!(
+        ra.iter()
+            .filter(|r| r["method"] != "ours")
+            .all(|r| r.get("predict_s").is_none())
+    );
     let info: Value =
         serde_json::from_slice(&std::fs::read(a.join("prediction.json")).unwrap()).unwrap();
     assert!(info["full"]["patches"].as_u64().unwrap() >= 1);
     assert_eq!(info["corridor"]["r"], 0.2);
+    assert_eq!(
+        info["ours_planned_in"],
+        "each mission's corridor prediction"
+    );
+
+    // --ours-wind full plans ours in one saved full-field prediction instead. Its ours rows
+    // differ from the corridor's only through the patch lattice; the other methods agree.
+    let f = tmp.path().join("f");
+    ok(eval_n(&f, "1").args(["--ours-wind", "full"]));
+    assert!(f.join("ours_full.npy").is_file());
+    let rf = rows(&f);
+    assert!(rf.iter().all(|r| r.get("predict_s").is_none()));
+    for (x, y) in rf.iter().zip(&ra).filter(|(x, _)| x["method"] != "ours") {
+        assert_eq!(x, y);
+    }
+    // A run.json from before the choice existed (no ours_wind) is a full-field evaluation: it
+    // resumes as one and refuses to be continued as a corridor one.
+    let id_path = f.join("run.json");
+    let mut id: Value = serde_json::from_slice(&std::fs::read(&id_path).unwrap()).unwrap();
+    id["spec"].as_object_mut().unwrap().remove("ours_wind");
+    std::fs::write(&id_path, serde_json::to_string_pretty(&id).unwrap()).unwrap();
+    ok(eval_n(&f, "1").args(["--ours-wind", "full"]));
+    assert_eq!(rows(&f), rf);
+    let o = eval_n(&f, "1").output().unwrap();
+    assert_eq!(
+        o.status.code(),
+        Some(1),
+        "a corridor run into a full-field folder"
+    );
 
     // Same inputs, another folder: identical rows.
     let b = tmp.path().join("b");

@@ -2,7 +2,7 @@
 
 use crate::error::{Error, Result};
 use crate::eval::missions::SamplingRule;
-use crate::eval::run::{EvalSpec, Method};
+use crate::eval::run::{EvalSpec, Method, OursWind};
 use crate::eval::{self, EvalOptions, summary};
 use crate::wind::Wind;
 use clap::Args;
@@ -48,6 +48,13 @@ pub struct EvalArgs {
     /// model's profile.json, else the power law), agnostic (zero wind).
     #[arg(long, value_name = "LIST", default_value = "gt,ours,profile,agnostic")]
     pub methods: String,
+    /// Which prediction ours plans each mission in: "corridor", the mission's own corridor
+    /// prediction at --corridor r, made at mission time as `geowind plan` makes it (one
+    /// prediction per mission, its time in missions.jsonl's predict_s); or "full", one
+    /// full-field prediction for every mission (faster; how evaluations before 25 Dec 2026
+    /// ran). With --corridor full, ours plans in the full field either way.
+    #[arg(long, value_name = "corridor|full", default_value = "corridor", value_parser = ["corridor", "full"])]
+    pub ours_wind: String,
     /// Model folder for ours and profile.
     #[arg(long, value_name = "DIR", default_value_os_t = crate::predict::default_model_dir())]
     pub model: PathBuf,
@@ -99,6 +106,10 @@ pub fn run(a: EvalArgs, threads: Option<usize>) -> Result<()> {
         ));
     }
     crate::io::sidecar::require_field_wind("--cfd", &a.cfd, &wind)?;
+    let ours_wind = match a.ours_wind.as_str() {
+        "full" => OursWind::Full,
+        _ => OursWind::Corridor,
+    };
     let spec = EvalSpec {
         city: a.city,
         cfd: a.cfd,
@@ -109,9 +120,10 @@ pub fn run(a: EvalArgs, threads: Option<usize>) -> Result<()> {
         seed: a.seed,
         config: a.config,
         vehicle: a.vehicle,
-        ours_field: methods
-            .contains(&Method::Ours)
-            .then(|| a.out.join("ours_full.npy")),
+        ours_field: (methods.contains(&Method::Ours)
+            && (ours_wind == OursWind::Full || corridor.is_none()))
+        .then(|| a.out.join("ours_full.npy")),
+        ours_wind,
         model: a.model,
     };
     let planner = match &spec.config {
@@ -138,11 +150,16 @@ pub fn run(a: EvalArgs, threads: Option<usize>) -> Result<()> {
     let (missions, rows) = eval::evaluate(&spec, &opts)?;
     let s = summary::summarize(&rows, &methods);
     let title = format!(
-        "Evaluation: {} at {} m/s from {}°, corridor {}",
+        "Evaluation: {} at {} m/s from {}°, corridor {}; ours planned in {}",
         spec.city.display(),
         wind.speed,
         wind.dir_deg,
-        corridor.map_or("full".to_string(), |r| format!("r = {r}"))
+        corridor.map_or("full".to_string(), |r| format!("r = {r}")),
+        if spec.ours_field.is_some() {
+            "one full-field prediction"
+        } else {
+            "each mission's corridor prediction"
+        }
     );
     let md = s.markdown(&title);
     let md_path = a.out.join("summary.md");

@@ -88,10 +88,15 @@ pub fn evaluate(spec: &EvalSpec, opts: &EvalOptions) -> Result<(Vec<Mission>, Ve
     let resuming = id_path.exists();
     let mut old_id = serde_json::Value::Null;
     if resuming {
-        let old: serde_json::Value = std::fs::read_to_string(&id_path)
+        let mut old: serde_json::Value = std::fs::read_to_string(&id_path)
             .ok()
             .and_then(|t| serde_json::from_str(&t).ok())
             .unwrap_or(serde_json::Value::Null);
+        // Evaluations from before ours could plan in corridor predictions planned it in the
+        // full field (EvalSpec::ours_wind's serde default).
+        if let Some(s) = old.get_mut("spec").and_then(|s| s.as_object_mut()) {
+            s.entry("ours_wind").or_insert_with(|| "full".into());
+        }
         // The mission count may change: the sampler draws missions one after another from
         // the seed, so the first n of a larger run are the n of a smaller one, and a rerun
         // with another --missions grows (or summarizes a prefix of) the same evaluation.
@@ -275,17 +280,14 @@ fn run_pending(
     Ok(out)
 }
 
-/// The full-field prediction `ours` plans in, once per evaluation (skipped when present), and
-/// the inference time of the corridor predictions of the first few missions at this run's
-/// corridor width, recorded in OUT/prediction.json.
+/// The full-field prediction `ours` plans in when it plans in one (`spec.ours_field`, once
+/// per evaluation, skipped when present), and the inference time of the full field and of the
+/// corridor predictions of the first few missions at this run's corridor width, recorded in
+/// OUT/prediction.json.
 fn predict_ours(spec: &EvalSpec, opts: &EvalOptions, missions: &[Mission]) -> Result<()> {
     use crate::predict::{self, Options, Region, corridor::Corridor};
-    let field = spec
-        .ours_field
-        .as_ref()
-        .expect("the CLI sets ours_field when ours is evaluated");
     let info_path = opts.out.join("prediction.json");
-    if field.exists() && info_path.exists() {
+    if info_path.exists() && spec.ours_field.as_ref().is_none_or(|f| f.exists()) {
         return Ok(());
     }
     let params = crate::features::FeatureParams::default();
@@ -294,7 +296,9 @@ fn predict_ours(spec: &EvalSpec, opts: &EvalOptions, missions: &[Mission]) -> Re
     let t = std::time::Instant::now();
     let full = predict::predict(&c, &spec.wind, &model, &params, &Options::new(Region::Full))?;
     let full_s = t.elapsed().as_secs_f64();
-    crate::cli::predict::save(field, &full, &spec.wind, &spec.model, &Region::Full)?;
+    if let Some(field) = &spec.ours_field {
+        crate::cli::predict::save(field, &full, &spec.wind, &spec.model, &Region::Full)?;
+    }
     let mut corridor = serde_json::Value::Null;
     if let Some(r) = spec.corridor {
         let cfg = crate::planner::PlannerConfig::default();
@@ -322,7 +326,7 @@ fn predict_ours(spec: &EvalSpec, opts: &EvalOptions, missions: &[Mission]) -> Re
         "threads": rayon::current_num_threads(),
         "full": {"seconds": full_s, "patches": full.patches_run, "timings": full.timings},
         "corridor": corridor,
-        "note": "ours plans in the full-field prediction; inside the corridor it equals the corridor prediction exactly (tests/predict.rs), so one prediction serves every mission",
+        "ours_planned_in": if spec.ours_field.is_some() { "the full-field prediction" } else { "each mission's corridor prediction" },
     });
     let text = serde_json::to_string_pretty(&info).expect("json");
     crate::io::write_atomic(&info_path, text.as_bytes())

@@ -67,6 +67,22 @@ impl Method {
     }
 }
 
+/// Which prediction `ours` plans each mission in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum OursWind {
+    /// The mission's own corridor prediction at the run's --corridor r, as `geowind plan`
+    /// makes it at mission time (one prediction per mission). With --corridor full, the
+    /// full-field prediction.
+    #[default]
+    Corridor,
+    /// One full-field prediction for every mission: faster, but its patch lattice is the
+    /// standard one, not each corridor's, so inside a corridor it differs from what `plan`
+    /// predicts by the patch-placement error (docs/predict.md, "Lattice"). Evaluations before
+    /// 25 Dec 2026 planned ours this way.
+    Full,
+}
+
 /// Everything a worker needs to rebuild the evaluation setup.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct EvalSpec {
@@ -82,9 +98,17 @@ pub struct EvalSpec {
     pub vehicle: Option<PathBuf>,
     /// Model folder: its weights for `ours`, its profile.json for `profile`.
     pub model: PathBuf,
-    /// The full-field prediction `ours` plans in (written by the parent before the workers
-    /// start; inside a corridor it equals the corridor prediction exactly, tests/predict.rs).
+    /// The full-field prediction `ours` plans in when it plans in one (written by the parent
+    /// before the workers start); None when each mission is predicted in its corridor.
     pub ours_field: Option<PathBuf>,
+    /// Which prediction ours plans in. Absent in run.json of evaluations made before the
+    /// choice existed, which all planned in the full field.
+    #[serde(default = "full_field")]
+    pub ours_wind: OursWind,
+}
+
+fn full_field() -> OursWind {
+    OursWind::Full
 }
 
 /// One line of missions.jsonl: one mission planned with one method.
@@ -121,6 +145,10 @@ pub struct Row {
     pub failure: Option<String>,
     /// Wall seconds of this method's warm starts (RRT + NLP + check).
     pub plan_s: f64,
+    /// Wall seconds of ours' corridor prediction for this mission (one thread), when ours
+    /// plans in the mission's corridor prediction.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub predict_s: Option<f64>,
 }
 
 /// The loaded evaluation setup of one process.
@@ -132,7 +160,36 @@ pub struct Setup {
     pub sdf: Option<GridScalar>,
     cfd: GridWind,
     ours: Option<GridWind>,
+    /// What each mission's corridor prediction needs, when ours plans in one.
+    predictor: Option<Predictor>,
     profile: ProfileWind,
+}
+
+/// The city, model and feature parameters of the corridor predictions.
+struct Predictor {
+    city: city::City,
+    model: crate::fno::Fno,
+    params: crate::features::FeatureParams,
+    r: f64,
+}
+
+impl Predictor {
+    /// The corridor prediction of mission `m`, as the planner reads it (NaN outside the
+    /// prediction as 0 m/s, like a marked field file), and its wall seconds.
+    fn wind(&self, spec: &EvalSpec, cfg: &PlannerConfig, m: &Mission) -> Result<(GridWind, f64)> {
+        use crate::predict::{self, Corridor, Options, Region};
+        let t = Instant::now();
+        let c = Corridor::new(m.start, m.goal, self.r, [cfg.z_min, cfg.z_max])?;
+        let opts = Options::new(Region::Corridor(c));
+        let p = predict::predict(&self.city, &spec.wind, &self.model, &self.params, &opts)?;
+        let data = p
+            .data
+            .into_iter()
+            .map(|v| if v.is_nan() { 0.0 } else { v })
+            .collect();
+        let w = GridWind::new(p.grid, data, Interpolation::CatmullRom)?;
+        Ok((w, t.elapsed().as_secs_f64()))
+    }
 }
 
 impl Setup {
@@ -147,6 +204,17 @@ impl Setup {
             Some(p) => Some(GridWind::from_npy(p, &grid, Interpolation::CatmullRom)?),
             None => None,
         };
+        let predictor = match spec.corridor {
+            Some(r) if spec.methods.contains(&Method::Ours) && spec.ours_field.is_none() => {
+                Some(Predictor {
+                    model: crate::predict::load_model(&spec.model)?,
+                    city: c,
+                    params: fp,
+                    r,
+                })
+            }
+            _ => None,
+        };
         let (profile, _) = crate::windfield::profile_from_model(&spec.model, spec.wind)?;
         Ok(Setup {
             spec: spec.clone(),
@@ -156,6 +224,7 @@ impl Setup {
             sdf,
             cfd,
             ours,
+            predictor,
             profile,
         })
     }
@@ -178,7 +247,7 @@ impl Setup {
             Method::Ours => self
                 .ours
                 .as_ref()
-                .expect("evaluate() predicts the field before planning with ours"),
+                .expect("a full-field ours is loaded when no corridor prediction is made"),
             Method::Profile => &self.profile,
             Method::Agnostic => &ZeroWind,
         }
@@ -187,7 +256,7 @@ impl Setup {
     /// Plan one mission with every method (same warm starts: the RRT depends only on the
     /// mission, the seed and the warm-start index, never on the wind) and evaluate each chosen
     /// trajectory under the CFD field.
-    pub fn plan_mission(&self, m: &Mission) -> Vec<Row> {
+    pub fn plan_mission(&self, m: &Mission) -> Result<Vec<Row>> {
         let (x_range, y_range) = self.ranges();
         let corridor = self
             .spec
@@ -209,8 +278,17 @@ impl Setup {
             .methods
             .iter()
             .map(|&method| {
+                // Ours' corridor prediction is made at mission time, like `plan` makes it; its
+                // time is recorded apart from the planning time.
+                let predicted = match (&self.predictor, method) {
+                    (Some(p), Method::Ours) => Some(p.wind(&self.spec, &self.cfg, m)?),
+                    _ => None,
+                };
                 let t = Instant::now();
-                let wind = self.wind_of(method);
+                let wind: &dyn WindField = match &predicted {
+                    Some((w, _)) => w,
+                    None => self.wind_of(method),
+                };
                 let cands: Vec<Candidate> = (0..self.spec.inits)
                     .map(|r| {
                         planner::run_candidate(
@@ -226,7 +304,9 @@ impl Setup {
                         )
                     })
                     .collect();
-                self.row(m, method, &cands, t.elapsed().as_secs_f64())
+                let mut row = self.row(m, method, &cands, t.elapsed().as_secs_f64());
+                row.predict_s = predicted.map(|(_, s)| s);
+                Ok(row)
             })
             .collect()
     }
@@ -268,6 +348,7 @@ impl Setup {
             min_clearance_m: None,
             failure: None,
             plan_s,
+            predict_s: None,
         };
         let Some(c) = best else {
             row.failure = cands.iter().find_map(|c| {
@@ -337,7 +418,7 @@ pub fn worker() -> Result<()> {
     for line in lines {
         let line = line.map_err(|e| bad(e.to_string()))?;
         let m: Mission = serde_json::from_str(&line).map_err(|e| bad(e.to_string()))?;
-        let rows = setup.plan_mission(&m);
+        let rows = setup.plan_mission(&m)?;
         let text = serde_json::to_string(&rows).expect("rows serialize");
         writeln!(out, "{text}")
             .and_then(|_| out.flush())

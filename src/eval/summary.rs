@@ -354,6 +354,7 @@ mod tests {
             min_clearance_m: None,
             failure: None,
             plan_s: 0.0,
+            predict_s: None,
         }
     }
 
