@@ -594,18 +594,11 @@ pub fn run(a: PlanArgs, threads: Option<usize>) -> Result<()> {
         if let Some(w) = &a.save_wind {
             eprintln!("plan: predicted wind → {}", w.display());
         }
-        // The same field the file holds (f32 both ways; NaN outside the prediction read as
-        // 0 m/s, as GridWind::from_npy reads a marked field), for this process's methods.
-        // Converted in place, not copied: fresh memory is slow (docs/benchmarks.md).
+        // The same field the file holds (f32 both ways), for this process's methods.
         let (timings, patches_run) = (p.timings.clone(), p.patches_run);
-        let data = p
-            .data
-            .into_iter()
-            .map(|v| if v.is_nan() { 0.0 } else { v })
-            .collect();
-        shared.ours = Some(Arc::new(GridWind::new(
+        shared.ours = Some(Arc::new(GridWind::from_prediction(
             p.grid,
-            data,
+            p.data,
             Interpolation::CatmullRom,
         )?));
         predict_s = Some((t.elapsed().as_secs_f64(), timings, patches_run));

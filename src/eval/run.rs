@@ -174,20 +174,14 @@ struct Predictor {
 }
 
 impl Predictor {
-    /// The corridor prediction of mission `m`, as the planner reads it (NaN outside the
-    /// prediction as 0 m/s, like a marked field file), and its wall seconds.
+    /// The corridor prediction of mission `m`, as the planner reads it, and its wall seconds.
     fn wind(&self, spec: &EvalSpec, cfg: &PlannerConfig, m: &Mission) -> Result<(GridWind, f64)> {
         use crate::predict::{self, Corridor, Options, Region};
         let t = Instant::now();
         let c = Corridor::new(m.start, m.goal, self.r, [cfg.z_min, cfg.z_max])?;
         let opts = Options::new(Region::Corridor(c));
         let p = predict::predict(&self.city, &spec.wind, &self.model, &self.params, &opts)?;
-        let data = p
-            .data
-            .into_iter()
-            .map(|v| if v.is_nan() { 0.0 } else { v })
-            .collect();
-        let w = GridWind::new(p.grid, data, Interpolation::CatmullRom)?;
+        let w = GridWind::from_prediction(p.grid, p.data, Interpolation::CatmullRom)?;
         Ok((w, t.elapsed().as_secs_f64()))
     }
 }

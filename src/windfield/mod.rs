@@ -494,6 +494,17 @@ impl GridWind {
         })
     }
 
+    /// A predicted field (`geowind predict`, NaN outside the prediction) as the planner reads
+    /// it: the NaN cells as 0 m/s, the convention of a marked field file ([`NAN_MARKER_KEY`]).
+    /// Converted in place, not copied: fresh memory is slow (docs/benchmarks.md).
+    pub fn from_prediction(grid: Grid3, data: Vec<f32>, interp: Interpolation) -> Result<Self> {
+        let data = data
+            .into_iter()
+            .map(|v| if v.is_nan() { 0.0 } else { v })
+            .collect();
+        GridWind::new(grid, data, interp)
+    }
+
     /// Multiply the field by `s`, e.g. U/U_ref for a reference-speed prediction.
     pub fn scaled(mut self, s: f64) -> Self {
         self.scale *= s;
