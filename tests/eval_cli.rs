@@ -175,6 +175,12 @@ fn eval_plans_every_method_resumes_and_is_deterministic() {
         Some(1),
         "a corridor run into a full-field folder"
     );
+    // Without a corridor ours can only plan in the full field, and run.json says so.
+    let w = tmp.path().join("w");
+    ok(eval_n(&w, "1").args(["--corridor", "full", "--methods", "ours"]));
+    let id: Value = serde_json::from_slice(&std::fs::read(w.join("run.json")).unwrap()).unwrap();
+    assert_eq!(id["spec"]["ours_wind"], "full");
+    assert!(w.join("ours_full.npy").is_file());
 
     // Same inputs, another folder: identical rows.
     let b = tmp.path().join("b");

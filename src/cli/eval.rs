@@ -106,9 +106,10 @@ pub fn run(a: EvalArgs, threads: Option<usize>) -> Result<()> {
         ));
     }
     crate::io::sidecar::require_field_wind("--cfd", &a.cfd, &wind)?;
+    // Without a corridor there is only the full field to plan in (and run.json says so).
     let ours_wind = match a.ours_wind.as_str() {
-        "full" => OursWind::Full,
-        _ => OursWind::Corridor,
+        "corridor" if corridor.is_some() => OursWind::Corridor,
+        _ => OursWind::Full,
     };
     let spec = EvalSpec {
         city: a.city,
@@ -120,9 +121,8 @@ pub fn run(a: EvalArgs, threads: Option<usize>) -> Result<()> {
         seed: a.seed,
         config: a.config,
         vehicle: a.vehicle,
-        ours_field: (methods.contains(&Method::Ours)
-            && (ours_wind == OursWind::Full || corridor.is_none()))
-        .then(|| a.out.join("ours_full.npy")),
+        ours_field: (methods.contains(&Method::Ours) && ours_wind == OursWind::Full)
+            .then(|| a.out.join("ours_full.npy")),
         ours_wind,
         model: a.model,
     };

@@ -72,8 +72,8 @@ impl Method {
 #[serde(rename_all = "lowercase")]
 pub enum OursWind {
     /// The mission's own corridor prediction at the run's --corridor r, as `geowind plan`
-    /// makes it at mission time (one prediction per mission). With --corridor full, the
-    /// full-field prediction.
+    /// makes it at mission time (one prediction per mission). A run without a corridor
+    /// (`--corridor full`) is always `Full`.
     #[default]
     Corridor,
     /// One full-field prediction for every mission: faster, but its patch lattice is the
