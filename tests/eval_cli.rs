@@ -100,6 +100,10 @@ fn eval_plans_every_method_resumes_and_is_deterministic() {
     let o = ok(&mut eval(&a));
     let md = String::from_utf8_lossy(&o.stdout);
     assert!(md.contains("## Energy per km"), "{md}");
+    assert!(
+        md.contains("corridor prediction, made at mission time"),
+        "{md}"
+    );
     let ra = rows(&a);
     assert_eq!(ra.len(), 12, "3 missions × 4 methods");
     for (i, r) in ra.iter().enumerate() {

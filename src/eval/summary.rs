@@ -46,6 +46,9 @@ pub struct Summary {
     /// (regime or None for all, method) → statistics over the common missions.
     pub stats: BTreeMap<(Option<Regime>, Method), Stat>,
     pub regime_counts: BTreeMap<Option<Regime>, usize>,
+    /// Ours' corridor predictions made at mission time (`predict_s` of its rows, every
+    /// mission): mean and largest wall seconds, and how many.
+    pub ours_predict_s: Option<(f64, f64, usize)>,
 }
 
 pub fn summarize(rows: &[Row], methods: &[Method]) -> Summary {
@@ -104,7 +107,17 @@ pub fn summarize(rows: &[Row], methods: &[Method]) -> Summary {
             );
         }
     }
+    let predict_s: Vec<f64> = rows
+        .iter()
+        .filter(|r| r.method == Method::Ours)
+        .filter_map(|r| r.predict_s)
+        .collect();
+    let ours_predict_s = (!predict_s.is_empty()).then(|| {
+        let max = predict_s.iter().copied().fold(0.0, f64::max);
+        (mean_std(&predict_s).0, max, predict_s.len())
+    });
     Summary {
+        ours_predict_s,
         methods: methods.to_vec(),
         missions: by_mission.len(),
         common: common.len(),
@@ -184,6 +197,14 @@ impl Summary {
                 .collect::<Vec<_>>()
                 .join(", ")
         );
+        if let Some((mean, max, n)) = self.ours_predict_s {
+            let _ = writeln!(
+                s,
+                "Ours planned in each mission's corridor prediction, made at mission time: \
+                 {mean:.2} s on average, {max:.2} s at most ({n} missions, one thread per \
+                 worker).\n"
+            );
+        }
         let _ = writeln!(s, "## Energy per km (Wh/km, mean ± std) by regime\n");
         let mut head = "| regime | missions |".to_string();
         let mut rule = "|---|---:|".to_string();
