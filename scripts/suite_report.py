@@ -209,11 +209,13 @@ def main():
               "- planner: a trajectory that cuts a roof edge between clearance samples is "
               "re-solved with denser samples instead of dropped since commit 42915a8 (24 Dec "
               "2026, 19:50 UTC; docs/planner.md, \"Clearance refinement\")",
-              "- ours: planned in each mission's own corridor prediction, as `geowind plan` "
-              "predicts at mission time, since 25 Dec 2026 (`eval --ours-wind corridor`, the "
-              "default); evaluations before then planned ours in one full-field prediction "
-              "(`--ours-wind full`), whose patch lattice differs from a corridor's; each case's "
-              "provenance line says which (docs/eval.md, \"Methods\")",
+              "- ours: `geowind eval` plans ours in each mission's own corridor prediction, "
+              "as `geowind plan` predicts at mission time, since 25 Dec 2026 (`--ours-wind "
+              "corridor`, the default). Evaluations begun before then planned it in one "
+              "full-field prediction (`--ours-wind full`), whose patch lattice differs from a "
+              "corridor's, and are continued that way; each case's provenance line says which, "
+              "and every case carried over from an earlier report is a full-field one "
+              "(docs/eval.md, \"Methods\")",
               "- model: data/models/default is the fetch-aware model since commit 5e1c11a (24 "
               "Dec 2026, afternoon); cases evaluated before then used the base model, now "
               "data/models/base (docs/accuracy.md)",
