@@ -22,7 +22,8 @@
 # corridor study), THREADS (all cores), OUT (results/suite), CFD_JOBS (1: the CFD fields one
 # at a time on THREADS threads; N > 1: all fields first, N at a time on THREADS / N threads
 # each, which gives more fields per hour because the CFD's parallel efficiency is below 1;
-# the fields are the same either way), GEOWIND (a built binary to use instead of building
+# the fields are the same either way), REPLAN_OURS (1: evaluations whose ours planned in the
+# full field plan ours again in corridor predictions, keeping the other methods' rows), GEOWIND (a built binary to use instead of building
 # target/release/geowind, e.g. a copy that keeps running while the checkout is edited).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -95,10 +96,16 @@ evaluate() { # dir city name speed dir corridor
   local city
   city=$(city_npy "$2") || exit 1
   # An evaluation begun before ours planned in each mission's corridor prediction (its
-  # run.json records no ours_wind) is continued the way it began, in the full field.
+  # run.json records no ours_wind, or "full") is continued the way it began, in the full
+  # field; with REPLAN_OURS=1 its ours rows are planned again in corridor predictions
+  # (`--replan ours`) and its other rows are kept.
   local ours=(--ours-wind corridor)
-  if [ -f "$1/run.json" ] && ! grep -q '"ours_wind"' "$1/run.json"; then
-    ours=(--ours-wind full)
+  if [ -f "$1/run.json" ] && ! grep -q '"ours_wind": "corridor"' "$1/run.json"; then
+    if [ "${REPLAN_OURS:-0}" = 1 ]; then
+      ours=(--ours-wind corridor --replan ours)
+    else
+      ours=(--ours-wind full)
+    fi
   fi
   "$G" "${T[@]}" eval --city "$city" --cfd "$OUT/cfd/$3.npy" --wind "$4,$5" \
     --missions "$MISSIONS" --inits "$INITS" --methods "$METHODS" --corridor "$6" --out "$1" \

@@ -179,6 +179,50 @@ fn eval_plans_every_method_resumes_and_is_deterministic() {
         Some(1),
         "a corridor run into a full-field folder"
     );
+    // --replan ours moves that folder to corridor predictions: only ours is planned again
+    // (the other rows stay as written, their timings too), and the result is the corridor
+    // run's first mission.
+    let raw = |d: &Path| -> Vec<String> {
+        let text = std::fs::read_to_string(d.join("missions.jsonl")).unwrap();
+        text.lines()
+            .filter(|l| !l.contains("\"method\":\"ours\""))
+            .map(String::from)
+            .collect()
+    };
+    let kept = raw(&f);
+    assert_eq!(kept.len(), 3);
+    // A settings change ours depends on is refused unless ours is replanned.
+    let o = eval_n(&f, "1")
+        .args(["--replan", "profile"])
+        .output()
+        .unwrap();
+    assert_eq!(
+        o.status.code(),
+        Some(1),
+        "a corridor replan of profile only"
+    );
+    ok(eval_n(&f, "1").args(["--replan", "ours"]));
+    assert_eq!(raw(&f), kept);
+    assert_eq!(rows(&f), ra[..4].to_vec());
+    let info: Value =
+        serde_json::from_slice(&std::fs::read(f.join("prediction.json")).unwrap()).unwrap();
+    assert_eq!(
+        info["ours_planned_in"],
+        "each mission's corridor prediction"
+    );
+    // Interrupted after the drop (ours rows gone, run.json already the corridor run's): a
+    // plain rerun plans only the missing ours rows.
+    let text = std::fs::read_to_string(f.join("missions.jsonl")).unwrap();
+    let without_ours: String = text
+        .lines()
+        .filter(|l| !l.contains("\"method\":\"ours\""))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    std::fs::write(f.join("missions.jsonl"), without_ours).unwrap();
+    ok(&mut eval_n(&f, "1"));
+    assert_eq!(raw(&f), kept);
+    assert_eq!(rows(&f), ra[..4].to_vec());
+
     // Without a corridor ours can only plan in the full field, and run.json says so.
     let w = tmp.path().join("w");
     ok(eval_n(&w, "1").args(["--corridor", "full", "--methods", "ours"]));
@@ -249,6 +293,11 @@ fn bad_eval_arguments_are_clear() {
         (vec!["--corridor", "wide"], "--corridor"),
         (vec!["--corridor", "11"], "between 0.001 and 10"),
         (vec!["--methods", "gt,magic"], "--methods"),
+        (vec!["--replan", "magic"], "--replan"),
+        (
+            vec!["--methods", "gt,ours", "--replan", "profile"],
+            "--replan",
+        ),
         (vec!["--missions", "0"], "--missions"),
         (vec!["--wind", "4"], "--wind"),
         (vec!["--wind", "400,270"], "faster than any wind on record"),

@@ -55,6 +55,14 @@ pub struct EvalArgs {
     /// ran). With --corridor full, ours plans in the full field either way.
     #[arg(long, value_name = "corridor|full", default_value = "corridor", value_parser = ["corridor", "full"])]
     pub ours_wind: String,
+    /// Methods to plan again in the existing evaluation in --out, comma-separated: their rows
+    /// are dropped and planned anew with this command's settings, the other methods' rows are
+    /// kept (a method's row does not depend on the others'). With ours in the list,
+    /// --ours-wind may differ from the recorded run (e.g. move an evaluation that planned ours
+    /// in the full field to corridor predictions); with ours and profile, --model may too.
+    /// Interrupted, it resumes as a plain rerun without --replan.
+    #[arg(long, value_name = "LIST")]
+    pub replan: Option<String>,
     /// Model folder for ours and profile.
     #[arg(long, value_name = "DIR", default_value_os_t = crate::predict::default_model_dir())]
     pub model: PathBuf,
@@ -105,6 +113,29 @@ pub fn run(a: EvalArgs, threads: Option<usize>) -> Result<()> {
             "give at least 1",
         ));
     }
+    let replan = match &a.replan {
+        Some(list) => Method::parse(list).map_err(|_| {
+            Error::bad_arg(
+                "--replan",
+                format!("'{list}' is not a list of methods"),
+                "give a comma-separated list of gt, ours, profile, agnostic",
+            )
+        })?,
+        None => Vec::new(),
+    };
+    if let Some(m) = replan.iter().find(|m| !methods.contains(m)) {
+        return Err(Error::bad_arg(
+            "--replan",
+            format!("'{}' is not one of this evaluation's --methods", m.name()),
+            "replan only methods listed in --methods",
+        ));
+    }
+    if !replan.is_empty() && !a.out.join("run.json").exists() {
+        eprintln!(
+            "note: --replan: {} holds no evaluation yet, so every method is planned",
+            a.out.display()
+        );
+    }
     crate::io::sidecar::require_field_wind("--cfd", &a.cfd, &wind)?;
     // Without a corridor there is only the full field to plan in (and run.json says so).
     let ours_wind = match a.ours_wind.as_str() {
@@ -145,6 +176,7 @@ pub fn run(a: EvalArgs, threads: Option<usize>) -> Result<()> {
             clearance_m: planner.clearance + 2.0,
         },
         progress: !a.quiet && std::io::stderr().is_terminal(),
+        replan,
     };
     let t = std::time::Instant::now();
     let (missions, rows) = eval::evaluate(&spec, &opts)?;

@@ -8,8 +8,8 @@ pub mod summary;
 
 use crate::error::{Error, Result};
 use missions::{Mission, SamplingRule};
-use run::{EvalSpec, Row, Setup, Worker};
-use std::collections::BTreeMap;
+use run::{EvalSpec, Method, Row, Setup, Task, Worker};
+use std::collections::{BTreeMap, BTreeSet};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::{Mutex, mpsc};
@@ -20,6 +20,24 @@ pub struct EvalOptions {
     pub workers: usize,
     pub rule: SamplingRule,
     pub progress: bool,
+    /// Methods to plan again in an existing evaluation (`--replan`): their rows are dropped
+    /// and planned anew, the other methods' rows are kept, and the settings that only these
+    /// methods depend on may differ from the recorded ones ([`replannable_keys`]).
+    pub replan: Vec<Method>,
+}
+
+/// The spec keys whose change only the `replan`ned methods feel, so a replan may change them:
+/// which prediction ours plans in (and the full-field file that goes with it) when ours is
+/// replanned; the model folder when both of its users, ours and profile, are.
+fn replannable_keys(replan: &[Method]) -> Vec<&'static str> {
+    let mut keys = Vec::new();
+    if replan.contains(&Method::Ours) {
+        keys.extend(["ours_wind", "ours_field"]);
+        if replan.contains(&Method::Profile) {
+            keys.push("model");
+        }
+    }
+    keys
 }
 
 /// What identifies a run; a resumed run must match it.
@@ -38,11 +56,16 @@ fn run_identity(spec: &EvalSpec, opts: &EvalOptions) -> Result<serde_json::Value
     }))
 }
 
-/// A run identity without its mission count (see `evaluate`).
-fn without_mission_count(id: &serde_json::Value) -> serde_json::Value {
+/// A run identity without its mission count (see `evaluate`) and without the spec `keys`.
+fn without_mission_count(id: &serde_json::Value, keys: &[&str]) -> serde_json::Value {
     let mut id = id.clone();
     if let Some(o) = id.as_object_mut() {
         o.remove("missions");
+        if let Some(s) = o.get_mut("spec").and_then(|s| s.as_object_mut()) {
+            for k in keys {
+                s.remove(*k);
+            }
+        }
     }
     id
 }
@@ -100,7 +123,8 @@ pub fn evaluate(spec: &EvalSpec, opts: &EvalOptions) -> Result<(Vec<Mission>, Ve
         // The mission count may change: the sampler draws missions one after another from
         // the seed, so the first n of a larger run are the n of a smaller one, and a rerun
         // with another --missions grows (or summarizes a prefix of) the same evaluation.
-        if without_mission_count(&old) != without_mission_count(&id) {
+        let keys = replannable_keys(&opts.replan);
+        if without_mission_count(&old, &keys) != without_mission_count(&id, &keys) {
             return Err(Error::bad_file(
                 &id_path,
                 "belongs to an evaluation with other inputs or settings",
@@ -166,19 +190,44 @@ pub fn evaluate(spec: &EvalSpec, opts: &EvalOptions) -> Result<(Vec<Mission>, Ve
             ));
         }
     }
-    let n_methods = spec.methods.len();
-    let mut have: BTreeMap<usize, usize> = BTreeMap::new();
-    for r in &rows {
-        *have.entry(r.mission).or_default() += 1;
+    if !opts.replan.is_empty() && resuming {
+        // Dropped from the file too, before any new row is appended: an interrupted replan
+        // resumes as a run whose missions lack those methods' rows.
+        let before = rows.len() + beyond.len();
+        rows.retain(|r| !opts.replan.contains(&r.method));
+        beyond.retain(|r| !opts.replan.contains(&r.method));
+        if rows.len() + beyond.len() < before {
+            write_rows(&rows_path, rows.iter().chain(&beyond))?;
+        }
+        if opts.replan.contains(&Method::Ours) {
+            // Rewritten by predict_ours for the prediction ours now plans in.
+            let info = opts.out.join("prediction.json");
+            if info.exists() {
+                std::fs::remove_file(&info).map_err(|e| Error::io(&info, e))?;
+            }
+        }
     }
-    let pending: Vec<Mission> = missions
+    // The methods each mission still lacks (a row per mission and method; a duplicate, which
+    // only an edited file has, is dropped).
+    let mut have: BTreeMap<usize, BTreeSet<Method>> = BTreeMap::new();
+    rows.retain(|r| have.entry(r.mission).or_default().insert(r.method));
+    let pending: Vec<Task> = missions
         .iter()
-        .copied()
-        .filter(|m| have.get(&m.index).copied().unwrap_or(0) < n_methods)
+        .filter_map(|m| {
+            let done = have.get(&m.index);
+            let methods: Vec<Method> = spec
+                .methods
+                .iter()
+                .copied()
+                .filter(|x| done.is_none_or(|d| !d.contains(x)))
+                .collect();
+            (!methods.is_empty()).then_some(Task {
+                mission: *m,
+                methods,
+            })
+        })
         .collect();
-    // A mission with only some methods written (impossible unless edited) is redone whole.
-    rows.retain(|r| have.get(&r.mission).copied().unwrap_or(0) >= n_methods);
-    if spec.methods.contains(&run::Method::Ours) {
+    if spec.methods.contains(&Method::Ours) {
         predict_ours(spec, opts, &missions)?;
     }
     if !pending.is_empty() {
@@ -189,19 +238,24 @@ pub fn evaluate(spec: &EvalSpec, opts: &EvalOptions) -> Result<(Vec<Mission>, Ve
     rows.sort_by_key(|r| (r.mission, r.method));
     beyond.sort_by_key(|r| (r.mission, r.method));
     // Rewrite in mission order (resumed runs append out of order otherwise).
+    write_rows(&rows_path, rows.iter().chain(&beyond))?;
+    Ok((missions, rows))
+}
+
+/// Replace missions.jsonl by `rows`, atomically.
+fn write_rows<'a>(path: &Path, rows: impl Iterator<Item = &'a Row>) -> Result<()> {
     let mut text = String::new();
-    for r in rows.iter().chain(&beyond) {
+    for r in rows {
         text.push_str(&serde_json::to_string(r).expect("rows serialize"));
         text.push('\n');
     }
-    crate::io::write_atomic(&rows_path, text.as_bytes())?;
-    Ok((missions, rows))
+    crate::io::write_atomic(path, text.as_bytes())
 }
 
 fn run_pending(
     spec: &EvalSpec,
     opts: &EvalOptions,
-    pending: &[Mission],
+    pending: &[Task],
     rows_path: &Path,
 ) -> Result<Vec<Row>> {
     let bar = if opts.progress {
@@ -221,7 +275,7 @@ fn run_pending(
     let queue = Mutex::new(
         pending
             .iter()
-            .copied()
+            .cloned()
             .collect::<std::collections::VecDeque<_>>(),
     );
     let (tx, rx) = mpsc::channel::<Result<Vec<Row>>>();

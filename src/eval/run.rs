@@ -199,7 +199,9 @@ impl Setup {
             None => None,
         };
         let predictor = match spec.corridor {
-            Some(r) if spec.methods.contains(&Method::Ours) && spec.ours_field.is_none() => {
+            Some(r)
+                if spec.methods.contains(&Method::Ours) && spec.ours_wind == OursWind::Corridor =>
+            {
                 Some(Predictor {
                     model: crate::predict::load_model(&spec.model)?,
                     city: c,
@@ -247,10 +249,11 @@ impl Setup {
         }
     }
 
-    /// Plan one mission with every method (same warm starts: the RRT depends only on the
-    /// mission, the seed and the warm-start index, never on the wind) and evaluate each chosen
-    /// trajectory under the CFD field.
-    pub fn plan_mission(&self, m: &Mission) -> Result<Vec<Row>> {
+    /// Plan one mission with `methods` (same warm starts: the RRT depends only on the mission,
+    /// the seed and the warm-start index, never on the wind, so a method's row does not depend
+    /// on which other methods are planned beside it) and evaluate each chosen trajectory under
+    /// the CFD field.
+    pub fn plan_mission(&self, m: &Mission, methods: &[Method]) -> Result<Vec<Row>> {
         let (x_range, y_range) = self.ranges();
         let corridor = self
             .spec
@@ -268,8 +271,7 @@ impl Setup {
             .seed
             .wrapping_mul(0x9E37_79B9_7F4A_7C15)
             .wrapping_add(m.index as u64);
-        self.spec
-            .methods
+        methods
             .iter()
             .map(|&method| {
                 // Ours' corridor prediction is made at mission time, like `plan` makes it; its
@@ -392,8 +394,15 @@ impl Setup {
     }
 }
 
-/// `geowind eval-worker`: the spec on the first stdin line, then one mission per line; one
-/// line of rows (a JSON array) per mission on stdout.
+/// One mission for a worker, with the methods still to plan for it.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Task {
+    pub mission: Mission,
+    pub methods: Vec<Method>,
+}
+
+/// `geowind eval-worker`: the spec on the first stdin line, then one [`Task`] per line; one
+/// line of rows (a JSON array) per task on stdout.
 pub fn worker() -> Result<()> {
     let stdin = std::io::stdin();
     let mut lines = stdin.lock().lines();
@@ -411,8 +420,8 @@ pub fn worker() -> Result<()> {
         .map_err(|e| Error::io(Path::new("<stdout>"), e))?;
     for line in lines {
         let line = line.map_err(|e| bad(e.to_string()))?;
-        let m: Mission = serde_json::from_str(&line).map_err(|e| bad(e.to_string()))?;
-        let rows = setup.plan_mission(&m)?;
+        let t: Task = serde_json::from_str(&line).map_err(|e| bad(e.to_string()))?;
+        let rows = setup.plan_mission(&t.mission, &t.methods)?;
         let text = serde_json::to_string(&rows).expect("rows serialize");
         writeln!(out, "{text}")
             .and_then(|_| out.flush())
@@ -461,8 +470,9 @@ impl Worker {
         Ok(w)
     }
 
-    pub fn plan(&mut self, m: &Mission) -> Result<Vec<Row>> {
-        let text = serde_json::to_string(m).expect("missions serialize");
+    pub fn plan(&mut self, task: &Task) -> Result<Vec<Row>> {
+        let m = &task.mission;
+        let text = serde_json::to_string(task).expect("tasks serialize");
         let fail = |e: String| Error::Numerical(format!("eval worker: {e}"));
         writeln!(self.stdin, "{text}")
             .and_then(|_| self.stdin.flush())
