@@ -213,9 +213,11 @@ def main():
               "as `geowind plan` predicts at mission time, since 25 Dec 2026 (`--ours-wind "
               "corridor`, the default). Evaluations begun before then planned it in one "
               "full-field prediction (`--ours-wind full`), whose patch lattice differs from a "
-              "corridor's, and are continued that way; each case's provenance line says which, "
-              "and every case carried over from an earlier report is a full-field one "
-              "(docs/eval.md, \"Methods\")",
+              "corridor's; such a folder is continued that way, or has its ours rows planned "
+              "again in corridor predictions with `--replan ours` (`REPLAN_OURS=1`), its other "
+              "methods' rows kept. Each case's provenance line says which, and every case "
+              "carried over from an earlier report is a full-field one (docs/eval.md, "
+              "\"Methods\")",
               "- model: data/models/default is the fetch-aware model since commit 5e1c11a (24 "
               "Dec 2026, afternoon); cases evaluated before then used the base model, now "
               "data/models/base (docs/accuracy.md)",
