@@ -86,10 +86,13 @@ def overview(lines):
     sections (fresh or carried over): whether ours < profile < agnostic held and ours' share of
     the ground-truth saving, per regime, and ours' all-regime overhead."""
     rows, case = [], None
+    ours_in = {}  # a case section's provenance line names the prediction ours planned in
     for line in lines:
         if line.startswith("## ") and line.endswith("(city · m/s · direction)"):
             case = line[3:].split(" (")[0]
             rows.append([case, {}])
+        elif case and "ours planned in each mission's corridor prediction" in line:
+            ours_in[case] = "corridor"
         elif case and line.startswith("| ") and rows and line.split(" | ")[0][2:] in REGIMES:
             cells = [c.strip() for c in line.strip("|").split("|")]
             if len(cells) == 4 and (cells[1].startswith(("yes", "no", "–"))):
@@ -99,13 +102,16 @@ def overview(lines):
         return []
     out = ["## Overview", "",
            "Per evaluated case: ours < profile < agnostic (yes/no) and ours' share of the "
-           "ground-truth saving, per regime; ours' overhead vs ground truth over all regimes.",
-           "", "| case | all | tail | head | cross | ours' overhead (all) |",
-           "|---|---|---|---|---|---:|"]
+           "ground-truth saving, per regime; ours' overhead vs ground truth over all regimes; "
+           "the prediction ours planned in (each mission's corridor prediction, as `plan` "
+           "makes it, or one full-field prediction).",
+           "", "| case | all | tail | head | cross | ours' overhead (all) | ours planned in |",
+           "|---|---|---|---|---|---:|---|"]
     for case, v in rows:
         cell = lambda g: (f"{v[g][1].split(' ')[0]}, {v[g][2].split(' ')[0]}" if g in v else "–")
         over = v["all"][3] if "all" in v else "–"
-        out.append(f"| {case} | " + " | ".join(cell(g) for g in REGIMES) + f" | {over} |")
+        out.append(f"| {case} | " + " | ".join(cell(g) for g in REGIMES)
+                   + f" | {over} | {ours_in.get(case, 'full field')} |")
     return out + [""]
 
 
