@@ -23,8 +23,9 @@
 # at a time on THREADS threads; N > 1: all fields first, N at a time on THREADS / N threads
 # each, which gives more fields per hour because the CFD's parallel efficiency is below 1;
 # the fields are the same either way), REPLAN_OURS (1: evaluations whose ours planned in the
-# full field plan ours again in corridor predictions, keeping the other methods' rows), GEOWIND (a built binary to use instead of building
-# target/release/geowind, e.g. a copy that keeps running while the checkout is edited).
+# full field plan ours again in corridor predictions, keeping the other methods' rows),
+# GEOWIND (a built binary to use instead of building target/release/geowind, e.g. a copy that
+# keeps running while the checkout is edited).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-results/suite}
