@@ -212,12 +212,7 @@ fn eval_plans_every_method_resumes_and_is_deterministic() {
     );
     // Interrupted after the drop (ours rows gone, run.json already the corridor run's): a
     // plain rerun plans only the missing ours rows.
-    let text = std::fs::read_to_string(f.join("missions.jsonl")).unwrap();
-    let without_ours: String = text
-        .lines()
-        .filter(|l| !l.contains("\"method\":\"ours\""))
-        .map(|l| format!("{l}\n"))
-        .collect();
+    let without_ours: String = raw(&f).iter().map(|l| format!("{l}\n")).collect();
     std::fs::write(f.join("missions.jsonl"), without_ours).unwrap();
     ok(&mut eval_n(&f, "1"));
     assert_eq!(raw(&f), kept);

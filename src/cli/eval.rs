@@ -88,7 +88,7 @@ pub struct EvalArgs {
 
 pub fn run(a: EvalArgs, threads: Option<usize>) -> Result<()> {
     let wind = Wind::parse("--wind", &a.wind)?;
-    let methods = Method::parse(&a.methods)?;
+    let methods = Method::parse("--methods", &a.methods)?;
     let corridor = match a.corridor.as_str() {
         "full" | "none" => None,
         s => {
@@ -114,13 +114,7 @@ pub fn run(a: EvalArgs, threads: Option<usize>) -> Result<()> {
         ));
     }
     let replan = match &a.replan {
-        Some(list) => Method::parse(list).map_err(|_| {
-            Error::bad_arg(
-                "--replan",
-                format!("'{list}' is not a list of methods"),
-                "give a comma-separated list of gt, ours, profile, agnostic",
-            )
-        })?,
+        Some(list) => Method::parse("--replan", list)?,
         None => Vec::new(),
     };
     if let Some(m) = replan.iter().find(|m| !methods.contains(m)) {
@@ -129,12 +123,6 @@ pub fn run(a: EvalArgs, threads: Option<usize>) -> Result<()> {
             format!("'{}' is not one of this evaluation's --methods", m.name()),
             "replan only methods listed in --methods",
         ));
-    }
-    if !replan.is_empty() && !a.out.join("run.json").exists() {
-        eprintln!(
-            "note: --replan: {} holds no evaluation yet, so every method is planned",
-            a.out.display()
-        );
     }
     crate::io::sidecar::require_field_wind("--cfd", &a.cfd, &wind)?;
     // Without a corridor there is only the full field to plan in (and run.json says so).

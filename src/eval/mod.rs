@@ -190,7 +190,12 @@ pub fn evaluate(spec: &EvalSpec, opts: &EvalOptions) -> Result<(Vec<Mission>, Ve
             ));
         }
     }
-    if !opts.replan.is_empty() && resuming {
+    if !opts.replan.is_empty() && !resuming {
+        eprintln!(
+            "note: --replan: {} holds no evaluation yet, so every method is planned",
+            opts.out.display()
+        );
+    } else if !opts.replan.is_empty() {
         // Dropped from the file too, before any new row is appended: an interrupted replan
         // resumes as a run whose missions lack those methods' rows.
         let before = rows.len() + beyond.len();

@@ -34,7 +34,8 @@ pub enum Method {
 }
 
 impl Method {
-    pub fn parse(list: &str) -> Result<Vec<Method>> {
+    /// A comma-separated list of method names, given with command-line flag `flag`.
+    pub fn parse(flag: &str, list: &str) -> Result<Vec<Method>> {
         let mut out = Vec::new();
         for s in list.split(',').map(str::trim) {
             let m = match s {
@@ -44,7 +45,7 @@ impl Method {
                 "ours" => Method::Ours,
                 other => {
                     return Err(Error::bad_arg(
-                        "--methods",
+                        flag,
                         format!("'{other}' is not a method"),
                         "give a comma-separated list of gt, ours, profile, agnostic",
                     ));
