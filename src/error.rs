@@ -22,7 +22,7 @@ pub enum Error {
         fix: String,
     },
     /// The operating system refused a read or write.
-    #[error("{}: {source}", path.display())]
+    #[error("{}: {source}{}", path.display(), io_fix(.source))]
     Io {
         path: PathBuf,
         #[source]
@@ -68,6 +68,19 @@ impl Error {
     }
 }
 
+/// The fix line of an I/O error whose cause the user can act on, else nothing.
+fn io_fix(e: &std::io::Error) -> &'static str {
+    use std::io::ErrorKind;
+    match e.kind() {
+        ErrorKind::NotFound => {
+            "\n  fix: check the path (a relative path starts at the current directory)"
+        }
+        ErrorKind::PermissionDenied => "\n  fix: check the file's and its folder's permissions",
+        ErrorKind::StorageFull => "\n  fix: free disk space or write to another disk",
+        _ => "",
+    }
+}
+
 /// A number as a message shows it: plain in the everyday range, in exponent form when tiny or
 /// huge (Rust's `{}` writes 1e-300 with three hundred zeros).
 pub fn show_number(v: f64) -> String {
@@ -89,5 +102,16 @@ mod tests {
         assert_eq!(super::show_number(1e-300), "1e-300");
         assert_eq!(super::show_number(1e30), "1e30");
         assert_eq!(super::show_number(f64::NAN), "NaN");
+    }
+
+    #[test]
+    fn a_missing_file_says_to_check_the_path_and_other_io_errors_add_nothing() {
+        use std::io::{Error as IoError, ErrorKind};
+        let p = std::path::Path::new("city.npy");
+        let missing = super::Error::io(p, IoError::from(ErrorKind::NotFound)).to_string();
+        assert!(missing.starts_with("city.npy: "), "{missing}");
+        assert!(missing.contains("\n  fix: check the path"), "{missing}");
+        let other = super::Error::io(p, IoError::other("disk on fire")).to_string();
+        assert_eq!(other, "city.npy: disk on fire");
     }
 }

@@ -825,6 +825,13 @@ fn plan_uses_the_prediction_and_compares_methods() {
     assert_eq!(lone["planning_wind"]["kind"], "ours");
     assert!(lone["planning_wind"]["file"].is_null(), "{lone}");
     assert_eq!(lone["energy_wh"], ours["energy_wh"]);
+    // Its summary's time line counts the prediction it waited on, with the patches run.
+    let summary = String::from_utf8_lossy(&o.stdout);
+    let patches = lone["prediction"]["patches"].as_u64().unwrap();
+    assert!(
+        summary.contains(&format!(" s ({patches} patches), setup ")),
+        "{summary}"
+    );
     // A model folder with profile.json: `profile` plans with that table (speed U·u_over_uref).
     let m2 = dir.path().join("model");
     std::fs::create_dir(&m2).unwrap();

@@ -707,7 +707,12 @@ pub fn run(a: PlanArgs, threads: Option<usize>) -> Result<()> {
                 serde_json::to_string_pretty(&doc).expect("plans serialize")
             );
         } else {
-            print_summary(&doc, &times);
+            // Only ours' plan waited on the prediction, so only its summary names it.
+            let predicted = match (&spec.planning, &predict_s) {
+                (PlanningWind::Ours(_), Some((s, _, n))) => Some((*s, *n)),
+                _ => None,
+            };
+            print_summary(&doc, &times, predicted);
         }
         if a.timings {
             if let Some((s, tm, n)) = &predict_s {
@@ -1190,7 +1195,8 @@ fn plan_json(
     doc
 }
 
-fn print_summary(doc: &serde_json::Value, times: &Times) {
+/// `prediction`: seconds and patches of the corridor prediction ours planned in, when it did.
+fn print_summary(doc: &serde_json::Value, times: &Times, prediction: Option<(f64, usize)>) {
     let f = |k: &str| doc[k].as_f64().unwrap_or(f64::NAN);
     let feasible = doc["feasible"].as_bool().unwrap_or(false);
     let ok = doc["candidates"]
@@ -1227,8 +1233,11 @@ fn print_summary(doc: &serde_json::Value, times: &Times) {
         Some(c) => println!("  min clearance   {c:10.2} m"),
         None => println!("  min clearance        (no buildings)"),
     }
+    let predicted = prediction.map_or(String::new(), |(s, n)| {
+        format!("prediction {s:.3} s ({n} patches), ")
+    });
     println!(
-        "  time            setup {:.3} s (city {:.3}, SDF {:.3}, wind {:.3}), warm starts {:.3} s on {} {} (RRT {:.3} s, NLP {:.3} s, check {:.3} s in total), total {:.3} s",
+        "  time            {predicted}setup {:.3} s (city {:.3}, SDF {:.3}, wind {:.3}), warm starts {:.3} s on {} {} (RRT {:.3} s, NLP {:.3} s, check {:.3} s in total), total {:.3} s",
         times.setup.load_city_s + times.setup.geometry_s + times.setup.planning_wind_s,
         times.setup.load_city_s,
         times.setup.geometry_s,
