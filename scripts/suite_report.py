@@ -348,13 +348,14 @@ def main():
 
 
 def provenance(d: Path):
-    """When the eval in folder d started (its run.json) and, where run.json records them (since
-    21 Dec 2026), whether its warm starts were spread over the flight band (docs/planner.md)."""
+    """When the eval in folder d started or was last replanned (its run.json, which `--replan`
+    rewrites) and, where run.json records them (since 21 Dec 2026), whether its warm starts
+    were spread over the flight band (docs/planner.md)."""
     rj = d / "run.json"
     if not rj.is_file():
         return ""
     when = datetime.datetime.fromtimestamp(rj.stat().st_mtime, datetime.timezone.utc)
-    text = f"Evaluation started {when:%Y-%m-%d %H:%M} UTC"
+    text = f"Evaluation started (or last replanned) {when:%Y-%m-%d %H:%M} UTC"
     ident = json.loads(rj.read_text())
     ours = (ident.get("spec") or {}).get("ours_wind", "full")
     text += ("; ours planned in each mission's corridor prediction" if ours == "corridor"
