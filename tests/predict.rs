@@ -483,6 +483,75 @@ fn corridor_and_full_agree_inside_the_corridor() {
     assert!(phases.iter().all(|l| l.axes[0].starts[0] > 0));
 }
 
+/// A corridor whose dilated band needs one more patch level for at most one overlap of
+/// layers (band 10–32 m: layers 4–24, levels at 4 and 8 of 16 with overlap 4) drops that
+/// level when no roof reaches the top layers, and continues them from the layer below by the
+/// power law; below the dropped level's first layer the field is the one with every level.
+#[test]
+fn top_layers_continue_the_layer_below_by_the_power_law() {
+    let band = [10.0, 32.0];
+    let mut h = random_city(12, 90, 80);
+    h.heights.iter_mut().for_each(|z| *z = z.min(20.0));
+    let c = Corridor::new([30.0, 40.0, 20.0], [330.0, 120.0, 20.0], 0.2, band).unwrap();
+    let w = wind(4.0, 270.0);
+    let predict_with = |h: &HeightMap, continue_top: bool| {
+        let mut o = Options::new(Region::Corridor(c.clone()));
+        o.continue_top = continue_top;
+        predict::predict(&City::Heights(h.clone()), &w, &model(), &params(), &o).unwrap()
+    };
+    let (cont, every) = (predict_with(&h, true), predict_with(&h, false));
+    assert_eq!(every.lattice.axes[0].starts, [4, 8]);
+    assert_eq!(cont.lattice.axes[0].starts, [4]);
+    assert_eq!(cont.patches_run * 2, every.patches_run);
+    let top = cont.top_continued.expect("the top layers are continued");
+    assert_eq!(top.layers, [20, 24]);
+    assert_eq!(top.heights_m, [30.0, 36.0]);
+    assert!(every.top_continued.is_none());
+    // The same cells hold a value: every continued cell had one below it.
+    assert_eq!(cont.predicted_cells(), every.predicted_cells());
+    let g = cont.grid;
+    let (mut continued, mut changed) = (0, 0);
+    for k in 0..g.nz {
+        for j in 0..g.ny {
+            for i in 0..g.nx {
+                let n = 3 * g.idx(k, j, i);
+                let (a, b) = (&cont.data[n..n + 3], &every.data[n..n + 3]);
+                if k < 8 {
+                    // Below the dropped level's first layer only the first level ever spoke.
+                    for d in 0..3 {
+                        assert!(a[d] == b[d] || (a[d].is_nan() && b[d].is_nan()));
+                    }
+                } else if (20..24).contains(&k) && a[0].is_finite() {
+                    let below = &cont.data[n - 3 * g.nx * g.ny..][..3];
+                    let zc = |k: usize| g.centre(k, 0, 0)[2];
+                    let r = (zc(k) / zc(k - 1)).powf(geowind::wind::PROFILE_ALPHA);
+                    for d in 0..3 {
+                        approx::assert_relative_eq!(
+                            a[d] as f64,
+                            below[d] as f64 * r,
+                            max_relative = 1e-6,
+                            epsilon = 1e-7
+                        );
+                    }
+                    continued += 1;
+                    changed += usize::from(a != b);
+                }
+            }
+        }
+    }
+    assert!(continued > 1000, "{continued} continued cells");
+    assert!(
+        changed > continued / 2,
+        "the continuation is not the dropped level's field"
+    );
+    // A roof reaching the layer below the continued ones keeps the level.
+    let (i, j) = (40, 20);
+    h.heights[j * h.nx + i] = 30.0;
+    let tower = predict_with(&h, true);
+    assert!(tower.top_continued.is_none());
+    assert_eq!(tower.lattice.axes[0].starts, [4, 8]);
+}
+
 /// The fixture's architecture with one more input, the fetch (km), and random weights.
 fn fetch_model() -> Fno {
     let mut cfg = model().config.clone();

@@ -595,13 +595,13 @@ pub fn run(a: PlanArgs, threads: Option<usize>) -> Result<()> {
             eprintln!("plan: predicted wind → {}", w.display());
         }
         // The same field the file holds (f32 both ways), for this process's methods.
-        let (timings, patches_run) = (p.timings.clone(), p.patches_run);
+        let (timings, patches_run, top) = (p.timings.clone(), p.patches_run, p.top_continued);
         shared.ours = Some(Arc::new(GridWind::from_prediction(
             p.grid,
             p.data,
             Interpolation::CatmullRom,
         )?));
-        predict_s = Some((t.elapsed().as_secs_f64(), timings, patches_run));
+        predict_s = Some((t.elapsed().as_secs_f64(), timings, patches_run, top));
         path
     } else {
         None
@@ -655,10 +655,11 @@ pub fn run(a: PlanArgs, threads: Option<usize>) -> Result<()> {
                 }
                 Err(e) => return Err(e),
             };
-        if let (PlanningWind::Ours(_), Some((s, tm, n))) = (&spec.planning, &predict_s) {
+        if let (PlanningWind::Ours(_), Some((s, tm, n, top))) = (&spec.planning, &predict_s) {
             doc["prediction"] = json!({
                 "model": a.model,
                 "patches": n,
+                "top_continued": top,
                 "seconds": s,
                 "timings": tm,
                 "corridor_r": if a.full { None } else { corridor },
@@ -709,13 +710,13 @@ pub fn run(a: PlanArgs, threads: Option<usize>) -> Result<()> {
         } else {
             // Only ours' plan waited on the prediction, so only its summary names it.
             let predicted = match (&spec.planning, &predict_s) {
-                (PlanningWind::Ours(_), Some((s, _, n))) => Some((*s, *n)),
+                (PlanningWind::Ours(_), Some((s, _, n, _))) => Some((*s, *n)),
                 _ => None,
             };
             print_summary(&doc, &times, predicted);
         }
         if a.timings {
-            if let Some((s, tm, n)) = &predict_s {
+            if let Some((s, tm, n, _)) = &predict_s {
                 eprintln!(
                     "prediction: {s:.3} s ({n} patches; rotate {:.3} s, features {:.3} s, FNO {:.3} s, blend {:.3} s, resample {:.3} s)",
                     tm.rotate, tm.features, tm.fno, tm.blend, tm.resample

@@ -177,6 +177,12 @@ pub fn run(a: PredictArgs) -> Result<()> {
         p.grid.len(),
         a.out.display()
     );
+    if let Some(c) = &p.top_continued {
+        eprintln!(
+            "  layers {:.1}–{:.1} m continued from the one below by the power-law profile instead of by one more level of patches",
+            c.heights_m[0], c.heights_m[1]
+        );
+    }
     if a.timings {
         let tm = &p.timings;
         eprintln!(
@@ -244,6 +250,16 @@ pub fn save(out: &Path, p: &Prediction, wind: &Wind, model: &Path, region: &Regi
         "patch_starts".into(),
         serde_json::json!({"z": starts(0), "y": starts(1), "x": starts(2)}),
     );
+    if let Some(c) = &p.top_continued {
+        extra.insert(
+            "top_continued".into(),
+            serde_json::json!({
+                "layers": c.layers,
+                "heights_m": c.heights_m,
+                "rule": "power law from the layer below (docs/predict.md, \"Top layers\")",
+            }),
+        );
+    }
     extra.insert("outside_prediction".into(), "nan".into());
     crate::io::sidecar::Sidecar {
         dx: Some(g.dx),

@@ -225,6 +225,47 @@ impl Blended {
         }
     }
 
+    /// Fill layers from..to, upward, from the layer below: value(k) = value(k − 1)·ratio(k) in
+    /// fluid cells whose cell below is fluid and holds a value (others keep NaN, or 0 if solid).
+    pub fn extend_up(&mut self, from: usize, to: usize, ratio: impl Fn(usize) -> f32) {
+        let [nz, ny, nx] = self.dims;
+        let per_layer = self.tiles.ny * self.tiles.nx;
+        for k in from.max(1)..to.min(nz) {
+            // A tile first reached here starts as "no value" (0 in solid cells), like finish.
+            for t in 0..per_layer {
+                let (below, here) = ((k - 1) * per_layer + t, k * per_layer + t);
+                if self.touched[below] && !self.touched[here] {
+                    self.touched[here] = true;
+                    let (tj, ti) = (t / self.tiles.nx * TILE, t % self.tiles.nx * TILE);
+                    for c in 0..TILE * TILE {
+                        let (j, i) = (tj + c / TILE, ti + c % TILE);
+                        if j >= ny || i >= nx {
+                            continue;
+                        }
+                        let (_, first) = self.tiles.locate(k, j, i);
+                        let solid = self.solid[(k * ny + j) * nx + i] != 0;
+                        self.tiles.data[first..first + 3].fill(if solid { 0.0 } else { f32::NAN });
+                    }
+                }
+            }
+            let r = ratio(k);
+            for j in 0..ny {
+                for i in 0..nx {
+                    let (here, under) = ((k * ny + j) * nx + i, ((k - 1) * ny + j) * nx + i);
+                    let below = self.get(k - 1, j, i);
+                    if below[0].is_nan() || self.solid[here] != 0 || self.solid[under] != 0 {
+                        continue;
+                    }
+                    let (_, first) = self.tiles.locate(k, j, i);
+                    let v = &mut self.tiles.data[first..first + 3];
+                    for d in 0..3 {
+                        v[d] = below[d] * r;
+                    }
+                }
+            }
+        }
+    }
+
     /// Add `profile(k)` to every predicted fluid cell of layer k.
     pub fn add_profile(&mut self, profile: impl Fn(usize) -> [f32; 3]) {
         let [nz, ny, nx] = self.dims;
@@ -442,5 +483,61 @@ mod tests {
                 "cell {c}: {w} vs {g}"
             );
         }
+    }
+
+    #[test]
+    fn extend_up_continues_each_fluid_cell_from_the_fluid_value_below() {
+        // Patches cover layers 0..8 of 12 and only part of the window; solid cells scattered
+        // (one under a continued layer, one in it). Layers 8..11 continue, layer 11 does not.
+        let dims = [12, 20, 40];
+        let [_, ny, nx] = dims;
+        let grid = PatchGrid::new([8, 20, 40], [8, 16, 16]);
+        let s = grid.shape();
+        let patches: Vec<(Patch, Vec<f32>)> = grid
+            .all()
+            .into_iter()
+            .filter(|p| p.origin[2] < 16)
+            .map(|p| {
+                let v = (0..3 * s.iter().product::<usize>())
+                    .map(|n| 1.0 + (n % 17) as f32 * 0.25)
+                    .collect();
+                (p, v)
+            })
+            .collect();
+        let mut solid = vec![0u8; dims.iter().product()];
+        let at = |k: usize, j: usize, i: usize| (k * ny + j) * nx + i;
+        solid[at(7, 3, 5)] = 1;
+        solid[at(9, 4, 6)] = 1;
+        let mut b = Blender::new(dims, [0, 0]);
+        for (p, v) in &patches {
+            b.add(&grid, Taper::RaisedCosine, *p, v);
+        }
+        let mut blended = b.finish_tiled(solid.clone());
+        let before = blended.to_window();
+        let ratio = |k: usize| 1.0 + 0.01 * k as f32;
+        blended.extend_up(8, 11, ratio);
+        let after = blended.to_window();
+        let mut want = before.clone();
+        for k in 8..11 {
+            for j in 0..ny {
+                for i in 0..nx {
+                    let (c, u) = (at(k, j, i), at(k - 1, j, i));
+                    if solid[c] == 0 && solid[u] == 0 && !want[3 * u].is_nan() {
+                        for d in 0..3 {
+                            want[3 * c + d] = want[3 * u + d] * ratio(k);
+                        }
+                    }
+                }
+            }
+        }
+        let same = |a: f32, b: f32| a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan());
+        assert!(want.iter().zip(&after).all(|(w, g)| same(*w, *g)));
+        // Continued: covered columns; NaN: uncovered ones, the cell over the solid one, layer 11.
+        assert!(after[3 * at(10, 10, 10)].is_finite());
+        assert!(after[3 * at(10, 10, 30)].is_nan());
+        assert!(after[3 * at(8, 3, 5)].is_nan());
+        assert_eq!(after[3 * at(9, 4, 6)], 0.0);
+        assert!(after[3 * at(10, 4, 6)].is_nan());
+        assert!(after[3 * at(11, 10, 10)].is_nan());
     }
 }

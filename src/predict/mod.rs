@@ -88,6 +88,11 @@ pub struct Options {
     /// rotated city's bounding box). They change nothing on the city grid, since a cell's
     /// blend only involves the patches covering it; tests use this to show that.
     pub keep_outside_patches: bool,
+    /// For a corridor on the default lattice: when the top patch level would add at most one
+    /// overlap of layers above the level below it, and those layers are free of buildings,
+    /// drop that level and continue the layers upward from the one below by the power-law
+    /// profile ([`TopContinuation`]).
+    pub continue_top: bool,
 }
 
 impl Options {
@@ -99,6 +104,7 @@ impl Options {
             keep_reference: false,
             lattice: None,
             keep_outside_patches: false,
+            continue_top: true,
         }
     }
 }
@@ -148,8 +154,24 @@ pub struct Prediction {
     pub lattice: PatchGrid,
     /// Cells of the feature window (nx, ny) and its share of the reference grid.
     pub window: [usize; 2],
+    /// The band's top layers no patch covered, continued from the layer below.
+    pub top_continued: Option<TopContinuation>,
     pub timings: Timings,
     pub reference: Option<Reference>,
+}
+
+/// Layers `layers[0]..layers[1]` (heights `heights_m`, reference grid = city grid vertically)
+/// at the top of a corridor's band that no patch level covers: each fluid cell holds the cell
+/// below times (z_k / z_{k−1})^α, the power-law profile's growth (α = [`PROFILE_ALPHA`]).
+/// Above the roofs a column's wind changes slowly with height, and the layers are at most one
+/// patch overlap (8 cells, 12 m) deep, so a whole level of patches (a third of a corridor's)
+/// is saved for them (docs/predict.md, "Top layers").
+///
+/// [`PROFILE_ALPHA`]: crate::wind::PROFILE_ALPHA
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct TopContinuation {
+    pub layers: [usize; 2],
+    pub heights_m: [f64; 2],
 }
 
 impl Prediction {
@@ -199,6 +221,7 @@ pub fn predict(
         Region::Full => None,
         Region::Corridor(c) => Some(CorridorBox::new(c, &rv.frame, &full, opts)),
     };
+    let mut top_continued = None;
     let (pg, selected) = match &corridor_box {
         None => {
             let pg = opts
@@ -219,12 +242,27 @@ pub fn predict(
                 .lattice
                 .clone()
                 .unwrap_or_else(|| near.fewest_patches_lattice(dims, patch));
-            let selected = pg
+            let selected: Vec<Patch> = pg
                 .all()
                 .into_iter()
                 .filter(|p| near.meets(p, pg.shape()))
                 .collect();
-            (pg, selected)
+            let top = (opts.continue_top && opts.lattice.is_none())
+                .then(|| near.continuable_top(&pg, &selected, &rv.voxels))
+                .flatten();
+            match top {
+                Some((pg, continued)) => {
+                    // The same columns, without the dropped level.
+                    let last = pg.axes[0].starts[pg.axes[0].starts.len() - 1];
+                    let kept = selected
+                        .into_iter()
+                        .filter(|p| p.origin[0] <= last)
+                        .collect();
+                    top_continued = Some(continued);
+                    (pg, kept)
+                }
+                None => (pg, selected),
+            }
         }
     };
     let shape = pg.shape();
@@ -405,6 +443,13 @@ pub fn predict(
         let b = |k: usize| base.at(wgrid.origin[2] + (k as f64 + 0.5) * wgrid.dz);
         reference.add_profile(b);
     }
+    if let Some(c) = &top_continued {
+        let z = |k: usize| wgrid.origin[2] + (k as f64 + 0.5) * wgrid.dz;
+        let alpha = crate::wind::PROFILE_ALPHA;
+        reference.extend_up(c.layers[0], c.layers[1], |k| {
+            (z(k) / z(k - 1)).powf(alpha) as f32
+        });
+    }
     tm.blend += t.elapsed().as_secs_f64();
 
     let t = Instant::now();
@@ -431,6 +476,7 @@ pub fn predict(
         patch_shape: shape,
         lattice: pg.clone(),
         window: [win.nx, win.ny],
+        top_continued,
         timings: tm,
         reference: opts.keep_reference.then(|| Reference {
             grid: wgrid,
@@ -573,6 +619,57 @@ impl CorridorBox {
         let (lo, hi) = self.band_layers();
         pg.axes[0] = Axis::covering(dims[0], patch[0], lo, hi);
         pg
+    }
+
+    /// The lattice without its top level, and the layers left to continue, when that level
+    /// adds at most one overlap of layers to the dilated band ([`TopContinuation`]) and the
+    /// `selected` patches' columns hold no building from the layer below those layers up
+    /// (a cell to continue needs a predicted cell under it).
+    fn continuable_top(
+        &self,
+        pg: &PatchGrid,
+        selected: &[Patch],
+        vox: &crate::city::Voxels,
+    ) -> Option<(PatchGrid, TopContinuation)> {
+        let z = &pg.axes[0];
+        let n = z.starts.len();
+        if n < 2 {
+            return None;
+        }
+        let (lo, hi) = self.band_layers();
+        let top = z.starts[n - 2] + z.len;
+        if hi <= top || hi - top > z.overlap {
+            return None;
+        }
+        let [_, sy, sx] = pg.shape();
+        let g = vox.grid;
+        // Every level selects the same columns: check those of the first.
+        let clear = selected
+            .iter()
+            .filter(|p| p.origin[0] == z.starts[0])
+            .all(|p| {
+                (top - 1..hi).all(|k| {
+                    (p.origin[1]..p.origin[1] + sy).all(|j| {
+                        let row = (k * g.ny + j) * g.nx;
+                        vox.solid[row + p.origin[2]..row + p.origin[2] + sx]
+                            .iter()
+                            .all(|&s| s == 0)
+                    })
+                })
+            });
+        if !clear {
+            return None;
+        }
+        let mut dropped = pg.clone();
+        dropped.axes[0] = Axis::covering(z.n, z.len, lo, top);
+        let h = |k: usize| g.origin[2] + k as f64 * g.dz;
+        Some((
+            dropped,
+            TopContinuation {
+                layers: [top, hi],
+                heights_m: [h(top), h(hi)],
+            },
+        ))
     }
 
     /// The horizontal lattice phase (y, x) with the fewest patch columns meeting the
