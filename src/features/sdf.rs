@@ -125,12 +125,17 @@ fn squared_box_distance_at(
         .collect();
     let (wx, wy, wz) = (g.dx * g.dx, g.dy * g.dy, g.dz * g.dz);
 
-    // x pass: rows are contiguous. A line of sources only (all 0) stays as it is: above the
-    // tallest roof every cell is a source of the inside transform.
+    // x pass: rows are contiguous. A line of sources only (all 0) or without a source (all
+    // +∞) stays as it is: above the tallest roof every cell is a source of the inside
+    // transform and none is one of the outside transform.
+    let unchanged = |line: &[f32]| {
+        let first = line[0];
+        (first == 0.0 || first == f32::INFINITY) && line.iter().all(|&v| v == first)
+    };
     d.par_chunks_mut(nx).for_each_init(
         || Scratch::new(nx),
         |s, row| {
-            if row.iter().all(|&v| v == 0.0) {
+            if unchanged(row) {
                 return;
             }
             for (a, &b) in s.line.iter_mut().zip(row.iter()) {
@@ -146,7 +151,7 @@ fn squared_box_distance_at(
     d.par_chunks_mut(layer).for_each_init(
         || Scratch::new(ny),
         |s, lay| {
-            if lay.iter().all(|&v| v == 0.0) {
+            if unchanged(lay) {
                 return;
             }
             for i in 0..nx {
@@ -291,8 +296,14 @@ mod tests {
 
     #[test]
     fn matches_brute_force_on_random_cities() {
-        for seed in 0..6 {
-            let v = random_city(seed, 13, 11, 9, 0.2 + 0.1 * seed as f64);
+        for seed in 0..8 {
+            let mut v = random_city(seed, 13, 11, 9, 0.2 + 0.1 * seed as f64);
+            if seed >= 6 {
+                // Roofs below the top four layers: rows and layers without a solid cell, which
+                // the passes skip, under rows with one.
+                let top = 5 * v.grid.nx * v.grid.ny;
+                v.solid[top..].fill(0);
+            }
             let fast = signed_distance(&v);
             let slow = brute(&v);
             for (n, (&f, &s)) in fast.iter().zip(&slow).enumerate() {
