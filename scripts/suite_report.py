@@ -224,6 +224,11 @@ def main():
               "methods' rows kept. Each case's provenance line says which, and every case "
               "carried over from an earlier report is a full-field one (docs/eval.md, "
               "\"Methods\")",
+              "- ours: a corridor prediction continues the flight band's top 8 layers "
+              "(111–123 m) from the layer below instead of running a third level of patches "
+              "since commit 3d7a060 (25 Dec 2026, evening); that evening every corridor case "
+              "then in the report had its ours rows planned again this way (`--replan ours`; "
+              "its provenance line gives the time; docs/predict.md, \"Top layers\")",
               "- model: data/models/default is the fetch-aware model since commit 5e1c11a (24 "
               "Dec 2026, afternoon); cases evaluated before then used the base model, now "
               "data/models/base (docs/accuracy.md)",
