@@ -198,6 +198,15 @@ struct SetupTimes {
     planning_wind_s: f64,
 }
 
+/// The prediction ours plans in: its wall time (load to queryable field), stage timings,
+/// patches run and the top layers it continued.
+struct PredictionRun {
+    seconds: f64,
+    timings: crate::predict::Timings,
+    patches: usize,
+    top_continued: Option<crate::predict::TopContinuation>,
+}
+
 /// The mission as built from a [`Spec`]: config, vehicle, SDF, planning wind, workspace.
 struct Setup {
     cfg: PlannerConfig,
@@ -555,7 +564,7 @@ pub fn run(a: PlanArgs, threads: Option<usize>) -> Result<()> {
     // reads it: workers, --save-wind, the --png backdrop.
     let tmp = TempDir::new()?;
     let mut shared = Shared::default();
-    let mut predict_s = None;
+    let mut prediction: Option<PredictionRun> = None;
     let predicted = if uses_ours {
         let t = Instant::now();
         let model = crate::predict::load_model(&a.model)?;
@@ -595,13 +604,18 @@ pub fn run(a: PlanArgs, threads: Option<usize>) -> Result<()> {
             eprintln!("plan: predicted wind → {}", w.display());
         }
         // The same field the file holds (f32 both ways), for this process's methods.
-        let (timings, patches_run, top) = (p.timings.clone(), p.patches_run, p.top_continued);
+        let (timings, patches, top_continued) = (p.timings.clone(), p.patches_run, p.top_continued);
         shared.ours = Some(Arc::new(GridWind::from_prediction(
             p.grid,
             p.data,
             Interpolation::CatmullRom,
         )?));
-        predict_s = Some((t.elapsed().as_secs_f64(), timings, patches_run, top));
+        prediction = Some(PredictionRun {
+            seconds: t.elapsed().as_secs_f64(),
+            timings,
+            patches,
+            top_continued,
+        });
         path
     } else {
         None
@@ -655,13 +669,18 @@ pub fn run(a: PlanArgs, threads: Option<usize>) -> Result<()> {
                 }
                 Err(e) => return Err(e),
             };
-        if let (PlanningWind::Ours(_), Some((s, tm, n, top))) = (&spec.planning, &predict_s) {
+        // Only ours' plan waited on the prediction, so only its document and summary name it.
+        let ours_prediction = match spec.planning {
+            PlanningWind::Ours(_) => prediction.as_ref(),
+            _ => None,
+        };
+        if let Some(run) = ours_prediction {
             doc["prediction"] = json!({
                 "model": a.model,
-                "patches": n,
-                "top_continued": top,
-                "seconds": s,
-                "timings": tm,
+                "patches": run.patches,
+                "top_continued": run.top_continued,
+                "seconds": run.seconds,
+                "timings": run.timings,
                 "corridor_r": if a.full { None } else { corridor },
             });
         }
@@ -708,18 +727,14 @@ pub fn run(a: PlanArgs, threads: Option<usize>) -> Result<()> {
                 serde_json::to_string_pretty(&doc).expect("plans serialize")
             );
         } else {
-            // Only ours' plan waited on the prediction, so only its summary names it.
-            let predicted = match (&spec.planning, &predict_s) {
-                (PlanningWind::Ours(_), Some((s, _, n, _))) => Some((*s, *n)),
-                _ => None,
-            };
-            print_summary(&doc, &times, predicted);
+            print_summary(&doc, &times, ours_prediction);
         }
         if a.timings {
-            if let Some((s, tm, n, _)) = &predict_s {
+            if let Some(run) = &prediction {
+                let tm = &run.timings;
                 eprintln!(
-                    "prediction: {s:.3} s ({n} patches; rotate {:.3} s, features {:.3} s, FNO {:.3} s, blend {:.3} s, resample {:.3} s)",
-                    tm.rotate, tm.features, tm.fno, tm.blend, tm.resample
+                    "prediction: {:.3} s ({} patches; rotate {:.3} s, features {:.3} s, FNO {:.3} s, blend {:.3} s, resample {:.3} s)",
+                    run.seconds, run.patches, tm.rotate, tm.features, tm.fno, tm.blend, tm.resample
                 );
             }
             eprint!("{}", times.detail(&candidates));
@@ -1196,8 +1211,8 @@ fn plan_json(
     doc
 }
 
-/// `prediction`: seconds and patches of the corridor prediction ours planned in, when it did.
-fn print_summary(doc: &serde_json::Value, times: &Times, prediction: Option<(f64, usize)>) {
+/// `prediction`: the prediction ours planned in, when this is ours' plan.
+fn print_summary(doc: &serde_json::Value, times: &Times, prediction: Option<&PredictionRun>) {
     let f = |k: &str| doc[k].as_f64().unwrap_or(f64::NAN);
     let feasible = doc["feasible"].as_bool().unwrap_or(false);
     let ok = doc["candidates"]
@@ -1234,8 +1249,8 @@ fn print_summary(doc: &serde_json::Value, times: &Times, prediction: Option<(f64
         Some(c) => println!("  min clearance   {c:10.2} m"),
         None => println!("  min clearance        (no buildings)"),
     }
-    let predicted = prediction.map_or(String::new(), |(s, n)| {
-        format!("prediction {s:.3} s ({n} patches), ")
+    let predicted = prediction.map_or(String::new(), |p| {
+        format!("prediction {:.3} s ({} patches), ", p.seconds, p.patches)
     });
     println!(
         "  time            {predicted}setup {:.3} s (city {:.3}, SDF {:.3}, wind {:.3}), warm starts {:.3} s on {} {} (RRT {:.3} s, NLP {:.3} s, check {:.3} s in total), total {:.3} s",
