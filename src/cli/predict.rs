@@ -21,7 +21,8 @@ rotation), geometry features are computed over just the region the needed patche
 runs on the patches that meet the mission corridor (--start/--goal, total width --corridor × the \
 start–goal distance, through the flight band) or on all of them (--full), overlaps are blended \
 with raised-cosine weights, and the field is rotated back, resampled onto the city grid and \
-scaled by SPEED / 4 m/s.\n\n\
+scaled by SPEED / 4 m/s. In a corridor, the band's top layers (at most 12 m: 111–123 m for the default 30–120 m band) are continued from the \
+layer below by the power law instead of by one more level of patches when no roof reaches them.\n\n\
 Output: OUT.npy float32 (nz, ny, nx, 3) on the city grid (dz 1.5 m to 150 m), m/s, (u east, \
 v north, w up); NaN in air cells outside the predicted region (the cells near the corridor, \
 or everything with --full), 0 inside buildings; OUT.json records the grid, the wind, source \
