@@ -439,12 +439,11 @@ pub fn predict(
     // A residual model's output is the deviation from its base profile: add the profile at
     // each predicted fluid cell's height (the blending weights sum to 1, so adding it after
     // blending is adding it to every patch).
+    let z = |k: usize| wgrid.centre(k, 0, 0)[2];
     if let Some(base) = &model.config.base_profile {
-        let b = |k: usize| base.at(wgrid.origin[2] + (k as f64 + 0.5) * wgrid.dz);
-        reference.add_profile(b);
+        reference.add_profile(|k| base.at(z(k)));
     }
     if let Some(c) = &top_continued {
-        let z = |k: usize| wgrid.origin[2] + (k as f64 + 0.5) * wgrid.dz;
         let alpha = crate::wind::PROFILE_ALPHA;
         reference.extend_up(c.layers[0], c.layers[1], |k| {
             (z(k) / z(k - 1)).powf(alpha) as f32
